@@ -1,0 +1,92 @@
+"""The matcher interface: ``Matcher.match(template, scene) -> MatchResult``."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from perception.features import SceneFeatures, TemplateFeatures, ratio_match
+
+# Failure tags (``MatchResult.reason``)
+NO_FEATURES = "no_features"
+TOO_FEW_MATCHES = "too_few_matches"
+TARGET_ABSENT = "target_absent"
+IMPLAUSIBLE = "implausible_homography"
+
+
+@dataclass
+class MatchResult:
+    """Outcome of matching one template against one scene.
+
+    ``M`` maps template pixels to scene pixels (None on failure); ``pairs`` (K,2) are the inlier
+    (template idx, scene idx) feature pairs; ``occluded`` is a bool mask in scene pixels of the
+    windows judged occluded; ``diagnostics`` holds counts, timings and ``reason``.
+    """
+
+    M: np.ndarray | None
+    pairs: np.ndarray
+    occluded: np.ndarray
+    diagnostics: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.M is not None
+
+    @property
+    def reason(self) -> str | None:
+        return self.diagnostics.get("reason")
+
+    @property
+    def n_inliers(self) -> int:
+        return int(len(self.pairs))
+
+
+class Matcher:
+    """Base class: shared ratio matching and result bookkeeping; subclasses implement
+    :meth:`_estimate` on the initial (template idx, scene idx) ratio-test matches."""
+
+    name = "base"
+
+    def __init__(self, ratio: float = 0.75, descriptor_matcher: str = "bf",
+                 min_inliers: int = 8, seed: int = 0) -> None:
+        self.ratio = ratio
+        self.descriptor_matcher = descriptor_matcher
+        self.min_inliers = min_inliers
+        self.seed = seed
+
+    def match(self, template: TemplateFeatures, scene: SceneFeatures) -> MatchResult:
+        """Estimate the template->scene homography; never raises on bad data, sets a reason."""
+        t0 = time.perf_counter()
+        diag: dict = {"matcher": self.name, "template_features": len(template),
+                      "scene_features": len(scene), "reason": None}
+        empty = np.zeros(scene.image_shape[:2], dtype=bool)
+        if len(template) < 4 or len(scene) < 4:
+            result = self._fail(NO_FEATURES, diag, empty)
+        else:
+            pairs = ratio_match(template, scene, self.ratio, self.descriptor_matcher)
+            diag["matches"] = len(pairs)
+            if len(pairs) < 4:
+                result = self._fail(TOO_FEW_MATCHES, diag, empty)
+            else:
+                result = self._estimate(template, scene, pairs, diag)
+        result.diagnostics["inliers"] = result.n_inliers
+        result.diagnostics["time_ms"] = 1e3 * (time.perf_counter() - t0)
+        return result
+
+    def _estimate(self, template: TemplateFeatures, scene: SceneFeatures, pairs: np.ndarray,
+                  diag: dict) -> MatchResult:
+        raise NotImplementedError
+
+    @staticmethod
+    def _fail(reason: str, diag: dict, occluded: np.ndarray) -> MatchResult:
+        diag["reason"] = reason
+        return MatchResult(None, np.zeros((0, 2), dtype=np.int64), occluded, diag)
+
+    def _accept(self, M: np.ndarray | None, pairs: np.ndarray, inliers: np.ndarray,
+                diag: dict, occluded: np.ndarray) -> MatchResult:
+        """Success when ``M`` exists with at least ``min_inliers`` inliers."""
+        if M is None or int(inliers.sum()) < self.min_inliers:
+            return self._fail(TARGET_ABSENT, diag, occluded)
+        return MatchResult(np.asarray(M, dtype=float) / M[2, 2], pairs[inliers], occluded, diag)

@@ -1,0 +1,228 @@
+"""The template library on disk: one folder per object.
+
+``LIB/<name>/template.json`` (versioned manifest: schema, name, file names, intrinsics K, grasps
+with scores, feature count) next to ``image.png`` (RGB), optional ``depth.npy`` (float32
+metres) and ``mask.png`` (object = 255), and ``features.npz`` (SIFT keypoints, descriptors and
+grasps as arrays). SIFT runs once, in :meth:`TemplateLibrary.add_template`.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from perception.cornell import read_rectangles
+from perception.errors import InputError
+from perception.features import Features, extract
+from perception.grasp import Grasp
+
+SCHEMA = "occgrasp-template"
+VERSION = 1
+MANIFEST = "template.json"
+MIN_FEATURES = 20
+_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+@dataclass
+class Template:
+    """One object's template: RGB image, optional depth/mask/intrinsics, features, grasps."""
+
+    name: str
+    image: np.ndarray
+    features: Features
+    grasps: list[Grasp]
+    depth: np.ndarray | None = None
+    mask: np.ndarray | None = None
+    K: np.ndarray | None = None
+    grasp_source: str = "user"
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """An RGB (or grey) uint8 image from disk; InputError when missing or unreadable."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"image file not found: {p}")
+    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    if img is None or img.size == 0:
+        raise InputError(f"corrupt or unsupported image file: {p}")
+    if img.dtype != np.uint8:
+        img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    if img.ndim == 3:
+        code = cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB
+        img = cv2.cvtColor(img, code)
+    return img
+
+
+def read_depth(path: str | Path, scale: float = 1.0) -> np.ndarray:
+    """A depth image in metres (raw values x ``scale``; 0 becomes NaN); InputError when
+    missing, not single-channel, or without any valid pixel."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"depth file not found: {p}")
+    d = np.load(p) if p.suffix == ".npy" else cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    if d is None or d.ndim != 2:
+        raise InputError(f"corrupt depth image (need one channel): {p}")
+    d = d.astype(np.float32) * float(scale)
+    d[d <= 0] = np.nan
+    if not np.isfinite(d).any():
+        raise InputError(f"depth image has no valid pixel (all NaN/0): {p}")
+    return d
+
+
+def read_intrinsics(path: str | Path) -> np.ndarray:
+    """3x3 K from JSON: ``{"K": [[..],[..],[..]]}`` or ``{"fx", "fy", "cx", "cy"}``."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+        if "K" in data:
+            K = np.asarray(data["K"], dtype=float).reshape(3, 3)
+        else:
+            K = np.array([[data["fx"], 0, data["cx"]], [0, data["fy"], data["cy"]], [0, 0, 1]],
+                         dtype=float)
+    except FileNotFoundError as err:
+        raise InputError(f"intrinsics file not found: {p}") from err
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise InputError(f"bad intrinsics file {p}: need K (3x3) or fx, fy, cx, cy") from err
+    return K
+
+
+def read_user_grasps(path: str | Path) -> list[Grasp]:
+    """Cornell-format rectangles ranked in file order: score 1 for the first, falling by
+    1/n per rank (so the first is best)."""
+    grasps = read_rectangles(Path(path))
+    if not grasps:
+        raise InputError(f"no valid grasp rectangle in {path}")
+    n = len(grasps)
+    return [g.with_score((n - i) / n) for i, g in enumerate(grasps)]
+
+
+def _grasp_array(grasps: Sequence[Grasp]) -> np.ndarray:
+    return np.array([[g.x, g.y, g.w, g.h, g.theta, g.score] for g in grasps],
+                    dtype=np.float64).reshape(-1, 6)
+
+
+class TemplateLibrary:
+    """A folder of templates, one sub-folder per object (loaded lazily, cached)."""
+
+    def __init__(self, root: str | Path, create: bool = False) -> None:
+        self.root = Path(root)
+        if create:
+            self.root.mkdir(parents=True, exist_ok=True)
+        elif not self.root.is_dir():
+            raise InputError(f"template library folder not found: {self.root}")
+        self._cache: dict[str, Template] = {}
+
+    def names(self) -> list[str]:
+        """Object names with a manifest, sorted."""
+        return sorted(p.parent.name for p in self.root.glob(f"*/{MANIFEST}"))
+
+    def __contains__(self, name: str) -> bool:
+        return (self.root / name / MANIFEST).is_file()
+
+    def __len__(self) -> int:
+        return len(self.names())
+
+    def get(self, name: str) -> Template:
+        """The template ``name``; InputError naming the broken file when it is invalid."""
+        if name not in self._cache:
+            if name not in self:
+                raise InputError(f"no template {name!r} in library {self.root} "
+                                 f"(has: {', '.join(self.names()) or 'none'})")
+            self._cache[name] = self._load(self.root / name)
+        return self._cache[name]
+
+    def load_all(self) -> list[Template]:
+        """Every template (validating each)."""
+        return [self.get(n) for n in self.names()]
+
+    def add_template(self, name: str, image: np.ndarray, depth: np.ndarray | None = None,
+                     mask: np.ndarray | None = None, K: np.ndarray | None = None,
+                     grasps: Sequence[Grasp] = (), grasp_source: str = "user",
+                     overwrite: bool = True) -> Template:
+        """Compute SIFT once (inside ``mask`` when given) and write the template folder.
+
+        Raises InputError for a bad name, empty grasps, mismatched shapes, or a textureless
+        image (fewer than ``MIN_FEATURES`` SIFT features: "no features").
+        """
+        if not _NAME_RE.match(name):
+            raise InputError(f"bad template name {name!r} (letters, digits, _ . - only)")
+        if name in self and not overwrite:
+            raise InputError(f"template {name!r} already exists in {self.root}")
+        image = np.ascontiguousarray(image)
+        hw = image.shape[:2]
+        for label, arr in (("depth", depth), ("mask", mask)):
+            if arr is not None and np.asarray(arr).shape[:2] != hw:
+                raise InputError(f"{label} shape {np.asarray(arr).shape[:2]} != image {hw}")
+        if not grasps:
+            raise InputError(f"template {name!r}: at least one grasp is required")
+        if depth is not None and not np.isfinite(np.asarray(depth, float)).any():
+            raise InputError(f"template {name!r}: depth has no valid pixel (all NaN)")
+        feats = extract(image, mask)
+        if len(feats) < MIN_FEATURES:
+            raise InputError(f"template {name!r} has no features: {len(feats)} SIFT keypoints "
+                             f"(need >= {MIN_FEATURES}); a textureless object cannot be matched")
+        folder = self.root / name
+        folder.mkdir(parents=True, exist_ok=True)
+        bgr = image if image.ndim == 2 else cv2.cvtColor(image[:, :, :3], cv2.COLOR_RGB2BGR)
+        cv2.imwrite(str(folder / "image.png"), bgr)
+        manifest = {"schema": SCHEMA, "version": VERSION, "name": name, "image": "image.png",
+                    "depth": None, "mask": None, "features": "features.npz",
+                    "image_size": [int(hw[1]), int(hw[0])],
+                    "K": None if K is None else np.asarray(K, float).reshape(3, 3).tolist(),
+                    "grasp_source": grasp_source, "feature_count": len(feats),
+                    "grasps": [{"x": g.x, "y": g.y, "w": g.w, "h": g.h, "theta": g.theta,
+                                "score": g.score} for g in grasps]}
+        if depth is not None:
+            np.save(folder / "depth.npy", np.asarray(depth, np.float32))
+            manifest["depth"] = "depth.npy"
+        if mask is not None:
+            cv2.imwrite(str(folder / "mask.png"), (np.asarray(mask) > 0).astype(np.uint8) * 255)
+            manifest["mask"] = "mask.png"
+        np.savez(folder / "features.npz", grasps=_grasp_array(grasps), **feats.to_arrays())
+        (folder / MANIFEST).write_text(json.dumps(manifest, indent=1))
+        self._cache.pop(name, None)
+        return self.get(name)
+
+    def _load(self, folder: Path) -> Template:
+        path = folder / MANIFEST
+        try:
+            man = json.loads(path.read_text())
+        except (OSError, ValueError) as err:
+            raise InputError(f"corrupt template manifest {path}: {err}") from err
+        if not isinstance(man, dict) or man.get("schema") != SCHEMA:
+            raise InputError(f"{path}: not an occgrasp template manifest")
+        if man.get("version") != VERSION:
+            raise InputError(f"{path}: unsupported template version {man.get('version')!r} "
+                             f"(this occgrasp reads version {VERSION})")
+        try:
+            name = str(man["name"])
+            grasps = [Grasp(g["x"], g["y"], g["w"], g["h"], g["theta"], g["score"])
+                      for g in man["grasps"]]
+            K = None if man.get("K") is None else np.asarray(man["K"], float).reshape(3, 3)
+            files = {k: man[k] for k in ("image", "features", "depth", "mask")}
+            count = int(man["feature_count"])
+        except (KeyError, TypeError, ValueError) as err:
+            raise InputError(f"{path}: missing or bad field ({err})") from err
+        image = read_image(folder / files["image"])
+        npz = folder / files["features"]
+        try:
+            with np.load(npz) as arrays:
+                feats = Features.from_arrays(arrays)
+        except (OSError, KeyError, ValueError) as err:
+            raise InputError(f"corrupt template features {npz}: {err}") from err
+        if len(feats) != count or feats.image_shape != image.shape[:2]:
+            raise InputError(f"{npz}: features do not match the manifest/image "
+                             f"({len(feats)} vs {count} features)")
+        depth = None if files["depth"] is None else read_depth(folder / files["depth"])
+        mask = None
+        if files["mask"] is not None:
+            mask = read_image(folder / files["mask"])
+            mask = (mask if mask.ndim == 2 else mask[:, :, 0]) > 0
+        return Template(name, image, feats, grasps, depth, mask, K,
+                        str(man.get("grasp_source", "user")))

@@ -1,0 +1,202 @@
+"""Grasp transfer from a template to the scene through a ``MatchResult``.
+
+* ``paper`` (Ye et al., eqs. 14-17): each template grasp centre snaps to its nearest inlier
+  template feature (within ``max_dist`` px), moves to that feature's scene match, and turns by
+  beta, M's rotation there; w and h are kept.
+* ``plain`` (the "original SIFT" baseline): every rectangle mapped through M, none rejected.
+* ``ours``: the whole rectangle goes through M (centre by M, angle and w/h by M's local
+  Jacobian); grasps whose rectangle overlaps the occluded windows (inside the target's mapped
+  outline) or whose finger footprints in the depth image are covered by something higher than
+  the target surface are rejected; the rest are ranked by score x visibility x support.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from perception.features import SceneFeatures, TemplateFeatures, extract
+from perception.grasp import Grasp
+from perception.matching import make_matcher
+from perception.matching.base import Matcher, MatchResult
+from perception.matching.geometry import apply_h, local_jacobian, rotation_at
+
+
+@dataclass(frozen=True)
+class SceneGrasp:
+    """A transferred grasp: ``grasp`` in scene pixels (its score = the ranking score)."""
+
+    grasp: Grasp
+    template_index: int  # index of the template grasp it came from
+    network_score: float
+    visibility: float = 1.0  # 1 - fraction of the rectangle on occluded windows
+    support: float = 1.0  # 1 - fraction of the finger footprints blocked in depth
+
+
+def _ranked(items: list[SceneGrasp]) -> list[SceneGrasp]:
+    return sorted(items, key=lambda s: (-s.grasp.score, s.template_index))
+
+
+def transfer_paper(grasps: Sequence[Grasp], result: MatchResult, template: TemplateFeatures,
+                   scene: SceneFeatures, max_dist: float = 25.0) -> list[SceneGrasp]:
+    """Eqs. (14)-(17): snap to the nearest inlier feature, take its scene match, add beta."""
+    if not result.ok or not len(result.pairs) or not grasps:
+        return []
+    t_pts = template.pts[result.pairs[:, 0]].astype(float)
+    s_pts = scene.pts[result.pairs[:, 1]].astype(float)
+    out = []
+    for i, g in enumerate(grasps):
+        d = np.linalg.norm(t_pts - g.center, axis=1)
+        k = int(np.argmin(d))
+        if d[k] > max_dist:
+            continue
+        beta = rotation_at(result.M, t_pts[k])
+        sx, sy = s_pts[k]
+        out.append(SceneGrasp(Grasp(sx, sy, g.w, g.h, g.theta + beta, g.score), i, g.score))
+    return _ranked(out)
+
+
+def map_grasp(g: Grasp, M: np.ndarray) -> Grasp:
+    """The rectangle ``g`` mapped through ``M``: centre by M, axes by its local Jacobian."""
+    c = apply_h(M, g.center)[0]
+    J = local_jacobian(M, g.center)
+    u = J @ g.closing_axis
+    v = J @ np.array([-math.sin(g.theta), math.cos(g.theta)])
+    return Grasp(float(c[0]), float(c[1]), g.w * float(np.linalg.norm(u)),
+                 g.h * float(np.linalg.norm(v)), math.atan2(u[1], u[0]), g.score)
+
+
+def transfer_plain(grasps: Sequence[Grasp], result: MatchResult) -> list[SceneGrasp]:
+    """Every rectangle mapped through M, no occlusion reasoning, ranked by score."""
+    if not result.ok:
+        return []
+    return _ranked([SceneGrasp(map_grasp(g, result.M), i, g.score) for i, g in enumerate(grasps)])
+
+
+def _polygon_mask(corners: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    m = np.zeros(shape[:2], np.uint8)
+    cv2.fillConvexPoly(m, np.round(corners * 16).astype(np.int32), 1, cv2.LINE_8, 4)
+    return m.astype(bool)
+
+
+def finger_footprints(g: Grasp, finger_width: float) -> list[np.ndarray]:
+    """Corner arrays (4x2) of the two jaw footprints: ``finger_width`` along the closing axis,
+    ``g.h`` across, centred on the rectangle's two short edges."""
+    u = g.closing_axis
+    out = []
+    for side in (-1.0, 1.0):
+        c = g.center + side * (g.w / 2.0) * u
+        out.append(Grasp(c[0], c[1], finger_width, g.h, g.theta).corners())
+    return out
+
+
+def target_surface_depth(depth: np.ndarray, pts: np.ndarray) -> float | None:
+    """Median valid depth at the scene points ``pts`` (the target's visible surface)."""
+    h, w = depth.shape[:2]
+    ix = np.clip(np.round(pts[:, 0]).astype(int), 0, w - 1)
+    iy = np.clip(np.round(pts[:, 1]).astype(int), 0, h - 1)
+    z = depth[iy, ix]
+    z = z[np.isfinite(z) & (z > 0)]
+    return float(np.median(z)) if len(z) else None
+
+
+def _blocked_fraction(depth: np.ndarray, region: np.ndarray, limit: float) -> float:
+    z = depth[region]
+    z = z[np.isfinite(z) & (z > 0)]
+    return float((z < limit).mean()) if len(z) else 0.0
+
+
+def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeatures,
+                  template_shape: tuple[int, int], template_mask: np.ndarray | None = None,
+                  scene_depth: np.ndarray | None = None, target_depth: float | None = None,
+                  max_occluded: float = 0.25, finger_width: float | None = None,
+                  depth_margin: float = 0.01, max_blocked: float = 0.1) -> list[SceneGrasp]:
+    """Map whole rectangles through M, reject occluded or depth-blocked ones, rank the rest.
+
+    ``template_mask`` (template pixels) bounds the region where occluded windows count; without
+    it the whole template image is used. ``target_depth`` (metres, camera z of the target's
+    top surface) defaults to the median scene depth at the inlier features. A finger footprint
+    is blocked where more than ``max_blocked`` of its valid pixels are nearer the camera than
+    ``target_depth - depth_margin``.
+    """
+    if not result.ok or not grasps:
+        return []
+    shape = scene.image_shape[:2]
+    src = (np.full(template_shape[:2], 255, np.uint8) if template_mask is None
+           else (np.asarray(template_mask) > 0).astype(np.uint8) * 255)
+    region = cv2.warpPerspective(src, result.M, (shape[1], shape[0]),
+                                 flags=cv2.INTER_NEAREST) > 0
+    occluded = result.occluded & region
+    depth = None if scene_depth is None else np.asarray(scene_depth, dtype=float)
+    if depth is not None and target_depth is None and len(result.pairs):
+        target_depth = target_surface_depth(depth, scene.pts[result.pairs[:, 1]])
+    out = []
+    for i, g in enumerate(grasps):
+        sg = map_grasp(g, result.M)
+        rect = _polygon_mask(sg.corners(), shape)
+        area = int(rect.sum())
+        if area == 0:
+            continue
+        occ = float((rect & occluded).sum()) / area
+        if occ > max_occluded:
+            continue
+        support = 1.0
+        if depth is not None and target_depth is not None:
+            fw = finger_width if finger_width is not None else max(3.0, 0.15 * sg.w)
+            blocked = max(_blocked_fraction(depth, _polygon_mask(f, shape),
+                                            target_depth - depth_margin)
+                          for f in finger_footprints(sg, fw))
+            if blocked > max_blocked:
+                continue
+            support = 1.0 - blocked
+        vis = 1.0 - occ
+        out.append(SceneGrasp(sg.with_score(g.score * vis * support), i, g.score, vis, support))
+    return _ranked(out)
+
+
+NO_GRASP = "no_transferable_grasp"
+# The paper compares its matcher with "original SIFT" under the same eqs. (14)-(17) transfer;
+# ``plain`` (no occlusion reasoning at all) stays available as a weaker baseline.
+DEFAULT_TRANSFER = {"sift": "paper", "paper": "paper", "ours": "ours"}
+
+
+@dataclass
+class Detection:
+    """Matching + transfer of one template in one scene: ``grasps`` best first; ``reason`` is
+    None on success, else a failure tag (the matcher's, or ``no_transferable_grasp``)."""
+
+    match: MatchResult
+    grasps: list[SceneGrasp]
+    template_features: TemplateFeatures
+    scene_features: SceneFeatures
+    reason: str | None
+
+
+def detect(template, scene_image: np.ndarray, scene_depth: np.ndarray | None = None,
+           matcher: str | Matcher = "ours", scene_features: SceneFeatures | None = None,
+           method: str | None = None, **transfer_kw) -> Detection:
+    """Find ``template`` (a ``templates.Template``) in the scene and transfer its grasps.
+
+    ``scene_features`` lets callers share one SIFT pass between templates. ``method`` is the
+    transfer (``"plain"``, ``"paper"`` or ``"ours"``), by default ``DEFAULT_TRANSFER``.
+    """
+    m = make_matcher(matcher) if isinstance(matcher, str) else matcher
+    fs = scene_features if scene_features is not None else extract(scene_image)
+    res = m.match(template.features, fs)
+    if not res.ok:
+        return Detection(res, [], template.features, fs, res.reason)
+    method = method or DEFAULT_TRANSFER.get(m.name, "ours")
+    if method == "plain":
+        grasps = transfer_plain(template.grasps, res)
+    elif method == "ours":
+        grasps = transfer_ours(template.grasps, res, fs, template.image.shape[:2],
+                               template.mask, scene_depth, **transfer_kw)
+    elif method == "paper":
+        grasps = transfer_paper(template.grasps, res, template.features, fs, **transfer_kw)
+    else:
+        raise ValueError(f"unknown transfer method {method!r} (plain, paper or ours)")
+    return Detection(res, grasps, template.features, fs, None if grasps else NO_GRASP)

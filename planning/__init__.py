@@ -1,0 +1,1 @@
+"""Grasp planning: inverse kinematics, trajectories and the pick-cycle state machine."""

@@ -1,0 +1,259 @@
+"""Grasp planning: from ranked ``GraspCandidate`` s to a collision-checked joint-space plan.
+
+For a candidate X_WG (G.x closing axis, G.y approach) the planner makes four gripper poses --
+pregrasp (backed off along the approach), grasp, lift (straight up) and place (above the
+bin, the object's centre over the bin's centre, turned with the arm's base so the wrist
+barely rotates) -- and solves each with ``planning.ik.solve_pose_ik`` in the filtered
+copies of ``planning.planning_scene.PlanningScene``, each seeded from the previous solution
+(the first from the current joints). Then rest-to-rest trajectories
+(``planning.trajectory.joint_trajectory``) within the arm's velocity limits and a chosen
+acceleration limit, and a collision check of interpolated configurations; on the place
+segment the target is carried. Candidates are tried in score order until one is feasible
+end to end; otherwise the result lists the reason for each candidate.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.trajectories import PiecewisePolynomial
+
+from perception.grasp import GraspCandidate
+from planning.ik import solve_pose_ik
+from planning.planning_scene import PlanningScene
+from planning.trajectory import joint_trajectory, sample_configurations
+
+STAGES = ("pregrasp", "grasp", "lift", "place")
+BIN_MODEL = "bin"
+DEFAULT_BIN_XY = (0.10, -0.60)
+
+
+@dataclass
+class PlannerConfig:
+    """Offsets, IK tolerances, distance margins and motion limits of the grasp planner."""
+
+    pregrasp_offset: float = 0.10  # m back along the approach direction
+    lift_height: float = 0.20  # m straight up (world z)
+    drop_height: float = 0.25  # m: the object's bottom above the table when released
+    bin_xy: tuple[float, float] | None = None  # None: the bin model's pose in the plant
+    pos_tol: float = 0.003
+    ang_tol: float = math.radians(2.0)
+    place_pos_tol: float = 0.02
+    place_ang_tol: float = math.radians(8.0)
+    min_distance: float = 0.005  # robot vs table / objects (pregrasp, lift, place)
+    grasp_min_distance: float = 0.002  # at the grasp the fingertips are close to the table
+    restarts: int = 3
+    seed: int = 0
+    accel_limit: float = 4.0  # rad/s^2, every joint
+    speed_scale: float = 0.8  # fraction of the plant's velocity limits
+    approach_speed_scale: float = 0.35  # the final pregrasp -> grasp segment
+    check_spacing: float = 0.02  # s between checked configurations
+    max_candidates: int = 8
+
+
+@dataclass
+class GraspPoses:
+    """The four gripper (``grasp_frame``) poses of one pick."""
+
+    pregrasp: RigidTransform
+    grasp: RigidTransform
+    lift: RigidTransform
+    place: RigidTransform
+
+    def items(self) -> list[tuple[str, RigidTransform]]:
+        return [(s, getattr(self, s)) for s in STAGES]
+
+
+@dataclass
+class GraspPlan:
+    """A feasible plan: joint waypoints, trajectories (each from t = 0) and wall timings."""
+
+    candidate: GraspCandidate
+    poses: GraspPoses
+    q: dict[str, np.ndarray]  # start, pregrasp, grasp, lift, place
+    approach: PiecewisePolynomial  # start -> pregrasp -> grasp
+    lift: PiecewisePolynomial  # grasp -> lift
+    place: PiecewisePolynomial  # lift -> place
+    X_GO: np.ndarray  # 4x4 target pose in the grasp frame at the grasp
+    timings: dict[str, float] = field(default_factory=dict)  # wall s per IK stage, path, total
+
+    @property
+    def durations(self) -> dict[str, float]:
+        """Motion duration (s) of each trajectory."""
+        return {name: t.end_time() - t.start_time()
+                for name, t in (("approach", self.approach), ("lift", self.lift),
+                                ("place", self.place))}
+
+
+@dataclass
+class PlanResult:
+    """The first feasible plan (or None) and why each tried candidate failed."""
+
+    plan: GraspPlan | None
+    failures: list[tuple[int, str]] = field(default_factory=list)  # (candidate rank, reason)
+    chosen: int | None = None  # rank of the planned candidate
+    wall_s: float = 0.0
+
+    @property
+    def success(self) -> bool:
+        return self.plan is not None
+
+    @property
+    def reason(self) -> str | None:
+        """One line summarising the failures (None on success)."""
+        if self.plan is not None:
+            return None
+        if not self.failures:
+            return "no_candidates"
+        return "no feasible grasp: " + "; ".join(f"#{i}: {r}" for i, r in self.failures)
+
+
+def arm_limits(plant, arm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lower, upper position limits, velocity limits) of the arm's joints, from the plant."""
+    q0 = plant.GetJointByName("iiwa_joint_1", arm).position_start()
+    v0 = plant.GetJointByName("iiwa_joint_1", arm).velocity_start()
+    return (plant.GetPositionLowerLimits()[q0:q0 + 7], plant.GetPositionUpperLimits()[q0:q0 + 7],
+            plant.GetVelocityUpperLimits()[v0:v0 + 7])
+
+
+def bin_position(plant, plant_context, bin_xy: tuple[float, float] | None = None) -> np.ndarray:
+    """xy of the bin: ``bin_xy`` if given, else the ``bin`` model's body, else the default."""
+    if bin_xy is not None:
+        return np.asarray(bin_xy, dtype=float)
+    if plant.HasModelInstanceNamed(BIN_MODEL):
+        body = plant.get_body(plant.GetBodyIndices(plant.GetModelInstanceByName(BIN_MODEL))[0])
+        return body.EvalPoseInWorld(plant_context).translation()[:2].copy()
+    return np.asarray(DEFAULT_BIN_XY)
+
+
+def fingertip_depth(plant, scene_graph) -> float:
+    """How far the fingertips reach beyond ``grasp_frame`` along the approach (G.y), in m."""
+    from pydrake.geometry import Box
+
+    gripper = plant.GetModelInstanceByName("wsg")
+    ctx = plant.CreateDefaultContext()
+    grasp = plant.GetFrameByName("grasp_frame", gripper)
+    inspector = scene_graph.model_inspector()
+    depth = 0.0
+    for name in ("left_finger", "right_finger"):
+        body = plant.GetBodyByName(name, gripper)
+        X_GB = plant.CalcRelativeTransform(ctx, grasp, body.body_frame())
+        for gid in plant.GetCollisionGeometriesForBody(body):
+            shape = inspector.GetShape(gid)
+            if not isinstance(shape, Box):
+                continue
+            half = 0.5 * np.array([shape.width(), shape.depth(), shape.height()])
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
+                                for sz in (-1, 1)]) * half
+            X_GG = X_GB @ inspector.GetPoseInFrame(gid)
+            depth = max(depth, float(np.max((X_GG.rotation().matrix() @ corners.T)[1]
+                                            + X_GG.translation()[1])))
+    return depth
+
+
+def grasp_poses(candidate: GraspCandidate, X_WO: RigidTransform, bin_xy: np.ndarray,
+                config: PlannerConfig, place_turn: float = 0.0) -> GraspPoses:
+    """Pregrasp, grasp, lift and place poses for ``candidate`` on an object at ``X_WO``.
+
+    The place pose turns the grasp about world z by the base rotation from the grasp to the
+    bin (plus ``place_turn``) and puts the object's centre over the bin at ``drop_height``.
+    """
+    X_WG = RigidTransform(np.asarray(candidate.X_WG))
+    R, p = X_WG.rotation(), X_WG.translation()
+    approach = R.matrix()[:, 1]
+    pregrasp = RigidTransform(R, p - config.pregrasp_offset * approach)
+    lift = RigidTransform(R, p + [0.0, 0.0, config.lift_height])
+    turn = math.atan2(bin_xy[1], bin_xy[0]) - math.atan2(p[1], p[0]) + place_turn
+    R_place = RotationMatrix.MakeZRotation(turn) @ R
+    p_GO = (X_WG.inverse() @ X_WO).translation()
+    p_place = np.array([*(bin_xy - (R_place.matrix() @ p_GO)[:2]), p[2] + config.drop_height])
+    return GraspPoses(pregrasp, X_WG, lift, RigidTransform(R_place, p_place))
+
+
+def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndarray,
+               config: PlannerConfig | None = None) -> GraspPlan | str:
+    """Plan one candidate end to end: a ``GraspPlan``, or the reason it is infeasible."""
+    config = config or PlannerConfig()
+    t_all = time.perf_counter()
+    plant = scene.plant
+    bin_xy = bin_position(plant, scene.plant_context("free"), config.bin_xy)
+    timings: dict[str, float] = {}
+    q = {"start": np.asarray(q_start, dtype=float)}
+    poses = None
+    for turn in (0.0, math.pi):  # the gripper is symmetric: the place pose may turn by pi
+        poses = grasp_poses(candidate, scene.X_WO, bin_xy, config, place_turn=turn)
+        failure = _solve_stages(scene, poses, q, timings, config, first=(turn == 0.0))
+        if failure is None or not failure.startswith("place"):
+            break
+    if failure is not None:
+        return f"ik_infeasible at {failure}"
+    t0 = time.perf_counter()
+    _, _, v_max = arm_limits(plant, scene.arm)
+    v, a = v_max * config.speed_scale, np.full(7, config.accel_limit)
+    approach = joint_trajectory([q["start"], q["pregrasp"]], v, a)
+    approach.ConcatenateInTime(joint_trajectory(
+        [q["pregrasp"], q["grasp"]], v, a, t0=approach.end_time(),
+        speed_scale=config.approach_speed_scale))
+    lift = joint_trajectory([q["grasp"], q["lift"]], v, a,
+                            speed_scale=config.approach_speed_scale)
+    place = joint_trajectory([q["lift"], q["place"]], v, a)
+    X_GO = scene.hand_pose("grasp", q["grasp"]).inverse() @ scene.X_WO
+    for name, traj, kind, carried in (("approach", approach, "free", None),
+                                      ("lift", lift, "grasp", None),
+                                      ("place", place, "carry", X_GO)):
+        hit = scene.first_collision(kind, sample_configurations(traj, config.check_spacing),
+                                    carried)
+        if hit is not None:
+            return f"collision on the {name} path at {hit[0] * config.check_spacing:.2f} s: " \
+                   f"{hit[1]}"
+    timings["path_check"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_all
+    return GraspPlan(candidate, poses, q, approach, lift, place, X_GO.GetAsMatrix4(), timings)
+
+
+def _solve_stages(scene: PlanningScene, poses: GraspPoses, q: dict, timings: dict,
+                  config: PlannerConfig, first: bool) -> str | None:
+    """Solve the IK of each stage into ``q`` (seeded from the previous one); the failing
+    stage and its reason, or None. With ``first`` False only the place stage is re-solved."""
+    plant = scene.plant
+    seed = q["start"]
+    for k, (stage, X) in enumerate(poses.items()):
+        if not first and stage != "place":
+            seed = q[stage]
+            continue
+        kind = {"pregrasp": "free", "grasp": "grasp", "lift": "grasp", "place": "carry"}[stage]
+        place = stage == "place"
+        margin = config.grasp_min_distance if stage == "grasp" else config.min_distance
+        t0 = time.perf_counter()
+        result = solve_pose_ik(plant, scene.plant_context(kind), scene.grasp_frame, X, scene.arm,
+                               seed, pos_tol=config.place_pos_tol if place else config.pos_tol,
+                               ang_tol=config.place_ang_tol if place else config.ang_tol,
+                               min_distance=margin, restarts=config.restarts,
+                               seed=config.seed + k)
+        timings[f"ik_{stage}"] = time.perf_counter() - t0
+        if not result.success:
+            return f"{stage}: {result.reason}"
+        q[stage] = seed = result.q
+    return None
+
+
+def plan_pick(scene: PlanningScene, candidates: list[GraspCandidate], q_start: np.ndarray,
+              config: PlannerConfig | None = None) -> PlanResult:
+    """Try ``candidates`` in score order (at most ``config.max_candidates``); first feasible wins.
+
+    Ranks in the result refer to the score order (stable for equal scores).
+    """
+    config = config or PlannerConfig()
+    t0 = time.perf_counter()
+    order = sorted(range(len(candidates)), key=lambda i: -candidates[i].score)
+    failures = []
+    for rank, i in enumerate(order[:config.max_candidates]):
+        outcome = plan_grasp(scene, candidates[i], q_start, config)
+        if isinstance(outcome, GraspPlan):
+            return PlanResult(outcome, failures, rank, time.perf_counter() - t0)
+        failures.append((rank, outcome))
+    return PlanResult(None, failures, None, time.perf_counter() - t0)

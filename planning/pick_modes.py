@@ -1,0 +1,144 @@
+"""Modes, settings, state and status of the pick cycle (plain data; no Drake systems).
+
+``CycleState`` is the value of ``PickCycle``'s abstract state: it is replaced (never mutated
+in place) by each update, so everything the cycle knows lives in the Drake Context.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.trajectories import PiecewisePolynomial
+
+from perception.grasp import GraspCandidate
+from planning.grasp_planner import GraspPlan, PlannerConfig
+
+
+class Mode(str, Enum):
+    """Pick-cycle modes, in the order a successful pick visits them."""
+
+    HOME = "HOME"
+    PERCEIVE = "PERCEIVE"
+    PLAN = "PLAN"
+    APPROACH = "APPROACH"
+    CLOSE = "CLOSE"
+    LIFT = "LIFT"
+    PLACE = "PLACE"
+    OPEN = "OPEN"
+    RETREAT = "RETREAT"  # after a missed grasp: open, back off, then PLAN the next candidate
+    DONE = "DONE"
+    FAILED = "FAILED"
+
+
+@dataclass
+class PickConfig:
+    """Timing, thresholds and retry budget of the pick cycle."""
+
+    period: float = 0.02  # s between mode updates
+    start_delay: float = 0.05  # s in HOME before PERCEIVE
+    settle: float = 0.2  # s to wait after a trajectory ends
+    close_min: float = 0.4  # s: CLOSE lasts at least this long ...
+    close_max: float = 1.5  # ... and at most this long
+    close_rate: float = 0.005  # m/s: fingers count as stopped below this opening rate
+    open_time: float = 0.5  # s for OPEN
+    open_width: float = 0.107  # m commanded when open
+    miss_opening: float = 0.004  # m: a closed opening below max(this, fraction * width) misses
+    miss_width_fraction: float = 0.25
+    lift_follow: float = 0.5  # the target must rise at least this fraction of the hand's rise
+    max_retries: int = 2
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+
+
+@dataclass
+class PickStatus:
+    """What the ``status`` output reports."""
+
+    mode: str
+    retries: int = 0
+    reason: str | None = None
+    stage_times: dict[str, float] = field(default_factory=dict)  # sim s each mode last began
+    history: list[tuple[str, float]] = field(default_factory=list)  # (mode, sim s) entries
+    plan_wall_s: float = 0.0  # wall seconds spent planning (all PLAN entries)
+    misses: list[str] = field(default_factory=list)
+    candidate_rank: int | None = None  # rank (score order) of the candidate being executed
+
+    @property
+    def done(self) -> bool:
+        return self.mode in (Mode.DONE.value, Mode.FAILED.value)
+
+
+@dataclass
+class CycleState:
+    """The cycle's whole memory (abstract state)."""
+
+    mode: Mode = Mode.HOME
+    mode_t0: float = 0.0  # sim time the mode began
+    q_hold: np.ndarray | None = None  # arm command when no trajectory runs
+    traj: PiecewisePolynomial | None = None  # runs from sim time ``traj_t0``
+    traj_t0: float = 0.0
+    gripper: float = 0.107  # commanded opening
+    candidates_O: list[GraspCandidate] = field(default_factory=list)  # X_WG given as X_OG
+    next_rank: int = 0  # first candidate not yet executed
+    plan: GraspPlan | None = None
+    lift_z0: tuple[float, float] = (0.0, 0.0)  # (target z, hand z) when LIFT began
+    status: PickStatus = field(default_factory=lambda: PickStatus(Mode.HOME.value))
+
+    def to(self, mode: Mode, t: float, **changes) -> CycleState:
+        """A copy in ``mode`` (begun at ``t``) with ``changes``; records the transition."""
+        status = changes.pop("status", self.status)
+        status = dataclasses.replace(
+            status, mode=mode.value, stage_times={**status.stage_times, mode.value: t},
+            history=[*status.history, (mode.value, t)])
+        return dataclasses.replace(self, mode=mode, mode_t0=t, status=status, **changes)
+
+    def command(self, t: float) -> np.ndarray:
+        """Desired arm joints at sim time ``t``."""
+        if self.traj is None:
+            return self.q_hold
+        tt = min(max(t - self.traj_t0, self.traj.start_time()), self.traj.end_time())
+        return self.traj.value(tt).ravel()
+
+    def traj_done(self, t: float, settle: float) -> bool:
+        return self.traj is None or t - self.traj_t0 >= self.traj.end_time() + settle
+
+
+def unpack_candidates(value) -> tuple[list[GraspCandidate], str | None]:
+    """(candidates, reason) from the ``candidates`` input.
+
+    Accepts a ``list[GraspCandidate]``, a ``(list, reason)`` pair or any object with
+    ``candidates`` and ``reason`` attributes (e.g. a detector's result).
+    """
+    if value is None:
+        return [], "no_candidates"
+    if hasattr(value, "candidates"):
+        return list(value.candidates), getattr(value, "reason", None)
+    if isinstance(value, tuple) and len(value) == 2 and not isinstance(value[0], GraspCandidate):
+        return list(value[0]), value[1]
+    return list(value), None
+
+
+def anchor(candidates: list[GraspCandidate], X_WO: RigidTransform) -> list[GraspCandidate]:
+    """Candidates sorted by score, their poses re-expressed in the target frame (X_OG)."""
+    X_OW = X_WO.inverse().GetAsMatrix4()
+    ranked = sorted(candidates, key=lambda c: -c.score)
+    return [dataclasses.replace(c, X_WG=X_OW @ np.asarray(c.X_WG)) for c in ranked]
+
+
+def in_world(candidates_O: list[GraspCandidate], X_WO: RigidTransform) -> list[GraspCandidate]:
+    """The inverse of ``anchor`` for the target's current pose (follows a moved target)."""
+    X = X_WO.GetAsMatrix4()
+    return [dataclasses.replace(c, X_WG=X @ np.asarray(c.X_WG)) for c in candidates_O]
+
+
+def closed_on_air(opening: float, width: float, config: PickConfig) -> bool:
+    """True when the fingers closed (almost) fully: nothing between them."""
+    return opening < max(config.miss_opening, config.miss_width_fraction * width)
+
+
+def lift_missed(target_rise: float, hand_rise: float, config: PickConfig) -> bool:
+    """True when the target did not follow the hand up."""
+    return hand_rise > 0.02 and target_rise < config.lift_follow * hand_rise

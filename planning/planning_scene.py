@@ -1,0 +1,159 @@
+"""A scratch copy of the station's plant + SceneGraph state with the planner's collision filters.
+
+The planner never touches the simulation context: it clones it (or builds a fresh one from
+measurements) and applies SceneGraph *context* collision filters to the clones. Geometry is
+split into robot (arm + gripper), the target, the other free objects and the static fixtures
+(table, bin). Pairs that already touch in a settled scene (object on table, occluder on target)
+are filtered so that only what the robot can change is checked. Three filtered copies:
+
+* ``free``  -- robot vs everything (target included): pregrasp IK, the approach path.
+* ``grasp`` -- as ``free`` but gripper-target excluded: grasp and lift IK, the lift path.
+* ``carry`` -- the target travels with the hand (gripper-target excluded, target vs the static
+  fixtures and the arm checked): place IK (target parked out of the way) and the place path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+from pydrake.math import RigidTransform
+from pydrake.multibody.tree import BodyIndex
+
+ARM = "iiwa"
+GRIPPER = "wsg"
+GRASP_FRAME = "grasp_frame"
+PARK = RigidTransform([5.0, -5.0, -3.0])  # far from every fixture
+KINDS = ("free", "grasp", "carry")
+
+
+class PlanningScene:
+    """Filtered planning copies of one scene state (see the module docstring)."""
+
+    def __init__(self, plant, scene_graph, root_context, target_body, open_width: float = 0.107):
+        """``root_context``: a context of the diagram holding ``plant`` and ``scene_graph``
+        with the scene's current positions; it is cloned, never modified."""
+        self.plant, self.scene_graph, self.target = plant, scene_graph, target_body
+        self.arm = plant.GetModelInstanceByName(ARM)
+        self.gripper = plant.GetModelInstanceByName(GRIPPER)
+        self.grasp_frame = plant.GetFrameByName(GRASP_FRAME, self.gripper)
+        base = root_context.Clone()
+        set_gripper_opening(plant, plant.GetMyMutableContextFromRoot(base), self.gripper,
+                            open_width)
+        self.X_WO = self.target.EvalPoseInWorld(plant.GetMyContextFromRoot(base))
+        gripper, objects, static = self._classify()
+        target = plant.CollectRegisteredGeometries([self.target])
+        env = _union(plant, objects + static + [self.target])
+        self._roots = {}
+        for kind in KINDS:
+            ctx = base.Clone()
+            decl = CollisionFilterDeclaration()
+            if kind == "carry":
+                decl.ExcludeWithin(_union(plant, objects + static))
+                decl.ExcludeBetween(target, _union(plant, objects))
+            else:
+                decl.ExcludeWithin(env)
+            if kind != "free":
+                decl.ExcludeBetween(plant.CollectRegisteredGeometries(gripper), target)
+            scene_graph.collision_filter_manager(
+                scene_graph.GetMyMutableContextFromRoot(ctx)).Apply(decl)
+            self._roots[kind] = ctx
+        self.park_target("carry")
+
+    @classmethod
+    def from_measurements(cls, diagram, plant, scene_graph, q_arm: np.ndarray, body_poses,
+                          target_body, open_width: float = 0.107) -> PlanningScene:
+        """A scene rebuilt from measured arm joints and the plant's body poses (a list of
+        ``RigidTransform`` indexed by ``BodyIndex``) in a fresh context of ``diagram``."""
+        root = diagram.CreateDefaultContext()
+        ctx = plant.GetMyMutableContextFromRoot(root)
+        plant.SetPositions(ctx, plant.GetModelInstanceByName(ARM), np.asarray(q_arm))
+        for index in plant.GetFloatingBaseBodies():
+            plant.SetFreeBodyPose(ctx, plant.get_body(index), body_poses[int(index)])
+        return cls(plant, scene_graph, root, target_body, open_width)
+
+    def _classify(self) -> tuple[list, list, list]:
+        """(gripper bodies, other free objects, static non-robot bodies)."""
+        plant = self.plant
+        gripper, objects, static = [], [], []
+        for i in range(plant.num_bodies()):
+            body = plant.get_body(BodyIndex(i))
+            if body.model_instance() == self.gripper:
+                gripper.append(body)
+            elif body.model_instance() == self.arm:
+                continue
+            elif body.index() == self.target.index():
+                continue
+            elif body.is_floating_base_body():
+                objects.append(body)
+            else:
+                static.append(body)
+        return gripper, objects, static
+
+    def root(self, kind: str):
+        """The filtered root context of ``kind`` (``free``, ``grasp`` or ``carry``)."""
+        return self._roots[kind]
+
+    def plant_context(self, kind: str):
+        """The plant's (mutable) context inside the filtered copy ``kind``."""
+        return self.plant.GetMyMutableContextFromRoot(self._roots[kind])
+
+    def arm_positions(self, kind: str = "free") -> np.ndarray:
+        """The arm's joint positions in copy ``kind``."""
+        return self.plant.GetPositions(self.plant_context(kind), self.arm)
+
+    def park_target(self, kind: str) -> None:
+        """Move the target far away in copy ``kind`` (so fixed-object IK ignores it)."""
+        self.plant.SetFreeBodyPose(self.plant_context(kind), self.target, PARK)
+
+    def hand_pose(self, kind: str, q_arm: np.ndarray) -> RigidTransform:
+        """X_WG of the grasp frame for arm joints ``q_arm`` (sets them in copy ``kind``)."""
+        ctx = self.plant_context(kind)
+        self.plant.SetPositions(ctx, self.arm, q_arm)
+        return self.plant.CalcRelativeTransform(ctx, self.plant.world_frame(), self.grasp_frame)
+
+    def first_collision(self, kind: str, q_samples: np.ndarray,
+                        X_GO: RigidTransform | None = None) -> tuple[int, str] | None:
+        """(sample index, "A vs B") of the first colliding configuration, or None.
+
+        With ``X_GO`` the target is carried: it is put at X_WG(q) X_GO at every sample.
+        """
+        ctx = self.plant_context(kind)
+        sg_ctx = self.scene_graph.GetMyContextFromRoot(self._roots[kind])
+        port = self.scene_graph.get_query_output_port()
+        try:
+            for i, q in enumerate(q_samples):
+                X_WG = self.hand_pose(kind, q)
+                if X_GO is not None:
+                    self.plant.SetFreeBodyPose(ctx, self.target, X_WG @ X_GO)
+                query = port.Eval(sg_ctx)
+                if query.HasCollisions():
+                    return i, self._describe(query)
+        finally:
+            if X_GO is not None:
+                self.park_target(kind)
+        return None
+
+    def _describe(self, query) -> str:
+        inspector = query.inspector()
+        pairs = query.ComputePointPairPenetration()
+        if not pairs:
+            return "collision"
+        deepest = max(pairs, key=lambda p: p.depth)
+        names = []
+        for gid in (deepest.id_A, deepest.id_B):
+            body = self.plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
+            model = self.plant.GetModelInstanceName(body.model_instance())
+            names.append(f"{model}::{body.name()}")
+        return f"{names[0]} vs {names[1]} ({1000 * deepest.depth:.1f} mm)"
+
+
+def set_gripper_opening(plant, plant_context, gripper, opening: float) -> None:
+    """Put the fingers symmetric at ``opening`` (m) in ``plant_context``."""
+    plant.GetJointByName("left_finger_sliding_joint", gripper).set_translation(
+        plant_context, -0.5 * opening)
+    plant.GetJointByName("right_finger_sliding_joint", gripper).set_translation(
+        plant_context, 0.5 * opening)
+
+
+def _union(plant, bodies: list) -> GeometrySet:
+    return plant.CollectRegisteredGeometries(bodies) if bodies else GeometrySet()

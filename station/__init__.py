@@ -1,0 +1,1 @@
+"""The occgrasp Drake station: models, scenario, diagram, scene generator, pick cycles."""

@@ -1,0 +1,227 @@
+"""``build_station``: the Drake diagram of the grasping station.
+
+MultibodyPlant (discrete) + SceneGraph from ``MultibodyPlantConfig``, the layout from model
+directives, the arm driven by Drake's ``SimIiwaDriver`` (position mode, inverse dynamics on a
+controller plant with the gripper lumped onto the flange), the gripper by
+``SchunkWsgPositionController``, an RGB-D + label ``RgbdSensor`` made from the scenario's
+``CameraConfig`` and, when a Meshcat is given, a ``MeshcatVisualizer``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.geometry import (
+    MakeRenderEngineVtk,
+    MeshcatVisualizer,
+    MeshcatVisualizerParams,
+    RenderEngineVtkParams,
+    Role,
+)
+from pydrake.manipulation import (
+    IiwaDriver,
+    MakeMultibodyStateToWsgStateSystem,
+    SchunkWsgPositionController,
+    SimIiwaDriver,
+)
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import (
+    LoadModelDirectives,
+    ModelDirectives,
+    Parser,
+    ProcessModelDirectives,
+)
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
+from pydrake.multibody.tree import ModelInstanceIndex
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+from pydrake.systems.sensors import RgbdSensor
+
+from perception.errors import InputError
+from station.paths import register_packages, resolve_package_url
+from station.scenario import Scenario
+from station.scene_spec import SceneSpec
+
+ARM = "iiwa"
+GRIPPER = "wsg"
+OBJECT_BODY = "base_link"
+FLANGE_BODY = "iiwa_link_7"
+
+
+@dataclass
+class Station:
+    """Handles to a built station. Structure only: all state lives in the diagram's Context."""
+
+    diagram: Diagram
+    plant: MultibodyPlant
+    scene_graph: object
+    camera: RgbdSensor
+    controller_plant: MultibodyPlant
+    scenario: Scenario
+    objects: list[str] = field(default_factory=list)
+    arm: ModelInstanceIndex | None = None
+    gripper: ModelInstanceIndex | None = None
+
+    def object_body(self, name: str):
+        """The rigid body of a scene object (InputError when it is not in this scene)."""
+        if name not in self.objects:
+            raise InputError(f"object {name!r} is not in this scene ({', '.join(self.objects)})")
+        return self.plant.GetBodyByName(OBJECT_BODY, self.plant.GetModelInstanceByName(name))
+
+    def object_label(self, name: str) -> int:
+        """The render label of an object's body in the label image."""
+        return int(self.object_body(name).index())
+
+    def intrinsics(self) -> np.ndarray:
+        """3x3 pinhole intrinsics of the color camera."""
+        return np.asarray(self.camera.default_color_render_camera().core().intrinsics()
+                          .intrinsic_matrix())
+
+    def camera_pose(self) -> RigidTransform:
+        """X_WC of the camera (it is welded to the world)."""
+        return self.camera.default_X_PB()
+
+
+def _directives(scenario: Scenario) -> ModelDirectives:
+    url = scenario.directives if scenario.robot == "bundled" else scenario.real_directives
+    path = resolve_package_url(url)
+    if not path.exists():
+        raise InputError(f"model directives not found: {path}")
+    return LoadModelDirectives(str(path))
+
+
+def _arm_url(directives: ModelDirectives) -> str:
+    for d in directives.directives:
+        if d.add_model and d.add_model.name == ARM:
+            return d.add_model.file
+    raise InputError(f"the station directives have no model named {ARM!r}")
+
+
+def _add_scene_objects(parser: Parser, plant: MultibodyPlant, scene: SceneSpec | None) -> list[str]:
+    if scene is None:
+        return []
+    names = []
+    for placed in scene.objects:
+        from station.catalog import get_object
+
+        info = get_object(placed.name)
+        (instance,) = parser.AddModels(url=info.sdf_url)
+        body = plant.GetBodyByName(OBJECT_BODY, instance)
+        plant.SetDefaultFloatingBaseBodyPose(body, placed.pose())
+        names.append(placed.name)
+    return names
+
+
+def _make_controller_plant(sim_plant: MultibodyPlant, arm_url: str, time_step: float):
+    """The arm alone with the gripper lumped as one rigid body on the flange (for ID control)."""
+    from pydrake.multibody.tree import SpatialInertia  # noqa: F401  (documented type)
+
+    controller = MultibodyPlant(time_step)
+    parser = Parser(controller)
+    register_packages(parser.package_map())
+    (arm,) = parser.AddModels(url=arm_url)
+    controller.WeldFrames(controller.world_frame(), controller.GetFrameByName("iiwa_link_0", arm))
+    ctx = sim_plant.CreateDefaultContext()
+    gripper = sim_plant.GetModelInstanceByName(GRIPPER)
+    flange = sim_plant.GetFrameByName(FLANGE_BODY)
+    lumped = sim_plant.CalcSpatialInertia(ctx, flange, sim_plant.GetBodyIndices(gripper))
+    body = controller.AddRigidBody("gripper_lumped", arm, lumped)
+    controller.WeldFrames(controller.GetFrameByName(FLANGE_BODY, arm), body.body_frame())
+    controller.Finalize()
+    return controller
+
+
+def _add_camera(builder: DiagramBuilder, scene_graph, scenario: Scenario) -> RgbdSensor:
+    """An RgbdSensor built from the scenario's CameraConfig.
+
+    ``ApplyCameraConfig`` would also add an LCM image publisher that renders at ``fps``
+    throughout the simulation; the station only renders when a camera port is evaluated,
+    so the sensor is made directly from ``CameraConfig.MakeCameras()``.
+    """
+    cfg = scenario.camera
+    if not scene_graph.HasRenderer(cfg.renderer_name):
+        scene_graph.AddRenderer(cfg.renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
+    color_camera, depth_camera = cfg.MakeCameras()
+    sensor = RgbdSensor(parent_id=scene_graph.world_frame_id(),
+                        X_PB=cfg.X_PB.GetDeterministicValue(),
+                        color_camera=color_camera, depth_camera=depth_camera)
+    sensor.set_name(f"rgbd_sensor_{cfg.name}")
+    builder.AddSystem(sensor)
+    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    return sensor
+
+
+def build_station(scenario: Scenario, scene: SceneSpec | None = None, meshcat=None,
+                  arm_position_source: bool = False) -> Station:
+    """Build the station diagram for ``scenario`` with the objects of ``scene`` (may be None).
+
+    Exported input ports: ``iiwa.position`` (7 desired joint positions), ``wsg.position``
+    (desired finger opening, m), ``wsg.force_limit`` (N). With ``arm_position_source`` the
+    arm and gripper inputs are held at the home configuration / open by constant sources
+    instead (for scenes that only settle and render).
+    Exported output ports: ``iiwa.position_measured``, ``iiwa.velocity_estimated``,
+    ``iiwa.state_estimated``, ``wsg.state_measured`` (opening, opening rate),
+    ``camera.color_image``, ``camera.depth_image``, ``camera.label_image``, ``camera.X_WC``,
+    ``body_poses``, ``plant_state``, ``query_object``, ``contact_results``.
+    """
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
+    parser = Parser(plant)
+    register_packages(parser.package_map())
+    directives = _directives(scenario)
+    ProcessModelDirectives(directives, plant, parser)
+    objects = _add_scene_objects(parser, plant, scene)
+    plant.Finalize()
+    arm = plant.GetModelInstanceByName(ARM)
+    gripper = plant.GetModelInstanceByName(GRIPPER)
+
+    controller_plant = _make_controller_plant(plant, _arm_url(directives),
+                                              scenario.plant_config.time_step)
+    driver = SimIiwaDriver.AddToBuilder(
+        builder=builder, plant=plant, iiwa_instance=arm,
+        driver_config=IiwaDriver(control_mode="position_only", hand_model_name=GRIPPER,
+                                 desired_kp_gains=np.asarray(scenario.arm_kp)),
+        controller_plant=controller_plant)
+    wsg = builder.AddSystem(SchunkWsgPositionController(
+        default_force_limit=scenario.gripper_force_limit))
+    builder.Connect(plant.get_state_output_port(gripper), wsg.get_state_input_port())
+    builder.Connect(wsg.get_generalized_force_output_port(), plant.get_actuation_input_port(gripper))
+    wsg_state = builder.AddSystem(MakeMultibodyStateToWsgStateSystem())
+    builder.Connect(plant.get_state_output_port(gripper), wsg_state.get_input_port())
+
+    if arm_position_source:
+        q_home = plant.GetDefaultPositions(arm)
+        src = builder.AddSystem(ConstantVectorSource(q_home))
+        builder.Connect(src.get_output_port(), driver.GetInputPort("position"))
+        open_src = builder.AddSystem(ConstantVectorSource([0.107]))
+        builder.Connect(open_src.get_output_port(), wsg.get_desired_position_input_port())
+    else:
+        builder.ExportInput(driver.GetInputPort("position"), "iiwa.position")
+        builder.ExportInput(wsg.get_desired_position_input_port(), "wsg.position")
+        builder.ExportInput(wsg.get_force_limit_input_port(), "wsg.force_limit")
+    for name in ("position_measured", "velocity_estimated", "state_estimated",
+                 "position_commanded"):
+        builder.ExportOutput(driver.GetOutputPort(name), f"iiwa.{name}")
+    builder.ExportOutput(wsg_state.get_output_port(), "wsg.state_measured")
+
+    camera = _add_camera(builder, scene_graph, scenario)
+    builder.ExportOutput(camera.color_image_output_port(), "camera.color_image")
+    builder.ExportOutput(camera.depth_image_32F_output_port(), "camera.depth_image")
+    builder.ExportOutput(camera.label_image_output_port(), "camera.label_image")
+    builder.ExportOutput(camera.body_pose_in_world_output_port(), "camera.X_WC")
+    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+    builder.ExportOutput(plant.get_state_output_port(), "plant_state")
+    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+    builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
+
+    if meshcat is not None:
+        MeshcatVisualizer.AddToBuilder(
+            builder, scene_graph, meshcat,
+            MeshcatVisualizerParams(role=Role.kIllustration,
+                                    publish_period=scenario.visualization_publish_period))
+    diagram = builder.Build()
+    diagram.set_name("occgrasp_station")
+    return Station(diagram=diagram, plant=plant, scene_graph=scene_graph, camera=camera,
+                   controller_plant=controller_plant, scenario=scenario, objects=objects,
+                   arm=arm, gripper=gripper)

@@ -1,0 +1,60 @@
+"""``occgrasp detect``: find a library template in any image and transfer its grasps."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+_MATCHERS = ("sift", "paper", "ours")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``detect`` verb."""
+    p = subparsers.add_parser(
+        "detect", help="detect a target's grasps in a scene image via its template",
+        description="Match the target's template to the scene (SIFT), transfer its grasps and "
+                    "write a Fig.-8-style figure and/or JSON. Exit 0 with grasps, 1 when none "
+                    "was found (reason given), 2 on bad input.")
+    p.add_argument("--library", required=True, help="template library folder")
+    p.add_argument("--target", required=True, help="template (object) name")
+    p.add_argument("--scene", required=True, help="scene image (PNG/JPG)")
+    p.add_argument("--depth", default=None, help="scene depth image (TIFF/PNG/NPY)")
+    p.add_argument("--depth-scale", type=float, default=1.0,
+                   help="metres per depth unit (default 1.0; 0.001 for millimetre PNGs)")
+    p.add_argument("--matcher", choices=_MATCHERS, default="ours", help="default: ours")
+    p.add_argument("--out", default=None, help="figure PNG to write")
+    p.add_argument("--json", default=None, help="JSON result file to write")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run detection; returns the exit code."""
+    from perception.errors import InputError
+    from perception.figures import detection_figure, detection_record, save_figure
+    from perception.templates import TemplateLibrary, read_depth, read_image
+    from perception.transfer import detect
+
+    template = TemplateLibrary(args.library).get(args.target)
+    scene = read_image(args.scene)
+    depth = None
+    if args.depth:
+        depth = read_depth(args.depth, args.depth_scale)
+        if depth.shape != scene.shape[:2]:
+            raise InputError(f"depth {args.depth} is {depth.shape}, scene image is "
+                             f"{scene.shape[:2]}")
+    det = detect(template, scene, depth, args.matcher)
+    record = detection_record(args.target, args.matcher, det)
+    if args.out:
+        save_figure(args.out, detection_figure(template.image, template.grasps, scene, det))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(record, indent=1))
+    if det.grasps:
+        best = det.grasps[0].grasp
+        print(f"{args.target}: {len(det.grasps)} grasps, {record['inliers']} inliers; best "
+              f"x={best.x:.1f} y={best.y:.1f} theta={record['grasps'][0]['theta_deg']:.1f} deg "
+              f"score={best.score:.3f}")
+        return 0
+    print(f"{args.target}: no grasp found ({det.reason})")
+    return 1

@@ -1,0 +1,83 @@
+"""``occgrasp evaluate`` (headless batch of pick episodes) and ``occgrasp report DIR``."""
+
+from __future__ import annotations
+
+import argparse
+
+from perception.errors import InputError
+from station.evaluation.config import DEFAULT_EPISODE_FN, KNOWN_METHODS
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``evaluate`` and ``report`` verbs."""
+    p = subparsers.add_parser(
+        "evaluate", help="run seeded pick episodes over methods and occlusion levels",
+        description="Headless batch evaluation; rerunning the same command resumes.")
+    p.add_argument("--episodes", default="20", help="scenes per method (default 20)")
+    p.add_argument("--methods", default=",".join(KNOWN_METHODS),
+                   help=f"comma-separated, from {','.join(KNOWN_METHODS)}")
+    p.add_argument("--visible", default="0.3:1.0",
+                   help="visible-fraction range LO:HI to draw targets from (default 0.3:1.0)")
+    p.add_argument("--workers", default="1", help="worker processes (default 1)")
+    p.add_argument("--seed", default="0", help="batch seed (default 0)")
+    p.add_argument("--out", required=True, help="output directory (resumed if it exists)")
+    p.add_argument("--timeout", default="120", help="wall-clock seconds per episode (120)")
+    p.add_argument("--episode-fn", default=DEFAULT_EPISODE_FN,
+                   help=f"episode function module:function (default {DEFAULT_EPISODE_FN})")
+    p.add_argument("--scenario", default=None, help="scenario YAML passed to every episode")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.set_defaults(func=_evaluate)
+
+    r = subparsers.add_parser("report", help="summary table, summary.json and plots of a DIR")
+    r.add_argument("dir", help="an `occgrasp evaluate` output directory")
+    r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    r.set_defaults(func=_report)
+
+
+def _number(text: str, name: str, kind: type = int) -> int | float:
+    try:
+        return kind(text)
+    except ValueError:
+        raise InputError(f"--{name} must be a{'n integer' if kind is int else ' number'}, "
+                         f"got {text!r}") from None
+
+
+def parse_visible(text: str) -> tuple[float, float]:
+    """``"0.3:1.0"`` -> ``(0.3, 1.0)`` (the range itself is checked by ``EvaluationConfig``)."""
+    parts = text.split(":")
+    if len(parts) != 2:
+        raise InputError(f"--visible must be LO:HI, e.g. 0.3:1.0, got {text!r}")
+    return _number(parts[0], "visible", float), _number(parts[1], "visible", float)
+
+
+def parse_methods(text: str) -> tuple[str, ...]:
+    """``"oracle,ours"`` -> ``("oracle", "ours")`` (names are checked by ``EvaluationConfig``)."""
+    return tuple(m.strip() for m in text.split(",") if m.strip())
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from station.evaluation.config import EvaluationConfig
+    from station.evaluation.report import write_report
+    from station.evaluation.runner import run_batch
+
+    config = EvaluationConfig(
+        episodes=_number(args.episodes, "episodes"), methods=parse_methods(args.methods),
+        visible=parse_visible(args.visible), workers=_number(args.workers, "workers"),
+        seed=_number(args.seed, "seed"), timeout_s=_number(args.timeout, "timeout", float),
+        episode_fn=args.episode_fn,
+        scenario=args.scenario, known_methods=KNOWN_METHODS)
+    result = run_batch(config, args.out, progress=not args.no_progress)
+    counts = result.status_counts
+    print(f"{result.ran} episodes run, {result.skipped} resumed, in {result.elapsed_s:.1f} s "
+          f"({result.episodes_per_min:.1f}/min); status: "
+          + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
+    write_report(args.out, plots=not args.no_plots)
+    return 0 if counts.get("ok") else 1
+
+
+def _report(args: argparse.Namespace) -> int:
+    from station.evaluation.report import write_report
+
+    write_report(args.dir, plots=not args.no_plots)
+    return 0

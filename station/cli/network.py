@@ -1,0 +1,85 @@
+"""``occgrasp train`` and ``occgrasp eval-cornell``: the FCGN grasp network."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+_BACKBONES = ("small", "resnet18", "resnet50")
+
+
+def _data_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", required=True, help="Cornell-layout dataset folder")
+    p.add_argument("--split", choices=("image", "object"), default="image",
+                   help="image-wise or object-wise cross-validation (default image)")
+    p.add_argument("--fold", type=int, default=0, help="fold index 0..folds-1 (default 0)")
+    p.add_argument("--folds", type=int, default=5, help="number of folds (default 5)")
+    p.add_argument("--all", action="store_true", help="use every image (no split)")
+    p.add_argument("--seed", type=int, default=0, help="split/training seed (default 0)")
+    p.add_argument("--rgb-only", action="store_true", help="ignore depth (RGB input)")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``train`` and ``eval-cornell`` verbs."""
+    p = subparsers.add_parser(
+        "train", help="train the FCGN grasp detector on Cornell-layout data",
+        description="Train on the training part of a fold (seeded; tqdm progress with loss; "
+                    "checkpoints every --checkpoint-every steps; --resume continues).")
+    _data_args(p)
+    p.add_argument("--backbone", choices=_BACKBONES, default="small")
+    p.add_argument("--epochs", type=float, default=30, help="passes over the training images")
+    p.add_argument("--batch-size", type=int, default=8)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--checkpoint-every", type=int, default=200, help="steps (default 200)")
+    p.add_argument("--out", required=True, help="checkpoint / weights file to write")
+    p.add_argument("--resume", action="store_true", help="continue from --out")
+    p.set_defaults(func=run_train)
+
+    e = subparsers.add_parser(
+        "eval-cornell", help="Cornell rectangle metric (top-1/top-k) of trained weights",
+        description="Evaluate on the test part of a fold (or --all): prints a table, writes "
+                    "JSON {split, images, top1, topk}; --show N draws the best grasps.")
+    _data_args(e)
+    e.add_argument("--weights", required=True, help="weights file from `occgrasp train`")
+    e.add_argument("--json", default=None, help="JSON result file to write")
+    e.add_argument("--show", type=int, default=0, help="draw the first N images")
+    e.add_argument("--show-dir", default=None, help="folder for --show (default: beside JSON)")
+    e.set_defaults(func=run_eval)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    """Train; exit 0 when weights were written."""
+    import torch
+
+    from perception.errors import InputError
+    from perception.training import train
+
+    torch.set_num_threads(2)
+    if args.epochs <= 0 or args.batch_size <= 0:
+        raise InputError("--epochs and --batch-size must be positive")
+    summary = train(args.data, args.out, args.split, args.fold, args.backbone, args.epochs,
+                    args.batch_size, args.lr, args.seed, args.resume, args.rgb_only,
+                    args.folds, args.all, args.checkpoint_every)
+    print(json.dumps(summary))
+    return 0
+
+
+def run_eval(args: argparse.Namespace) -> int:
+    """Evaluate; exit 0 after printing/writing the result."""
+    import torch
+
+    from perception.evaluation import evaluate_dataset, format_table
+    from perception.network.grasp_net import GraspNet
+
+    torch.set_num_threads(2)
+    net = GraspNet.load_weights(args.weights)
+    show_dir = args.show_dir or (Path(args.json).parent / "show" if args.json else Path("show"))
+    result = evaluate_dataset(net, args.data, args.split, args.fold, args.folds, args.seed,
+                              args.all, args.show, show_dir,
+                              args.rgb_only or bool(net.meta.get("rgb_only")))
+    print(format_table(result))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result, indent=1))
+    return 0

@@ -1,0 +1,70 @@
+"""``occgrasp templates add``: add a template from the user's own camera image.
+
+(``templates build``, which renders templates in the station, comes with the station.)
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``templates`` verb group."""
+    p = subparsers.add_parser("templates", help="manage the template library")
+    verbs = p.add_subparsers(dest="templates_command", metavar="VERB")
+    a = verbs.add_parser(
+        "add", help="add a template from an image (and optional depth, mask, intrinsics)",
+        description="Compute SIFT once and store the template. Grasps come from --grasps "
+                    "(Cornell rectangles: 4 'x y' lines each, ranked in file order, first = "
+                    "best) or from the grasp network (--weights).")
+    a.add_argument("--library", required=True, help="library folder (created if missing)")
+    a.add_argument("--name", required=True, help="object name (letters, digits, _ . -)")
+    a.add_argument("--image", required=True, help="template image (one object)")
+    a.add_argument("--depth", default=None, help="depth image (TIFF/PNG/NPY)")
+    a.add_argument("--depth-scale", type=float, default=1.0, help="metres per depth unit")
+    a.add_argument("--mask", default=None, help="object mask image (nonzero = object)")
+    a.add_argument("--intrinsics", default=None, help="JSON with K or fx, fy, cx, cy")
+    a.add_argument("--grasps", default=None, help="Cornell-format grasp rectangles")
+    a.add_argument("--weights", default=None, help="grasp network weights (when no --grasps)")
+    a.add_argument("--overwrite", action="store_true", help="replace an existing template")
+    a.set_defaults(func=add)
+
+
+def add(args: argparse.Namespace) -> int:
+    """Add one template; returns the exit code."""
+    from perception.errors import InputError
+    from perception.templates import (
+        TemplateLibrary,
+        read_depth,
+        read_image,
+        read_intrinsics,
+        read_user_grasps,
+    )
+
+    image = read_image(args.image)
+    depth = read_depth(args.depth, args.depth_scale) if args.depth else None
+    mask = None
+    if args.mask:
+        m = read_image(args.mask)
+        mask = (m if m.ndim == 2 else m[:, :, 0]) > 0
+    K = read_intrinsics(args.intrinsics) if args.intrinsics else None
+    if args.grasps:
+        grasps, source = read_user_grasps(args.grasps), "user"
+    elif args.weights:
+        from perception.network import GraspNet
+
+        rgb = image if image.ndim == 3 else image[:, :, None].repeat(3, axis=2)
+        grasps, source = GraspNet.load_weights(args.weights).predict(rgb, depth), "network"
+        if not grasps:
+            raise InputError(f"the grasp network found no grasp on {args.image}; "
+                             "pass --grasps with hand-annotated rectangles")
+    else:
+        hint = "" if depth is not None else " (without --depth the network sees RGB only)"
+        raise InputError("no grasps: pass --grasps G.txt (Cornell rectangles) or --weights "
+                         f"W.pt to run the grasp network{hint}")
+    lib = TemplateLibrary(args.library, create=True)
+    t = lib.add_template(args.name, image, depth=depth, mask=mask, K=K, grasps=grasps,
+                         grasp_source=source, overwrite=args.overwrite)
+    print(f"added template {t.name!r} to {lib.root}: {len(t.features)} SIFT features, "
+          f"{len(t.grasps)} grasps ({source})")
+    return 0

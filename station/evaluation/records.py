@@ -1,0 +1,164 @@
+"""The episode record (one JSON line of ``episodes.jsonl``): building, failure records, I/O.
+
+An episode function returns a dict with (at least) ``pick_success``; the other episode fields
+default to ``None``. The runner owns ``method``, ``index``, ``seed``, ``visible_target``,
+``status`` and ``wall_seconds`` and overwrites them; extra keys the episode returns are kept.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from perception.errors import InputError
+
+STATUSES = ("ok", "error", "timeout", "crashed")
+STAGES = ("perceive", "plan", "execute")
+RUNNER_FIELDS = ("method", "index", "seed", "visible_target", "status", "wall_seconds")
+EPISODE_FIELDS = ("target", "visible_fraction", "detection_success", "pick_success",
+                  "occluder_disturbed", "occluder_lifted", "retries", "reason", "stages",
+                  "sim_seconds")
+RECORD_ORDER = ("method", "index", "seed", "visible_target", *EPISODE_FIELDS, "wall_seconds",
+                "status")
+TIMING_FIELDS = ("wall_seconds",)
+
+
+def to_jsonable(value: Any) -> Any:
+    """``value`` with numpy scalars/arrays, tuples and non-finite floats made strict JSON."""
+    if isinstance(value, Mapping):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        return to_jsonable(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise TypeError(f"episode record value {value!r} ({type(value).__name__}) is not JSON")
+
+
+def episode_record(job: Mapping[str, Any], result: Any, wall_seconds: float) -> dict[str, Any]:
+    """The full record of a finished episode from its job and the episode function's dict."""
+    if not isinstance(result, Mapping):
+        raise TypeError(f"episode function returned {type(result).__name__}, not a dict")
+    data = to_jsonable(result)
+    if data.get("pick_success") not in (True, False):
+        raise ValueError("episode record lacks a boolean 'pick_success'")
+    data["pick_success"] = bool(data["pick_success"])
+    return _assemble(job, data, "ok", wall_seconds)
+
+
+def failure_record(job: Mapping[str, Any], status: str, reason: str, wall_seconds: float,
+                   traceback: str | None = None) -> dict[str, Any]:
+    """The record of an episode that raised, timed out or crashed (counted as a failed pick)."""
+    data: dict[str, Any] = {"pick_success": False, "reason": reason}
+    if traceback:
+        data["traceback"] = traceback
+    return _assemble(job, data, status, wall_seconds)
+
+
+def _assemble(job: Mapping[str, Any], data: dict[str, Any], status: str,
+              wall_seconds: float) -> dict[str, Any]:
+    if status not in STATUSES:
+        raise ValueError(f"unknown status {status!r}")
+    runner = {"method": job["method"], "index": int(job["index"]), "seed": int(job["seed"]),
+              "visible_target": float(job["visible_target"]), "status": status,
+              "wall_seconds": round(float(wall_seconds), 4)}
+    merged = {**data, **runner}
+    record = {name: merged.get(name) for name in RECORD_ORDER}
+    record.update((k, v) for k, v in merged.items() if k not in record)
+    return record
+
+
+def record_key(record: Mapping[str, Any]) -> tuple[str, int]:
+    """The (method, index) pair identifying an episode."""
+    return str(record["method"]), int(record["index"])
+
+
+def strip_timings(record: Mapping[str, Any]) -> dict[str, Any]:
+    """A copy without wall-clock measurements (``wall_seconds``, ``stages.*.wall_s``)."""
+    out = {k: v for k, v in record.items() if k not in TIMING_FIELDS}
+    stages = out.get("stages")
+    if isinstance(stages, Mapping):
+        out["stages"] = {name: {k: v for k, v in (s or {}).items() if k != "wall_s"}
+                         for name, s in stages.items()}
+    return out
+
+
+def latest_by_key(records: Iterable[Mapping[str, Any]]) -> dict[tuple[str, int], dict]:
+    """One record per (method, index): the last one written."""
+    return {record_key(r): dict(r) for r in records}
+
+
+def read_records(path: str | os.PathLike, *, repair: bool = False) -> list[dict[str, Any]]:
+    """Records of a JSONL file; a missing file gives ``[]``.
+
+    An unterminated last line (a write cut by ``kill -9``) is ignored, and with ``repair`` it is
+    cut off the file so appending can go on. A malformed complete line raises ``InputError``.
+    """
+    path = Path(path)
+    if not path.exists():
+        return []
+    raw = path.read_bytes()
+    complete = raw[: raw.rfind(b"\n") + 1]
+    if repair and len(complete) != len(raw):
+        with open(path, "r+b") as f:
+            f.truncate(len(complete))
+            f.flush()
+            os.fsync(f.fileno())
+    records = []
+    for number, line in enumerate(complete.decode("utf-8", "replace").splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+            record_key(record)
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+            raise InputError(f"{path}:{number}: not an episode record ({err})") from err
+        records.append(record)
+    return records
+
+
+class EpisodeLog:
+    """Append-only JSONL writer: every record is flushed and fsync'd before ``append`` returns."""
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        created = not self.path.exists()
+        self._file = open(self.path, "a", encoding="utf-8")
+        if created:
+            _fsync_dir(self.path.parent)
+
+    def append(self, record: Mapping[str, Any]) -> None:
+        """Write one record as one line and make it durable."""
+        self._file.write(json.dumps(record, allow_nan=False) + "\n")
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def close(self) -> None:
+        """Close the file."""
+        self._file.close()
+
+    def __enter__(self) -> EpisodeLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)

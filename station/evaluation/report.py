@@ -1,0 +1,163 @@
+"""Summary of an evaluation directory: ``summary.json``, a printed table and the plots.
+
+Every record counts: an episode that raised, timed out or crashed is a failed pick. Detection
+success is averaged over the records that report it (failed episodes do not). Records are binned
+by the measured ``visible_fraction``, or by the requested ``visible_target`` when the episode did
+not measure one. ``episodes_per_min`` is ``60 * workers / mean wall_seconds``: the steady-state
+rate of the batch's worker count running that method alone.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from perception.errors import InputError
+from station.evaluation.config import CONFIG_NAME, EPISODES_NAME, load_config
+from station.evaluation.records import STAGES, STATUSES, latest_by_key, read_records
+from station.evaluation.stats import (
+    DEFAULT_BIN_EDGES,
+    bin_index,
+    bin_labels,
+    mean,
+    rate,
+    wilson_interval,
+)
+
+SUMMARY_NAME = "summary.json"
+_DIGITS = 4
+
+
+def _round(x: float | None) -> float | None:
+    return None if x is None else round(float(x), _DIGITS)
+
+
+def _ci(successes: int, n: int) -> list[float] | None:
+    interval = wilson_interval(successes, n)
+    return None if interval is None else [_round(v) for v in interval]
+
+
+def binning_fraction(record: Mapping[str, Any]) -> float | None:
+    """The visible fraction a record is binned by (measured, else requested)."""
+    value = record.get("visible_fraction")
+    return record.get("visible_target") if value is None else value
+
+
+def summarize_method(records: Sequence[Mapping[str, Any]], *, workers: int = 1,
+                     edges: Sequence[float] = DEFAULT_BIN_EDGES) -> dict[str, Any]:
+    """The summary of one method's records (see the module docstring)."""
+    picked, n = rate(r.get("pick_success") is True for r in records)
+    detected, n_detect = rate(r.get("detection_success") for r in records)
+    labels = bin_labels(edges)
+    bins: dict[int, list[bool]] = {}
+    for r in records:
+        fraction = binning_fraction(r)
+        if fraction is not None:
+            bins.setdefault(bin_index(float(fraction), edges), []).append(
+                r.get("pick_success") is True)
+    by_visible = {}
+    for i in sorted(bins):
+        k, m = sum(bins[i]), len(bins[i])
+        by_visible[labels[i]] = {"n": m, "pick_success": _round(k / m), "ci95": _ci(k, m)}
+    wall = mean(r.get("wall_seconds") for r in records)
+    stage_names = list(STAGES) + sorted({s for r in records for s in (r.get("stages") or {})}
+                                        - set(STAGES))
+    stage_means = {s: _round(mean(((r.get("stages") or {}).get(s) or {}).get("wall_s")
+                                  for r in records)) for s in stage_names}
+    return {
+        "episodes": n,
+        "pick_success": _round(picked / n) if n else None,
+        "pick_success_ci95": _ci(picked, n),
+        "detection_success": _round(detected / n_detect) if n_detect else None,
+        "by_visible": by_visible,
+        "episodes_per_min": _round(60.0 * workers / wall) if wall else None,
+        "mean_stage_wall_s": {s: v for s, v in stage_means.items() if v is not None},
+        "occluder_disturbed": _mean_flag(records, "occluder_disturbed"),
+        "occluder_lifted": _mean_flag(records, "occluder_lifted"),
+        "mean_retries": _round(mean(r.get("retries") for r in records)),
+        "mean_wall_s": _round(wall),
+        "mean_sim_s": _round(mean(r.get("sim_seconds") for r in records)),
+        "status": {s: sum(r.get("status") == s for r in records) for s in STATUSES},
+    }
+
+
+def _mean_flag(records: Iterable[Mapping[str, Any]], name: str) -> float | None:
+    k, n = rate(r.get(name) for r in records)
+    return _round(k / n) if n else None
+
+
+def summarize(records: Iterable[Mapping[str, Any]], *, workers: int = 1,
+              methods: Sequence[str] = (),
+              edges: Sequence[float] = DEFAULT_BIN_EDGES) -> dict[str, Any]:
+    """``{"methods": {name: summarize_method(...)}}``, ``methods`` first, then any others."""
+    grouped: dict[str, list[Mapping[str, Any]]] = {m: [] for m in methods}
+    for record in latest_by_key(records).values():
+        grouped.setdefault(record["method"], []).append(record)
+    return {"methods": {m: summarize_method(rs, workers=workers, edges=edges)
+                        for m, rs in grouped.items() if rs}}
+
+
+def _fmt(x: float | None, spec: str = ".3f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def format_table(summary: Mapping[str, Any]) -> str:
+    """Human-readable tables: one row per method, then success per visible-fraction bin."""
+    methods = summary["methods"]
+    stages = list(dict.fromkeys(s for m in methods.values() for s in m["mean_stage_wall_s"]))
+    head = (f"{'method':<10}{'episodes':>9}{'pick':>7}  {'95% CI':<16}{'detect':>7}"
+            f"{'failed':>7}{'ep/min':>8}" + "".join(f"{s + ' s':>11}" for s in stages))
+    lines = [head]
+    for name, m in methods.items():
+        ci = m["pick_success_ci95"]
+        ci_text = f"[{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "-"
+        failed = m["episodes"] - m["status"]["ok"]
+        lines.append(f"{name:<10}{m['episodes']:>9}{_fmt(m['pick_success']):>7}  {ci_text:<16}"
+                     f"{_fmt(m['detection_success']):>7}{failed:>7}"
+                     f"{_fmt(m['episodes_per_min'], '.1f'):>8}"
+                     + "".join(f"{_fmt(m['mean_stage_wall_s'].get(s)):>11}" for s in stages))
+    labels = [b for b in bin_labels(DEFAULT_BIN_EDGES)
+              if any(b in m["by_visible"] for m in methods.values())]
+    labels += sorted({b for m in methods.values() for b in m["by_visible"]} - set(labels))
+    lines += ["", "pick success by measured visible fraction: rate (n) [95% CI]",
+              f"{'method':<10}" + "".join(f"{b:<24}" for b in labels)]
+    for name, m in methods.items():
+        cells = []
+        for b in labels:
+            cell = m["by_visible"].get(b)
+            cells.append("-" if cell is None else
+                         f"{cell['pick_success']:.2f} ({cell['n']}) "
+                         f"[{cell['ci95'][0]:.2f}, {cell['ci95'][1]:.2f}]")
+        lines.append(f"{name:<10}" + "".join(f"{c:<24}" for c in cells))
+    return "\n".join(line.rstrip() for line in lines)
+
+
+def write_report(out_dir: str | os.PathLike, *, plots: bool = True,
+                 echo: bool = True) -> dict[str, Any]:
+    """Read ``DIR/episodes.jsonl``, write ``summary.json`` (and plots), print the table."""
+    out = Path(out_dir)
+    path = out / EPISODES_NAME
+    if not path.is_file():
+        raise InputError(f"{path} not found: not an evaluation directory")
+    records = read_records(path)
+    if not records:
+        raise InputError(f"{path} holds no finished episodes")
+    settings: dict[str, Any] = {}
+    if (out / CONFIG_NAME).is_file():
+        settings = load_config(out).get("settings", {})
+    summary = summarize(records, workers=int(settings.get("workers", 1)),
+                        methods=settings.get("methods", ()))
+    tmp = out / (SUMMARY_NAME + ".tmp")
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    os.replace(tmp, out / SUMMARY_NAME)
+    if plots:
+        from station.evaluation.plots import write_plots
+
+        write_plots(summary, out)
+    if echo:
+        print(format_table(summary), file=sys.stdout)
+    return summary

@@ -1,0 +1,348 @@
+"""The batch runner: spawned worker processes, per-episode timeouts, crash-safe resumable output.
+
+``run_batch(config, out_dir)`` runs every (method, index) job not yet in ``DIR/episodes.jsonl``
+through ``episode_fn(episode_config, seed) -> dict`` in ``config.workers`` spawned processes, one
+job per worker at a time. An episode that raises is recorded with status ``error``; one that runs
+past ``timeout_s`` has its worker killed (``timeout``); one whose worker dies is ``crashed``. Dead
+and killed workers are replaced and the batch goes on. Only the parent writes the file, one
+fsync'd line per finished episode, so ``kill -9`` of the parent loses only the episodes in
+flight (workers notice the parent's death and exit).
+"""
+
+from __future__ import annotations
+
+import importlib
+import multiprocessing as mp
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections import Counter, deque
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from multiprocessing.connection import wait as wait_for
+from pathlib import Path
+from typing import Any
+
+from perception.errors import InputError
+from station.evaluation.config import (
+    EPISODES_NAME,
+    EpisodeRequest,
+    EvaluationConfig,
+    prepare_directory,
+)
+from station.evaluation.records import (
+    EpisodeLog,
+    episode_record,
+    failure_record,
+    latest_by_key,
+    read_records,
+    record_key,
+)
+from station.evaluation.seeds import Job, episode_seed, job_list, seed_table
+
+STARTUP_TIMEOUT_S = 300.0  # spawning + importing the episode module (pydrake, torch)
+MAX_STARTUP_FAILURES = 3  # consecutive workers that die before becoming ready
+_KILL_GRACE_S = 2.0
+_THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+@dataclass
+class BatchResult:
+    """What ``run_batch`` did: records of the whole batch (resumed ones included)."""
+
+    out_dir: Path
+    ran: int
+    skipped: int
+    elapsed_s: float
+    records: list[dict[str, Any]]
+
+    @property
+    def status_counts(self) -> dict[str, int]:
+        """Number of records per status over the whole batch."""
+        return dict(Counter(r["status"] for r in self.records))
+
+    @property
+    def episodes_per_min(self) -> float:
+        """Episodes finished per minute of wall clock in this run."""
+        return 60.0 * self.ran / self.elapsed_s if self.elapsed_s > 0 else 0.0
+
+
+def resolve_episode_fn(spec: str) -> tuple[Callable[[Any, int], Any], type]:
+    """Import ``"module:function"``; returns the function and the episode config class.
+
+    The config class is the module's ``EpisodeConfig`` when it has one, else ``EpisodeRequest``.
+    """
+    module_name, _, attr = spec.partition(":")
+    module = importlib.import_module(module_name)
+    fn = getattr(module, attr)
+    if not callable(fn):
+        raise TypeError(f"{spec} is not callable")
+    return fn, getattr(module, "EpisodeConfig", None) or EpisodeRequest
+
+
+def run_job(fn: Callable[[Any, int], Any], config_cls: type, job: dict[str, Any],
+            scenario: str | None = None) -> dict[str, Any]:
+    """Run one job in this process; returns its record (status ``ok`` or ``error``)."""
+    start = time.perf_counter()
+    try:
+        config = config_cls(method=job["method"], visible_fraction=job["visible_target"],
+                            scenario=scenario)
+        result = fn(config, job["seed"])
+        return episode_record(job, result, time.perf_counter() - start)
+    except (Exception, SystemExit) as err:
+        reason = f"error: {type(err).__name__}: {err}"[:500]
+        return failure_record(job, "error", reason, time.perf_counter() - start,
+                              traceback.format_exc()[-4000:])
+
+
+def _worker_main(conn: Any, spec: str, sys_path: list[str], parent_pid: int,
+                 scenario: str | None) -> None:
+    """Worker process: load the episode function, then run jobs until told to stop."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    for name in _THREAD_ENV:  # W workers share W cores: one BLAS/OpenMP thread each by default
+        os.environ.setdefault(name, "1")
+    sys.path[:] = sys_path + [p for p in sys.path if p not in sys_path]
+    _exit_with_parent(parent_pid)
+    try:
+        fn, config_cls = resolve_episode_fn(spec)
+    except BaseException as err:  # reported to the parent, which stops the batch
+        conn.send(("init_error", f"{type(err).__name__}: {err}"))
+        return
+    conn.send(("ready", os.getpid()))
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        record = run_job(fn, config_cls, job, scenario)
+        try:
+            conn.send(("record", record))
+        except OSError:
+            return
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """Make this worker die when the parent does (even by ``kill -9``)."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(3)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+class _Worker:
+    """One spawned worker process and the job it is running."""
+
+    def __init__(self, ctx: Any, spec: str, scenario: str | None) -> None:
+        self.conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=_worker_main, name="occgrasp-eval-worker",
+                                   args=(child, spec, list(sys.path), os.getpid(), scenario))
+        self.process.start()
+        child.close()
+        self.started = time.monotonic()
+        self.ready = False
+        self.job: dict[str, Any] | None = None
+        self.dispatched = 0.0
+
+    def dispatch(self, job: dict[str, Any]) -> bool:
+        """Send ``job``; ``False`` if the worker is gone (the job was not started)."""
+        try:
+            self.conn.send(job)
+        except OSError:
+            return False
+        self.job, self.dispatched = job, time.monotonic()
+        return True
+
+    def exit_reason(self) -> str:
+        self.process.join(_KILL_GRACE_S)
+        code = self.process.exitcode
+        if code is not None and code < 0:
+            try:
+                return f"crashed: worker killed by {signal.Signals(-code).name} (exit code {code})"
+            except ValueError:
+                pass
+        return f"crashed: worker exited with code {code}"
+
+    def kill(self) -> None:
+        if self.process.is_alive():
+            self.process.kill()
+        self.process.join(_KILL_GRACE_S)
+        self.conn.close()
+
+    def stop(self) -> None:
+        if self.job is None and self.process.is_alive():
+            try:
+                self.conn.send(None)
+                self.process.join(_KILL_GRACE_S)
+            except OSError:
+                pass
+        self.kill()
+
+
+class _Pool:
+    """W workers fed one job at a time; yields a record per finished job."""
+
+    def __init__(self, config: EvaluationConfig) -> None:
+        self.config = config
+        self.ctx = mp.get_context("spawn")
+        self.workers: list[_Worker] = []
+        self.startup_failures = 0
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[dict[str, Any]]:
+        pending = deque(job.as_dict() for job in jobs)
+        while pending or any(w.job for w in self.workers):
+            busy = sum(1 for w in self.workers if w.job)
+            while len(self.workers) < min(self.config.workers, busy + len(pending)):
+                self.workers.append(_Worker(self.ctx, self.config.episode_fn,
+                                            self.config.scenario))
+            for worker in self.workers:
+                if pending and worker.ready and worker.job is None:
+                    job = pending.popleft()
+                    if not worker.dispatch(job):
+                        pending.appendleft(job)  # retired by _service below
+            handles = [w.conn for w in self.workers] + [w.process.sentinel for w in self.workers]
+            wait_for(handles, timeout=self._wait_s())
+            for worker in list(self.workers):
+                yield from self._service(worker)
+
+    def _wait_s(self) -> float:
+        now, deadlines = time.monotonic(), [1.0]
+        for w in self.workers:
+            if w.job is not None:
+                deadlines.append(w.dispatched + self.config.timeout_s - now)
+            elif not w.ready:
+                deadlines.append(w.started + STARTUP_TIMEOUT_S - now)
+        return max(0.0, min(deadlines))
+
+    def _service(self, worker: _Worker) -> Iterator[dict[str, Any]]:
+        """Read the worker's messages, then retire it if it died or ran out of time."""
+        alive = True
+        try:
+            while worker.conn.poll():
+                kind, payload = worker.conn.recv()
+                if kind == "ready":
+                    worker.ready, self.startup_failures = True, 0
+                elif kind == "init_error":
+                    raise InputError(f"cannot load episode function "
+                                     f"{self.config.episode_fn!r}: {payload}")
+                elif kind == "record":
+                    worker.job = None
+                    yield payload
+        except (EOFError, OSError):
+            alive = False
+        now = time.monotonic()
+        job = worker.job
+        if not alive or not worker.process.is_alive():
+            reason = worker.exit_reason()
+            if job is not None:
+                yield failure_record(job, "crashed", reason, now - worker.dispatched)
+            elif not worker.ready:
+                self._startup_failed(reason)
+        elif job is not None and now - worker.dispatched > self.config.timeout_s:
+            yield failure_record(job, "timeout", f"timeout: episode exceeded "
+                                 f"{self.config.timeout_s:g} s wall clock", now - worker.dispatched)
+        elif not worker.ready and now - worker.started > STARTUP_TIMEOUT_S:
+            self._startup_failed(f"worker not ready after {STARTUP_TIMEOUT_S:g} s")
+        else:
+            return
+        worker.job = None
+        worker.kill()
+        self.workers.remove(worker)
+
+    def _startup_failed(self, reason: str) -> None:
+        self.startup_failures += 1
+        if self.startup_failures >= MAX_STARTUP_FAILURES:
+            raise RuntimeError(f"{self.startup_failures} workers in a row failed to start "
+                               f"({reason})")
+
+    def close(self) -> None:
+        """Stop every worker (idle ones cleanly, busy ones by kill)."""
+        for worker in self.workers:
+            worker.stop()
+        self.workers.clear()
+
+
+class _Progress:
+    """tqdm bar: episodes done, pick success so far, failures, ETA."""
+
+    def __init__(self, total: int, records: list[dict[str, Any]], enabled: bool) -> None:
+        from tqdm import tqdm
+
+        self.done = len(records)
+        self.picked = sum(bool(r.get("pick_success")) for r in records)
+        self.failed = sum(r.get("status") != "ok" for r in records)
+        self.bar = tqdm(total=total, initial=self.done, desc="evaluate", unit="ep",
+                        file=sys.stderr, disable=not enabled, dynamic_ncols=True)
+        self._postfix()
+
+    def add(self, record: dict[str, Any]) -> None:
+        self.done += 1
+        self.picked += bool(record.get("pick_success"))
+        self.failed += record.get("status") != "ok"
+        self._postfix()
+        self.bar.update(1)
+
+    def _postfix(self) -> None:
+        rate = f"{100.0 * self.picked / self.done:.0f}%" if self.done else "-"
+        self.bar.set_postfix_str(f"pick {self.picked}/{self.done} ({rate}), failed {self.failed}",
+                                 refresh=False)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def run_batch(config: EvaluationConfig, out_dir: str | os.PathLike, *,
+              command: Sequence[str] | None = None, progress: bool = True) -> BatchResult:
+    """Run (or resume) the batch ``config`` into ``out_dir``; see the module docstring.
+
+    ``command`` is recorded in ``config.json`` (default ``sys.argv``). Raises ``InputError`` for a
+    directory holding a different batch or an episode function that cannot be loaded.
+    """
+    out = Path(out_dir)
+    jobs = job_list(config.seed, config.episodes, config.methods, config.visible)
+    log_path = out / EPISODES_NAME
+    _check_seeds(read_records(log_path), config.seed, log_path)
+    prepare_directory(config, out, seed_table(config.seed, config.episodes, config.visible),
+                      command)
+    existing = read_records(log_path, repair=True)  # cuts a line torn by kill -9
+    finished = latest_by_key(existing)
+    batch = {(j.method, j.index): finished[(j.method, j.index)] for j in jobs
+             if (j.method, j.index) in finished}
+    todo = [j for j in jobs if (j.method, j.index) not in batch]
+    bar = _Progress(len(jobs), list(batch.values()), progress)
+    pool = _Pool(config)
+    start = time.monotonic()
+    try:
+        with EpisodeLog(log_path) as log:
+            for record in pool.run(todo):
+                log.append(record)
+                batch[record_key(record)] = record
+                bar.add(record)
+    finally:
+        pool.close()
+        bar.close()
+    order = {(j.method, j.index): n for n, j in enumerate(jobs)}
+    return BatchResult(out, len(todo), len(jobs) - len(todo), time.monotonic() - start,
+                       sorted(batch.values(), key=lambda r: order[record_key(r)]))
+
+
+def _check_seeds(records: list[dict[str, Any]], batch_seed: int, path: Path) -> None:
+    for record in records:
+        expected = episode_seed(batch_seed, int(record["index"]))
+        if record.get("seed") != expected:
+            raise InputError(f"{path}: episode {record_key(record)} has seed {record.get('seed')}"
+                             f", batch seed {batch_seed} gives {expected}; use a new --out")

@@ -1,0 +1,31 @@
+"""Measured visibility of the target: its pixels in the scene over its pixels when alone."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.math import RigidTransform
+
+from station.camera_io import render_label
+
+PARK_POSITION = np.array([5.0, 5.0, -2.0])  # far outside the camera's view
+
+
+def visible_fraction(station, root_context, target: str) -> tuple[float, int, int]:
+    """(visible fraction, target pixels in the scene, target pixels rendered alone).
+
+    The "alone" render moves every other object far out of view in a copy of the context
+    and renders again from the same camera, so both counts use the same target pose.
+    """
+    label_id = station.object_label(target)
+    seen = int(np.count_nonzero(render_label(station, root_context) == label_id))
+    alone_ctx = root_context.Clone()
+    plant = station.plant
+    plant_ctx = plant.GetMyMutableContextFromRoot(alone_ctx)
+    for k, name in enumerate(station.objects):
+        if name == target:
+            continue
+        body = station.object_body(name)
+        plant.SetFreeBodyPose(plant_ctx, body, RigidTransform(PARK_POSITION + [k, 0.0, 0.0]))
+    alone = int(np.count_nonzero(render_label(station, alone_ctx) == label_id))
+    fraction = seen / alone if alone > 0 else 0.0
+    return fraction, seen, alone

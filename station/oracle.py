@@ -1,0 +1,131 @@
+"""The ``oracle`` grasp source: analytic top-down grasps on the target's known geometry.
+
+It reads the target's true pose from the plant and its primitive from the catalog, proposes
+top-down parallel-jaw grasps across every horizontal extent that fits the gripper, at several
+points along the object, and ranks them by how much of the gripper's footprint in the label
+image is the target itself (free) rather than another object (blocked). It is the upper
+bound in evaluations: perception is replaced by ground truth, planning and execution are not.
+"""
+
+from __future__ import annotations
+
+import math
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+
+from perception.grasp import GraspCandidate
+from station.catalog import ObjectInfo
+
+MAX_OPENING = 0.110
+FIT_MARGIN = 0.015  # the object must be this much narrower than the full opening
+APPROACH_CLEARANCE = 0.03  # pregrasp opening = object width + this (capped at MAX_OPENING)
+FINGER_THICKNESS = 0.018  # finger + pad, along the closing axis
+
+
+def pregrasp_opening(width: float) -> float:
+    """Finger opening to approach an object of ``width`` with (m)."""
+    return float(min(MAX_OPENING, width + APPROACH_CLEARANCE))
+
+
+def top_down_rotation(closing_axis_xy: np.ndarray) -> RotationMatrix:
+    """R_WG for a vertical approach: G.x = closing axis (horizontal), G.y = -world z."""
+    u = np.array([closing_axis_xy[0], closing_axis_xy[1], 0.0])
+    u /= np.linalg.norm(u)
+    y = np.array([0.0, 0.0, -1.0])
+    return RotationMatrix(np.column_stack([u, y, np.cross(u, y)]))
+
+
+def grasp_height(info: ObjectInfo, X_WO: RigidTransform, fingertip_below: float) -> float:
+    """Height of the grasp point: mid-height of low objects, 2.5 cm below the top of tall ones,
+    never so low that the fingertips (``fingertip_below`` under the grasp point) hit the table."""
+    R = X_WO.rotation().matrix()
+    half_height = 0.5 * float(np.sum(np.abs(R[2, :]) * info.extents()))
+    top = X_WO.translation()[2] + half_height
+    bottom = X_WO.translation()[2] - half_height
+    z = max(0.5 * (top + bottom), top - 0.025)
+    return max(z, bottom + fingertip_below + 0.003, fingertip_below + 0.003)
+
+
+def _closing_options(info: ObjectInfo, X_WO: RigidTransform) -> list[tuple[np.ndarray, float,
+                                                                           np.ndarray, float]]:
+    """(closing dir xy, width, along dir xy, length) for each horizontal axis that fits."""
+    R = X_WO.rotation().matrix()
+    ext = info.extents()
+    horizontal = [i for i in range(3) if abs(R[2, i]) < 0.5]
+    options = []
+    if info.shape == "cylinder" and abs(R[2, 2]) > 0.5:  # upright: any direction
+        for yaw in np.linspace(0, math.pi, 4, endpoint=False):
+            options.append((np.array([math.cos(yaw), math.sin(yaw)]), ext[0], np.zeros(2), 0.0))
+        return options
+    for i in horizontal:
+        if ext[i] > MAX_OPENING - FIT_MARGIN:
+            continue
+        others = [j for j in horizontal if j != i]
+        along = R[:2, others[0]] if others else np.zeros(2)
+        length = ext[others[0]] if others else 0.0
+        options.append((R[:2, i] / np.linalg.norm(R[:2, i]), ext[i], along, length))
+    return options
+
+
+def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
+                      target_label: int, obstacle_labels: list[int], K: np.ndarray,
+                      X_WC: np.ndarray,
+                      fingertip_below: float, finger_width: float = 0.025,
+                      samples_along: int = 7) -> list[GraspCandidate]:
+    """Ranked top-down grasps on the target (best first); blocked ones are dropped."""
+    p_O = X_WO.translation()
+    candidates = []
+    for closing, width, along, length in _closing_options(info, X_WO):
+        usable = max(0.0, 0.5 * length - 0.5 * finger_width - 0.01)
+        offsets = np.linspace(-usable, usable, samples_along) if usable > 0 else [0.0]
+        for s in offsets:
+            xy = p_O[:2] + s * along
+            z = grasp_height(info, X_WO, fingertip_below)
+            free, blocked = _footprint_visibility(xy, closing, pregrasp_opening(width),
+                                                  finger_width,
+                                                  label, target_label, obstacle_labels,
+                                                  K, X_WC)
+            if blocked > 0.02:
+                continue
+            centred = 1.0 - (abs(s) / (0.5 * length) if length > 0 else 0.0)
+            score = free * (0.7 + 0.3 * centred)
+            for sign in (1.0, -1.0):
+                R = top_down_rotation(sign * closing)
+                candidates.append(GraspCandidate(RigidTransform(R, [*xy, z]).GetAsMatrix4(),
+                                                 score, width, "oracle"))
+    candidates.sort(key=lambda c: -c.score)
+    return candidates
+
+
+def project(points_W: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> np.ndarray:
+    """Pixel coordinates (N x 2) of world points (N x 3) in a pinhole camera."""
+    X_CW = np.linalg.inv(X_WC)
+    p_C = (X_CW[:3, :3] @ np.asarray(points_W).T).T + X_CW[:3, 3]
+    uv = (K @ p_C.T).T
+    return uv[:, :2] / uv[:, 2:3]
+
+
+def _footprint_visibility(xy, closing, opening, finger_width, label, target_label,
+                          obstacle_labels, K, X_WC):
+    """(fraction of the grasp's central strip that is target, fraction of its finger
+    regions covered by other objects) in the label image."""
+    import cv2
+
+    u = np.array([closing[0], closing[1], 0.0])
+    v = np.array([-closing[1], closing[0], 0.0])
+    c = np.array([xy[0], xy[1], 0.0])
+
+    def rect_mask(half_u, half_v, offset_u=0.0):
+        pts = np.array([c + (offset_u + a * half_u) * u + b * half_v * v
+                        for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        mask = np.zeros(label.shape, np.uint8)
+        cv2.fillConvexPoly(mask, np.round(project(pts, K, X_WC)).astype(np.int32), 1)
+        return mask.astype(bool)
+
+    centre = rect_mask(0.01, 0.5 * finger_width)
+    fingers = (rect_mask(0.5 * opening + FINGER_THICKNESS, 0.5 * finger_width)
+               & ~rect_mask(0.5 * opening, 0.5 * finger_width))
+    lab_c, lab_f = label[centre], label[fingers]
+    free = float(np.mean(lab_c == target_label)) if lab_c.size else 0.0
+    others = np.isin(lab_f, np.asarray(obstacle_labels, dtype=label.dtype))
+    return free, float(np.mean(others)) if lab_f.size else 1.0

@@ -1,0 +1,47 @@
+"""``OracleGraspSource``: a LeafSystem that outputs ground-truth grasps on the target.
+
+Same output type as the GraspDetector (``GraspDetections``), so the pick cycle cannot tell
+them apart; only the source of the grasps differs (the plant's true target pose and the
+label image instead of SIFT matching).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageLabel16I
+
+from perception.grasp import GraspDetections
+from station.catalog import get_object
+from station.oracle import oracle_candidates
+
+
+class OracleGraspSource(LeafSystem):
+    """Inputs ``label_image`` and ``body_poses``; output ``candidates`` (GraspDetections)."""
+
+    def __init__(self, station, target: str, fingertip_below: float = 0.0175) -> None:
+        super().__init__()
+        self._info = get_object(target)
+        self._target_index = station.object_body(target).index()
+        self._target_label = station.object_label(target)
+        self._obstacles = [station.object_label(n) for n in station.objects if n != target]
+        self._K = station.intrinsics()
+        self._X_WC = station.camera_pose().GetAsMatrix4()
+        self._fingertip_below = fingertip_below
+        self.DeclareAbstractInputPort("label_image", AbstractValue.Make(ImageLabel16I()))
+        self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
+        self.DeclareAbstractOutputPort("candidates", lambda: AbstractValue.Make(
+            GraspDetections([])), self._calc_candidates)
+
+    def _calc_candidates(self, context, output) -> None:
+        label = np.array(self.get_input_port(0).Eval(context).data[:, :, 0], dtype=np.int32)
+        X_WO = self.get_input_port(1).Eval(context)[int(self._target_index)]
+        if not np.any(label == self._target_label):
+            output.set_value(GraspDetections([], "target_absent"))
+            return
+        candidates = oracle_candidates(self._info, X_WO, label, self._target_label,
+                                       self._obstacles, self._K, self._X_WC,
+                                       fingertip_below=self._fingertip_below)
+        output.set_value(GraspDetections(candidates, None if candidates else "all_blocked"))

@@ -1,0 +1,30 @@
+"""Where the bundled models live, and how Drake's Parser finds them (package://occgrasp/...)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from perception.errors import InputError
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+MODELS_DIR = REPO_ROOT / "models"
+PACKAGE_XML = MODELS_DIR / "package.xml"
+PACKAGE_NAME = "occgrasp"
+SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
+DEFAULT_SCENARIO = SCENARIOS_DIR / "default.yaml"
+
+
+def register_packages(package_map) -> None:
+    """Register ``package://occgrasp`` (models/package.xml) with a Drake ``PackageMap``."""
+    if not PACKAGE_XML.exists():
+        raise InputError(f"bundled models not found: {PACKAGE_XML} is missing")
+    if not package_map.Contains(PACKAGE_NAME):
+        package_map.AddPackageXml(str(PACKAGE_XML))
+
+
+def resolve_package_url(url: str) -> Path:
+    """Turn ``package://occgrasp/x/y`` into a filesystem path (other schemes: as given)."""
+    prefix = f"package://{PACKAGE_NAME}/"
+    if url.startswith(prefix):
+        return MODELS_DIR / url[len(prefix):]
+    return Path(url)

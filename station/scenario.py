@@ -1,0 +1,101 @@
+"""The station's scenario: a dataclass loaded from YAML with Drake's ``yaml_load_typed``.
+
+(No ``from __future__ import annotations`` here: ``yaml_load_typed`` needs real field types.)
+"""
+
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.schema import Transform
+from pydrake.geometry import Rgba
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.plant import MultibodyPlantConfig
+from pydrake.systems.analysis import SimulatorConfig
+from pydrake.systems.sensors import CameraConfig
+
+from perception.errors import InputError
+from station.paths import DEFAULT_SCENARIO
+
+
+def _default_camera() -> CameraConfig:
+    """Overhead 640x480 RGB-D + label camera, 0.8 m above the workspace, looking down."""
+    cam = CameraConfig()
+    cam.name = "overhead"
+    cam.width, cam.height = 640, 480
+    cam.focal = CameraConfig.FovDegrees(y=40.0)
+    cam.z_near, cam.z_far = 0.05, 3.0
+    cam.clipping_near, cam.clipping_far = 0.05, 3.0
+    cam.depth, cam.label, cam.rgb = True, True, True
+    cam.fps = 10.0
+    cam.renderer_name = "vtk"
+    cam.background = Rgba(0.35, 0.38, 0.42, 1.0)
+    cam.X_PB = Transform(RigidTransform(RollPitchYaw(np.radians([180.0, 0.0, -90.0])),
+                                        [0.6, 0.0, 0.8]))
+    return cam
+
+
+def _default_plant() -> MultibodyPlantConfig:
+    return MultibodyPlantConfig(time_step=0.002, contact_model="point",
+                                discrete_contact_approximation="lagged")
+
+
+@dataclass
+class SceneConfig:
+    """How the scene generator composes a cluttered scene."""
+
+    objects: list[str] = field(default_factory=list)  # allowed catalog names; empty = all
+    min_objects: int = 3
+    max_objects: int = 8
+    target: str = ""  # empty = drawn with the seed
+    visible_fraction: list[float] = field(default_factory=lambda: [0.4, 0.6])
+    tolerance: float = 0.05
+    workspace_center: list[float] = field(default_factory=lambda: [0.6, 0.0])
+    workspace_half_extent: list[float] = field(default_factory=lambda: [0.14, 0.14])
+    settle_seconds: float = 1.0
+    max_attempts: int = 12
+    max_subseeds: int = 6
+
+
+@dataclass
+class Scenario:
+    """Everything needed to build the station and compose scenes; load with ``load_scenario``."""
+
+    robot: str = "bundled"  # "bundled" models, or "drake_models" (real iiwa14 + WSG 50)
+    directives: str = "package://occgrasp/station.dmd.yaml"
+    real_directives: str = "package://occgrasp/station_real.dmd.yaml"
+    plant_config: MultibodyPlantConfig = field(default_factory=_default_plant)
+    simulator_config: SimulatorConfig = field(default_factory=SimulatorConfig)
+    camera: CameraConfig = field(default_factory=_default_camera)
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    seed: int = 7
+    arm_kp: list[float] = field(default_factory=lambda: [800.0] * 7)
+    gripper_force_limit: float = 80.0
+    visualization_publish_period: float = 1.0 / 32.0
+
+
+def load_scenario(path: str | Path | None = None, overrides: str | None = None) -> Scenario:
+    """Load a scenario YAML (default: the shipped ``default.yaml``); ``overrides`` is YAML text."""
+    path = Path(path) if path else DEFAULT_SCENARIO
+    if not path.exists():
+        raise InputError(f"scenario file not found: {path}")
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(path))
+        if overrides:
+            scenario = yaml_load_typed(schema=Scenario, data=overrides, defaults=scenario)
+    except RuntimeError as err:
+        raise InputError(f"invalid scenario {path}: {err}") from err
+    if scenario.robot not in ("bundled", "drake_models"):
+        raise InputError(f"{path}: robot must be 'bundled' or 'drake_models', not {scenario.robot!r}")
+    lo, hi = scenario.scene.visible_fraction
+    if not 0.0 < lo <= hi <= 1.0:
+        raise InputError(f"{path}: scene.visible_fraction must satisfy 0 < lo <= hi <= 1")
+    return scenario
+
+
+def replace_scene(scenario: Scenario, **changes) -> Scenario:
+    """A copy of ``scenario`` with some ``SceneConfig`` fields replaced."""
+    return dataclasses.replace(scenario, scene=dataclasses.replace(scenario.scene, **changes))

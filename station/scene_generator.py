@@ -1,0 +1,198 @@
+"""Seeded cluttered scenes in which the target is partly covered by objects resting on it.
+
+The generator picks the objects and the target from the seed, lays the target in its
+resting pose, drops one or two occluders so that they rest on (or lean against) it at an
+offset ``d`` from its centre, scatters the remaining objects as distractors, lets physics
+settle and *measures* the target's visible fraction from the label image. It searches
+``d`` (bisection) until the fraction lands in the requested range within the tolerance;
+when a composition cannot get there it retries with a new sub-seed and says so.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.systems.analysis import Simulator
+
+from perception.errors import InputError
+from station.builder import build_station
+from station.catalog import ObjectInfo, get_object, load_catalog
+from station.occlusion import visible_fraction
+from station.scenario import Scenario
+from station.scene_spec import PlacedObject, SceneSpec
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class _Composition:
+    target: ObjectInfo
+    occluders: list[ObjectInfo]
+    distractors: list[ObjectInfo]
+    target_xy: np.ndarray
+    target_yaw: float
+    occluder_dirs: list[float]
+    occluder_yaws: list[float]
+    distractor_seed: int
+
+
+def _yawed(info: ObjectInfo, yaw: float) -> RotationMatrix:
+    return RotationMatrix(RollPitchYaw(0, 0, yaw)) @ RotationMatrix(info.resting_rotation())
+
+
+def _footprint_radius(info: ObjectInfo) -> float:
+    ext = np.sort(info.extents())
+    return 0.5 * math.hypot(ext[1], ext[2])
+
+
+def _half_extent_along(info: ObjectInfo, yaw: float, direction: float) -> float:
+    """Half width of the object's footprint along a world direction (support function)."""
+    R = _yawed(info, yaw).matrix()
+    u = np.array([math.cos(direction), math.sin(direction), 0.0])
+    return 0.5 * float(np.sum(np.abs(R.T @ u) * info.extents()))
+
+
+def _compose(scenario: Scenario, seed: int, subseed: int, target: str | None) -> _Composition:
+    cfg = scenario.scene
+    rng = np.random.default_rng([seed, subseed])
+    names = sorted(cfg.objects or load_catalog().keys())
+    for name in names:
+        get_object(name)
+    target_name = target or cfg.target or str(rng.choice(names))
+    if target_name not in names:
+        names.append(target_name)
+    others = [n for n in names if n != target_name]
+    n_objects = int(rng.integers(cfg.min_objects, cfg.max_objects + 1))
+    n_objects = max(2, min(n_objects, len(others) + 1))
+    chosen = [str(n) for n in rng.choice(others, size=n_objects - 1, replace=False)]
+    n_occ = 1 if n_objects < 4 or rng.random() < 0.5 else 2
+    first_dir = float(rng.uniform(-math.pi, math.pi))
+    dirs = [first_dir + k * math.pi + float(rng.uniform(-0.4, 0.4)) for k in range(n_occ)]
+    center = np.asarray(cfg.workspace_center, dtype=float)
+    return _Composition(
+        target=get_object(target_name),
+        occluders=[get_object(n) for n in chosen[:n_occ]],
+        distractors=[get_object(n) for n in chosen[n_occ:]],
+        target_xy=center + rng.uniform(-0.03, 0.03, size=2),
+        target_yaw=float(rng.uniform(-math.pi, math.pi)),
+        occluder_dirs=dirs,
+        occluder_yaws=[float(rng.uniform(-math.pi, math.pi)) for _ in range(n_occ)],
+        distractor_seed=int(rng.integers(2**31)))
+
+
+def _place(comp: _Composition, scenario: Scenario, d: float | None) -> list[PlacedObject]:
+    """Initial (pre-settle) poses; ``d`` in [0, 1]: 0 = occluder centred on the target,
+    1 = its centre over the target's edge (it still rests on it, overhanging);
+    ``None`` = no occlusion (occluders become distractors)."""
+    t = comp.target
+    t_top = 2.0 * t.resting_height()
+    placed = [PlacedObject.from_pose(t.name, RigidTransform(
+        _yawed(t, comp.target_yaw), [*comp.target_xy, t.resting_height() + 1e-3]))]
+    taken = [(comp.target_xy, _footprint_radius(t))]
+    for occ, direction, yaw in zip(comp.occluders, comp.occluder_dirs, comp.occluder_yaws):
+        if d is None:
+            continue
+        reach = 0.9 * _half_extent_along(t, comp.target_yaw, direction)  # COM stays on top
+        xy = comp.target_xy + d * reach * np.array([math.cos(direction), math.sin(direction)])
+        z = t_top + occ.resting_height() + 0.004
+        placed.append(PlacedObject.from_pose(occ.name, RigidTransform(_yawed(occ, yaw), [*xy, z])))
+        taken.append((xy, _footprint_radius(occ)))
+    free = comp.distractors + (comp.occluders if d is None else [])
+    placed += _scatter(free, taken, scenario, comp.distractor_seed)
+    return placed
+
+
+def _scatter(objects: list[ObjectInfo], taken: list, scenario: Scenario,
+             seed: int) -> list[PlacedObject]:
+    """Distractors at random non-overlapping spots in the workspace (rejection sampling)."""
+    rng = np.random.default_rng(seed)
+    center = np.asarray(scenario.scene.workspace_center, dtype=float)
+    half = np.asarray(scenario.scene.workspace_half_extent, dtype=float) + 0.04
+    placed = []
+    for info in objects:
+        radius = _footprint_radius(info)
+        for _ in range(200):
+            xy = center + rng.uniform(-half, half)
+            if all(np.linalg.norm(xy - c) > radius + r + 0.01 for c, r in taken):
+                break
+        else:
+            xy = center + np.array([0.0, half[1] + radius])  # crowded: push to the edge
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        placed.append(PlacedObject.from_pose(info.name, RigidTransform(
+            _yawed(info, yaw), [*xy, info.resting_height() + 1e-3])))
+        taken.append((xy, radius))
+    return placed
+
+
+def _settle(station, placed: list[PlacedObject], seconds: float):
+    """Simulate the scene from ``placed`` for ``seconds``; returns (context, settled objects)."""
+    context = station.diagram.CreateDefaultContext()
+    plant = station.plant
+    plant_ctx = plant.GetMyMutableContextFromRoot(context)
+    for obj in placed:
+        plant.SetFreeBodyPose(plant_ctx, station.object_body(obj.name), obj.pose())
+    simulator = Simulator(station.diagram, context)
+    simulator.AdvanceTo(seconds)
+    settled = [PlacedObject.from_pose(o.name, plant.EvalBodyPoseInWorld(
+        plant_ctx, station.object_body(o.name))) for o in placed]
+    return context, settled
+
+
+def _on_table(settled: list[PlacedObject], scenario: Scenario) -> bool:
+    center = np.asarray(scenario.scene.workspace_center)
+    return all(o.position[2] > 0.0 and np.linalg.norm(np.asarray(o.position[:2]) - center) < 0.35
+               for o in settled)
+
+
+def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] | None = None,
+                   target: str | None = None) -> SceneSpec:
+    """A settled scene whose target's measured visible fraction lies in ``visible`` (+-tol).
+
+    ``visible`` defaults to the scenario's range. Deterministic for a seed. Raises
+    ``InputError`` for a bad range, ``RuntimeError`` when no sub-seed reaches it.
+    """
+    cfg = scenario.scene
+    lo, hi = visible if visible is not None else cfg.visible_fraction
+    if not 0.0 < lo <= hi <= 1.0:
+        raise InputError(f"visible fraction range must satisfy 0 < lo <= hi <= 1, got {lo}..{hi}")
+    goal, tol = 0.5 * (lo + hi), cfg.tolerance
+    best = None
+    for subseed in range(cfg.max_subseeds):
+        comp = _compose(scenario, seed, subseed, target)
+        spec = SceneSpec(seed=seed, target=comp.target.name, subseed=subseed)
+        placed0 = _place(comp, scenario, None)
+        station = build_station(scenario, SceneSpec(seed, comp.target.name, placed0),
+                                arm_position_source=True)
+        d_lo, d_hi, d = 0.0, 1.0, (None if goal >= 1.0 - tol else 0.5)
+        for attempt in range(1, cfg.max_attempts + 1):
+            context, settled = _settle(station, _place(comp, scenario, d), cfg.settle_seconds)
+            frac, seen, alone = visible_fraction(station, context, comp.target.name)
+            ok_pose = _on_table(settled, scenario) and alone > 200
+            log.debug("seed %d sub %d attempt %d d=%s visible=%.3f", seed, subseed, attempt,
+                      d, frac)
+            if ok_pose and lo - tol <= frac <= hi + tol:
+                spec.objects, spec.visible_fraction = settled, frac
+                spec.target_pixels, spec.target_pixels_alone = seen, alone
+                spec.attempts = attempt
+                spec.occluders = [] if d is None else [o.name for o in comp.occluders]
+                return spec
+            if ok_pose and (best is None or abs(frac - goal) < abs(best - goal)):
+                best = frac
+            if d is None:
+                break
+            if not ok_pose or frac > hi:  # too visible (or slid off): cover more
+                d_hi = d
+            else:
+                d_lo = d
+            d = 0.5 * (d_lo + d_hi)
+            if d_hi - d_lo < 0.01:
+                break
+        log.warning("scene seed %d: sub-seed %d could not reach visible fraction %.2f-%.2f "
+                    "(closest %.2f); retrying with sub-seed %d", seed, subseed, lo, hi,
+                    best if best is not None else float("nan"), subseed + 1)
+    raise RuntimeError(f"scene seed {seed}: no composition reached visible fraction "
+                       f"{lo:.2f}-{hi:.2f} within {tol} after {cfg.max_subseeds} sub-seeds")

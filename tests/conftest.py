@@ -1,0 +1,24 @@
+"""Shared fixtures: the default scenario and one seeded occluded scene (built once)."""
+
+from __future__ import annotations
+
+import warnings
+
+import pytest
+
+warnings.filterwarnings("ignore", category=DeprecationWarning)
+
+
+@pytest.fixture(scope="session")
+def scenario():
+    from station.scenario import load_scenario
+
+    return load_scenario()
+
+
+@pytest.fixture(scope="session")
+def occluded_scene(scenario):
+    """Seed 8 at 40-60 % visible: the scene most station/perception tests share."""
+    from station.scene_generator import generate_scene
+
+    return generate_scene(scenario, seed=8, visible=(0.4, 0.6))

@@ -1,0 +1,152 @@
+"""Template library round trip, user grasp files and bad-input errors."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from perception.errors import InputError
+from perception.grasp import Grasp
+from perception.matching.synthetic import textured_image
+from perception.templates import (
+    MANIFEST,
+    TemplateLibrary,
+    read_depth,
+    read_image,
+    read_user_grasps,
+)
+
+GRASPS = [Grasp(100, 80, 40, 16, 0.3, 0.9), Grasp(200, 150, 30, 12, -1.2, 0.8)]
+
+
+@pytest.fixture
+def rgb() -> np.ndarray:
+    g = textured_image((240, 320), seed=5)
+    return np.dstack([g, np.roll(g, 3, axis=1), 255 - g])
+
+
+def test_library_round_trip(tmp_path, rgb):
+    lib = TemplateLibrary(tmp_path / "lib", create=True)
+    depth = np.full(rgb.shape[:2], 0.7, np.float32)
+    mask = np.zeros(rgb.shape[:2], bool)
+    mask[20:220, 30:300] = True
+    K = np.array([[600.0, 0, 160], [0, 600.0, 120], [0, 0, 1]])
+    made = lib.add_template("mug", rgb, depth=depth, mask=mask, K=K, grasps=GRASPS)
+    assert made.features.pts[:, 0].min() >= 29  # SIFT only inside the mask
+
+    again = TemplateLibrary(tmp_path / "lib").get("mug")
+    assert again.name == "mug" and lib.names() == ["mug"] and len(lib) == 1
+    np.testing.assert_array_equal(again.image, rgb)
+    np.testing.assert_array_equal(again.mask, mask)
+    np.testing.assert_allclose(again.depth, depth)
+    np.testing.assert_allclose(again.K, K)
+    np.testing.assert_allclose(again.features.descriptors, made.features.descriptors)
+    np.testing.assert_allclose(again.features.angles, made.features.angles)
+    assert again.grasps == GRASPS
+    man = json.loads((tmp_path / "lib" / "mug" / MANIFEST).read_text())
+    assert man["version"] == 1 and man["feature_count"] == len(made.features)
+
+
+def test_user_grasp_file_ranked_in_order(tmp_path):
+    rects = [g.corners() for g in GRASPS] + [np.full((4, 2), np.nan)]
+    text = "".join(f"{x} {y} \r\n" for r in rects for x, y in r)  # Cornell: CRLF + space
+    path = tmp_path / "g.txt"
+    path.write_text(text)
+    got = read_user_grasps(path)
+    assert len(got) == 2 and got[0].score > got[1].score == 0.5
+    assert got[0].x == pytest.approx(100) and got[0].theta == pytest.approx(0.3)
+
+
+def test_missing_library_folder(tmp_path):
+    with pytest.raises(InputError, match="library folder not found.*nowhere"):
+        TemplateLibrary(tmp_path / "nowhere")
+
+
+def test_missing_template_lists_known(tmp_path, rgb):
+    lib = TemplateLibrary(tmp_path, create=True)
+    lib.add_template("mug", rgb, grasps=GRASPS)
+    with pytest.raises(InputError, match="no template 'cup'.*has: mug"):
+        lib.get("cup")
+
+
+def test_corrupt_image(tmp_path, rgb):
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"\x89PNG not really")
+    with pytest.raises(InputError, match="corrupt.*bad.png"):
+        read_image(bad)
+    lib = TemplateLibrary(tmp_path / "lib", create=True)
+    lib.add_template("mug", rgb, grasps=GRASPS)
+    (tmp_path / "lib" / "mug" / "image.png").write_bytes(b"garbage")
+    with pytest.raises(InputError, match="image.png"):
+        TemplateLibrary(tmp_path / "lib").get("mug")
+
+
+def test_corrupt_manifest_and_features_name_the_file(tmp_path, rgb):
+    lib = TemplateLibrary(tmp_path, create=True)
+    lib.add_template("mug", rgb, grasps=GRASPS)
+    (tmp_path / "mug" / "features.npz").write_bytes(b"zip?")
+    with pytest.raises(InputError, match="features.npz"):
+        TemplateLibrary(tmp_path).get("mug")
+    (tmp_path / "mug" / MANIFEST).write_text("{not json")
+    with pytest.raises(InputError, match=MANIFEST):
+        TemplateLibrary(tmp_path).get("mug")
+    (tmp_path / "mug" / MANIFEST).write_text(json.dumps({"schema": "occgrasp-template",
+                                                          "version": 99}))
+    with pytest.raises(InputError, match="unsupported template version"):
+        TemplateLibrary(tmp_path).get("mug")
+
+
+def test_textureless_template_has_no_features(tmp_path):
+    flat = np.full((240, 320, 3), 140, np.uint8)
+    cv2.rectangle(flat, (100, 80), (220, 160), (90, 90, 90), -1)  # a plain box: few corners
+    lib = TemplateLibrary(tmp_path, create=True)
+    with pytest.raises(InputError, match="no features"):
+        lib.add_template("plain", flat, grasps=GRASPS)
+    assert "plain" not in lib
+
+
+def test_bad_depth(tmp_path, rgb):
+    nan = tmp_path / "d.npy"
+    np.save(nan, np.full((240, 320), np.nan, np.float32))
+    with pytest.raises(InputError, match="no valid pixel"):
+        read_depth(nan)
+    lib = TemplateLibrary(tmp_path, create=True)
+    with pytest.raises(InputError, match="all NaN"):
+        lib.add_template("mug", rgb, depth=np.full((240, 320), np.nan), grasps=GRASPS)
+    with pytest.raises(InputError, match="at least one grasp"):
+        lib.add_template("mug", rgb, grasps=[])
+
+
+def test_cli_templates_add_and_detect(tmp_path, rgb):
+    from perception.matching.synthetic import similarity_homography, warp_into_scene
+    from station.cli import main
+
+    cv2.imwrite(str(tmp_path / "t.png"), rgb)
+    gfile = tmp_path / "g.txt"
+    gfile.write_text("".join(f"{x} {y}\r\n" for g in GRASPS for x, y in g.corners()))
+    lib = str(tmp_path / "lib")
+    add = ["templates", "add", "--library", lib, "--name", "mug", "--image",
+           str(tmp_path / "t.png")]
+    assert main(add) == 2  # no grasps and no network weights
+    assert main(add + ["--grasps", str(gfile)]) == 0
+    M = similarity_homography((160, 120), (320, 240), 25.0, 0.9)
+    scene, _ = warp_into_scene(rgb[:, :, 0], M)
+    cv2.imwrite(str(tmp_path / "s.png"), scene)
+    out = tmp_path / "o.json"
+    detect = ["detect", "--library", lib, "--target", "mug", "--json", str(out),
+              "--out", str(tmp_path / "fig.png")]
+    assert main(detect + ["--scene", str(tmp_path / "s.png")]) == 0
+    rec = json.loads(out.read_text())
+    assert rec["target"] == "mug" and rec["matcher"] == "ours" and rec["reason"] is None
+    assert np.asarray(rec["homography"]).shape == (3, 3) and rec["inliers"] > 20
+    assert len(rec["grasps"][0]["corners"]) == 4 and (tmp_path / "fig.png").stat().st_size
+    cv2.imwrite(str(tmp_path / "empty.png"), textured_image((480, 640), seed=42))
+    assert main(detect + ["--scene", str(tmp_path / "empty.png")]) == 1
+    assert json.loads(out.read_text())["reason"] in ("too_few_matches", "target_absent")
+    (tmp_path / "bad.png").write_bytes(b"nope")
+    assert main(detect + ["--scene", str(tmp_path / "bad.png")]) == 2
+    assert main(["detect", "--library", str(tmp_path / "none"), "--target", "mug",
+                 "--scene", str(tmp_path / "s.png")]) == 2

@@ -1,0 +1,187 @@
+"""Small SDFormat text builders shared by every generated model.
+
+Everything returns plain strings so the output is stable byte-for-byte; numbers are formatted
+with :func:`fmt` (at most 9 significant digits, no trailing zeros).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+Vec3 = Sequence[float]
+
+
+def fmt(x: float) -> str:
+    """Format a number compactly and deterministically (9 significant digits)."""
+    if abs(x) < 1e-12:
+        return "0"
+    return f"{x:.9g}"
+
+
+def vec(v: Iterable[float]) -> str:
+    """Space-separated numbers."""
+    return " ".join(fmt(x) for x in v)
+
+
+def pose(xyz: Vec3 = (0, 0, 0), rpy: Vec3 = (0, 0, 0), relative_to: str | None = None) -> str:
+    """A `<pose>` element (rpy in radians)."""
+    rel = f' relative_to="{relative_to}"' if relative_to else ""
+    return f"<pose{rel}>{vec(xyz)} {vec(rpy)}</pose>"
+
+
+def indent(text: str, n: int) -> str:
+    """Indent every non-empty line of `text` by n spaces."""
+    pad = " " * n
+    return "\n".join(pad + line if line else line for line in text.splitlines())
+
+
+# ---------------------------------------------------------------- inertia of solid primitives
+
+
+def box_inertia(mass: float, size: Vec3) -> tuple[float, float, float]:
+    """Principal moments (ixx, iyy, izz) of a solid box with full extents `size`."""
+    x, y, z = size
+    k = mass / 12.0
+    return k * (y * y + z * z), k * (x * x + z * z), k * (x * x + y * y)
+
+
+def cylinder_inertia(mass: float, radius: float, length: float) -> tuple[float, float, float]:
+    """Principal moments of a solid cylinder whose axis is z."""
+    i_xy = mass * (3 * radius * radius + length * length) / 12.0
+    return i_xy, i_xy, 0.5 * mass * radius * radius
+
+
+def inertial(mass: float, moments: Vec3, com: Vec3 = (0, 0, 0)) -> str:
+    """An `<inertial>` element with a diagonal inertia at `com`."""
+    ixx, iyy, izz = moments
+    return (
+        "<inertial>\n"
+        f"  {pose(com)}\n"
+        f"  <mass>{fmt(mass)}</mass>\n"
+        "  <inertia>\n"
+        f"    <ixx>{fmt(ixx)}</ixx><ixy>0</ixy><ixz>0</ixz>\n"
+        f"    <iyy>{fmt(iyy)}</iyy><iyz>0</iyz><izz>{fmt(izz)}</izz>\n"
+        "  </inertia>\n"
+        "</inertial>"
+    )
+
+
+# ---------------------------------------------------------------- geometry
+
+
+def box(size: Vec3) -> str:
+    """Box geometry."""
+    return f"<box><size>{vec(size)}</size></box>"
+
+
+def cylinder(radius: float, length: float) -> str:
+    """Cylinder geometry (axis z)."""
+    return f"<cylinder><radius>{fmt(radius)}</radius><length>{fmt(length)}</length></cylinder>"
+
+
+def capsule(radius: float, length: float) -> str:
+    """Capsule geometry (axis z); `length` excludes the caps."""
+    return f"<capsule><radius>{fmt(radius)}</radius><length>{fmt(length)}</length></capsule>"
+
+
+def mesh(uri: str) -> str:
+    """Mesh geometry by URI (relative paths resolve next to the SDF)."""
+    return f"<mesh><uri>{uri}</uri></mesh>"
+
+
+@dataclass(frozen=True)
+class Contact:
+    """Drake proximity properties for a collision geometry."""
+
+    mu_static: float = 0.6
+    mu_dynamic: float = 0.5
+    dissipation: float = 2.0  # Hunt-Crossley, s/m
+    stiffness: float | None = None  # point-contact stiffness, N/m
+    hydro_modulus: float | None = None  # compliant hydroelastic modulus, Pa
+    resolution_hint: float | None = None
+
+    def xml(self) -> str:
+        """The `<drake:proximity_properties>` element."""
+        lines = [
+            f"<drake:mu_static>{fmt(self.mu_static)}</drake:mu_static>",
+            f"<drake:mu_dynamic>{fmt(self.mu_dynamic)}</drake:mu_dynamic>",
+            f"<drake:hunt_crossley_dissipation>{fmt(self.dissipation)}"
+            "</drake:hunt_crossley_dissipation>",
+        ]
+        if self.stiffness is not None:
+            lines.append(
+                f"<drake:point_contact_stiffness>{fmt(self.stiffness)}"
+                "</drake:point_contact_stiffness>"
+            )
+        if self.hydro_modulus is not None:
+            lines.append("<drake:compliant_hydroelastic/>")
+            lines.append(
+                f"<drake:hydroelastic_modulus>{fmt(self.hydro_modulus)}"
+                "</drake:hydroelastic_modulus>"
+            )
+        if self.resolution_hint is not None:
+            lines.append(
+                f"<drake:mesh_resolution_hint>{fmt(self.resolution_hint)}"
+                "</drake:mesh_resolution_hint>"
+            )
+        body = "\n".join("  " + x for x in lines)
+        return f"<drake:proximity_properties>\n{body}\n</drake:proximity_properties>"
+
+
+def collision(name: str, geometry: str, contact: Contact | None = None, at: str = "") -> str:
+    """A `<collision>` element; `at` is an optional `<pose>`."""
+    parts = [f'<collision name="{name}">']
+    if at:
+        parts.append("  " + at)
+    parts.append(f"  <geometry>{geometry}</geometry>")
+    if contact is not None:
+        parts.append(indent(contact.xml(), 2))
+    parts.append("</collision>")
+    return "\n".join(parts)
+
+
+def visual(name: str, geometry: str, rgba: Vec3 | None = None, at: str = "") -> str:
+    """A `<visual>` element with an optional diffuse colour."""
+    parts = [f'<visual name="{name}">']
+    if at:
+        parts.append("  " + at)
+    parts.append(f"  <geometry>{geometry}</geometry>")
+    if rgba is not None:
+        parts.append(f"  <material><diffuse>{vec(rgba)}</diffuse></material>")
+    parts.append("</visual>")
+    return "\n".join(parts)
+
+
+def link(name: str, body: Sequence[str], at: str = "") -> str:
+    """A `<link>` element holding the given child elements."""
+    inner = [at] if at else []
+    inner.extend(body)
+    return f'<link name="{name}">\n' + indent("\n".join(inner), 2) + "\n</link>"
+
+
+def model(name: str, body: Sequence[str]) -> str:
+    """A complete SDF 1.9 document with one model."""
+    inner = "\n".join(body)
+    return (
+        '<?xml version="1.0"?>\n'
+        "<!-- Generated by tools/generate_models.py; do not edit by hand. -->\n"
+        '<sdf version="1.9" xmlns:drake="http://drake.mit.edu">\n'
+        f'  <model name="{name}">\n' + indent(inner, 4) + "\n  </model>\n</sdf>\n"
+    )
+
+
+def filter_group(name: str, members: Sequence[str]) -> str:
+    """A collision filter group whose members never collide with each other."""
+    lines = [f'<drake:collision_filter_group name="{name}">']
+    lines += [f"  <drake:member>{m}</drake:member>" for m in members]
+    ignored = "drake:ignored_collision_filter_group"
+    lines.append(f"  <{ignored}>{name}</{ignored}>")
+    lines.append("</drake:collision_filter_group>")
+    return "\n".join(lines)
+
+
+def deg(x: float) -> float:
+    """Degrees to radians."""
+    return math.radians(x)
