@@ -30,6 +30,9 @@ directives:
 - add_model:
     name: wsg
     file: package://drake_models/wsg_50_description/sdf/schunk_wsg_50_with_tip.sdf
+    default_joint_positions:
+        left_finger_sliding_joint: [-0.0535]
+        right_finger_sliding_joint: [0.0535]
 - add_weld:
     parent: iiwa::iiwa_link_7
     child: wsg::body

@@ -202,7 +202,7 @@ class AntipodalLabeler:
         g = self.gripper
         X_WO = np.asarray(X_WO, dtype=float)
         top, bottom = _top_z(prim, X_WO), _bottom_z(prim, X_WO)
-        lowest = g.finger_depth / 2 + g.table_clearance
+        lowest = g.finger_depth / 2 + g.table_clearance + 1e-6
         heights = sorted({float(np.clip(z, lowest, max(lowest, top - 0.005)))
                           for z in ((top + bottom) / 2, top - g.finger_depth / 2, lowest)})
         pts = prim.sample_interior(n_samples, rng) @ X_WO[:3, :3].T + X_WO[:3, 3]

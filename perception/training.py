@@ -88,7 +88,7 @@ def fit(net: GraspNet, items: list[TrainItem], steps: int, batch_size: int = 8,
         terms["total"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
         opt.step()
-        losses.append(float(terms["total"]))
+        losses.append(float(terms["total"].detach()))
         bar.set_postfix(loss=f"{np.mean(losses[-20:]):.3f}",
                         gp=f"{float(terms['gp_c'] + terms['gp_r']):.3f}",
                         gc=f"{float(terms['gc_c'] + terms['gc_r']):.3f}")

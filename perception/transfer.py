@@ -104,18 +104,22 @@ def target_surface_depth(depth: np.ndarray, pts: np.ndarray) -> float | None:
     return float(np.median(z)) if len(z) else None
 
 
-def _blocked_fraction(depth: np.ndarray, region: np.ndarray, limit: float) -> float:
-    z = depth[region]
-    z = z[np.isfinite(z) & (z > 0)]
-    return float((z < limit).mean()) if len(z) else 0.0
+def _fraction(flags: np.ndarray, region: np.ndarray) -> float:
+    """Fraction of ``region``'s pixels where ``flags`` is set (0 for an empty region)."""
+    n = int(region.sum())
+    return float((flags & region).sum()) / n if n else 0.0
 
 
 def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeatures,
                   template_shape: tuple[int, int], template_mask: np.ndarray | None = None,
                   scene_depth: np.ndarray | None = None, target_depth: float | None = None,
-                  max_occluded: float = 0.25, finger_width: float | None = None,
+                  max_occluded: float = 0.15, finger_width: float | None = None,
                   depth_margin: float = 0.01, max_blocked: float = 0.1) -> list[SceneGrasp]:
     """Map whole rectangles through M, reject occluded or depth-blocked ones, rank the rest.
+
+    Visibility = 1 - the largest occluded fraction of the rectangle and of its two finger
+    footprints (``finger_width`` px along the closing axis, default 15% of w, at least 3 px);
+    a grasp is rejected above ``max_occluded``.
 
     ``template_mask`` (template pixels) bounds the region where occluded windows count; without
     it the whole template image is used. ``target_depth`` (metres, camera z of the target's
@@ -138,18 +142,18 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
     for i, g in enumerate(grasps):
         sg = map_grasp(g, result.M)
         rect = _polygon_mask(sg.corners(), shape)
-        area = int(rect.sum())
-        if area == 0:
+        if not rect.any():
             continue
-        occ = float((rect & occluded).sum()) / area
+        fw = finger_width if finger_width is not None else max(3.0, 0.15 * sg.w)
+        fingers = [_polygon_mask(f, shape) for f in finger_footprints(sg, fw)]
+        occ = max(_fraction(occluded, m) for m in [rect, *fingers])
         if occ > max_occluded:
             continue
         support = 1.0
         if depth is not None and target_depth is not None:
-            fw = finger_width if finger_width is not None else max(3.0, 0.15 * sg.w)
-            blocked = max(_blocked_fraction(depth, _polygon_mask(f, shape),
-                                            target_depth - depth_margin)
-                          for f in finger_footprints(sg, fw))
+            near = depth < target_depth - depth_margin
+            valid = np.isfinite(depth) & (depth > 0)
+            blocked = max(_fraction(near, f & valid) for f in fingers)
             if blocked > max_blocked:
                 continue
             support = 1.0 - blocked

@@ -29,17 +29,19 @@ KINDS = ("free", "grasp", "carry")
 class PlanningScene:
     """Filtered planning copies of one scene state (see the module docstring)."""
 
-    def __init__(self, plant, scene_graph, root_context, target_body, open_width: float = 0.107):
-        """``root_context``: a context of the diagram holding ``plant`` and ``scene_graph``
-        with the scene's current positions; it is cloned, never modified."""
-        self.plant, self.scene_graph, self.target = plant, scene_graph, target_body
+    def __init__(self, diagram, plant, scene_graph, root_context, target_body,
+                 open_width: float = 0.107):
+        """``root_context``: a context of ``diagram`` (which holds ``plant`` and
+        ``scene_graph``) with the scene's current positions; it is cloned, never modified."""
+        self.diagram, self.plant, self.scene_graph = diagram, plant, scene_graph
+        self.target = target_body
         self.arm = plant.GetModelInstanceByName(ARM)
         self.gripper = plant.GetModelInstanceByName(GRIPPER)
         self.grasp_frame = plant.GetFrameByName(GRASP_FRAME, self.gripper)
         base = root_context.Clone()
-        set_gripper_opening(plant, plant.GetMyMutableContextFromRoot(base), self.gripper,
-                            open_width)
-        self.X_WO = self.target.EvalPoseInWorld(plant.GetMyContextFromRoot(base))
+        set_gripper_opening(plant, diagram.GetMutableSubsystemContext(plant, base),
+                            self.gripper, open_width)
+        self.X_WO = self.target.EvalPoseInWorld(diagram.GetSubsystemContext(plant, base))
         gripper, objects, static = self._classify()
         target = plant.CollectRegisteredGeometries([self.target])
         env = _union(plant, objects + static + [self.target])
@@ -55,7 +57,7 @@ class PlanningScene:
             if kind != "free":
                 decl.ExcludeBetween(plant.CollectRegisteredGeometries(gripper), target)
             scene_graph.collision_filter_manager(
-                scene_graph.GetMyMutableContextFromRoot(ctx)).Apply(decl)
+                diagram.GetMutableSubsystemContext(scene_graph, ctx)).Apply(decl)
             self._roots[kind] = ctx
         self.park_target("carry")
 
@@ -65,11 +67,11 @@ class PlanningScene:
         """A scene rebuilt from measured arm joints and the plant's body poses (a list of
         ``RigidTransform`` indexed by ``BodyIndex``) in a fresh context of ``diagram``."""
         root = diagram.CreateDefaultContext()
-        ctx = plant.GetMyMutableContextFromRoot(root)
+        ctx = diagram.GetMutableSubsystemContext(plant, root)
         plant.SetPositions(ctx, plant.GetModelInstanceByName(ARM), np.asarray(q_arm))
         for index in plant.GetFloatingBaseBodies():
             plant.SetFreeBodyPose(ctx, plant.get_body(index), body_poses[int(index)])
-        return cls(plant, scene_graph, root, target_body, open_width)
+        return cls(diagram, plant, scene_graph, root, target_body, open_width)
 
     def _classify(self) -> tuple[list, list, list]:
         """(gripper bodies, other free objects, static non-robot bodies)."""
@@ -95,7 +97,7 @@ class PlanningScene:
 
     def plant_context(self, kind: str):
         """The plant's (mutable) context inside the filtered copy ``kind``."""
-        return self.plant.GetMyMutableContextFromRoot(self._roots[kind])
+        return self.diagram.GetMutableSubsystemContext(self.plant, self._roots[kind])
 
     def arm_positions(self, kind: str = "free") -> np.ndarray:
         """The arm's joint positions in copy ``kind``."""
@@ -118,7 +120,7 @@ class PlanningScene:
         With ``X_GO`` the target is carried: it is put at X_WG(q) X_GO at every sample.
         """
         ctx = self.plant_context(kind)
-        sg_ctx = self.scene_graph.GetMyContextFromRoot(self._roots[kind])
+        sg_ctx = self.diagram.GetSubsystemContext(self.scene_graph, self._roots[kind])
         port = self.scene_graph.get_query_output_port()
         try:
             for i, q in enumerate(q_samples):

@@ -39,7 +39,7 @@ def _default_camera() -> CameraConfig:
 
 
 def _default_plant() -> MultibodyPlantConfig:
-    return MultibodyPlantConfig(time_step=0.002, contact_model="point",
+    return MultibodyPlantConfig(time_step=0.002, contact_model="hydroelastic_with_fallback",
                                 discrete_contact_approximation="lagged")
 
 
@@ -56,7 +56,7 @@ class SceneConfig:
     workspace_center: list[float] = field(default_factory=lambda: [0.6, 0.0])
     workspace_half_extent: list[float] = field(default_factory=lambda: [0.14, 0.14])
     settle_seconds: float = 1.0
-    max_attempts: int = 12
+    max_attempts: int = 8
     max_subseeds: int = 6
 
 

@@ -182,8 +182,8 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
                 return spec
             if ok_pose and (best is None or abs(frac - goal) < abs(best - goal)):
                 best = frac
-            if d is None:
-                break
+            if d is None or (d < 0.1 and frac > 0.99):
+                break  # nothing to search / occluders slide off even when centred
             if not ok_pose or frac > hi:  # too visible (or slid off): cover more
                 d_hi = d
             else:

@@ -75,6 +75,7 @@ def overhead_camera(builder: DiagramBuilder, label: bool = False) -> None:
 
 
 def test_package_xml_resolves() -> None:
+    """package://occgrasp resolves to models/ through package.xml."""
     pm = PackageMap()
     pm.AddPackageXml(str(MODELS / "package.xml"))
     assert Path(pm.GetPath("occgrasp")).resolve() == MODELS.resolve()
@@ -84,6 +85,7 @@ def test_package_xml_resolves() -> None:
 
 
 def test_catalog_format_and_graspability() -> None:
+    """Catalog keys match the architecture; every object fits the 110 mm gripper."""
     entries = catalog()
     assert len(entries) >= 12
     names = [e["name"] for e in entries]
@@ -107,6 +109,7 @@ def test_catalog_format_and_graspability() -> None:
 
 @pytest.mark.parametrize("entry", catalog(), ids=lambda e: e["name"])
 def test_object_model(entry: dict) -> None:
+    """Object SDF parses; mass/inertia match its primitive; mesh and texture are sane."""
     name = entry["name"]
     d = MODELS / "objects" / name
     plant = MultibodyPlant(0.0)
@@ -136,6 +139,7 @@ def test_object_model(entry: dict) -> None:
 
 
 def test_textures_differ() -> None:
+    """No two objects share (nearly) the same texture."""
     imgs = [cv2.imread(str(MODELS / "objects" / n / f"{n}.png")).astype(np.int16)
             for n in (e["name"] for e in catalog())]
     for i in range(len(imgs)):
@@ -144,6 +148,7 @@ def test_textures_differ() -> None:
 
 
 def test_arm_joints_and_limits() -> None:
+    """Seven actuated revolute joints with datasheet limits and iiwa14 kinematics."""
     plant = MultibodyPlant(0.0)
     (arm,) = make_parser(plant).AddModels(url="package://occgrasp/arm/iiwa14.sdf")
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("iiwa_link_0", arm))
@@ -184,6 +189,7 @@ def _pad_face_x(plant, query, finger: str) -> float:
 
 
 def test_gripper_joints_frames_and_pads() -> None:
+    """Prismatic fingers; pad faces sit at +-q so the opening is q_right - q_left."""
     builder = DiagramBuilder()
     plant, sg = AddMultibodyPlantSceneGraph(builder, 0.0)
     (wsg,) = make_parser(plant).AddModels(url="package://occgrasp/gripper/wsg50.sdf")
@@ -211,6 +217,7 @@ def test_gripper_joints_frames_and_pads() -> None:
 
 
 def test_directives_load_and_home_pose() -> None:
+    """Directives load; home points the gripper down, collision-free, out of view."""
     real = LoadModelDirectives(str(MODELS / "station_real.dmd.yaml"))
     assert any("drake_models/iiwa_description" in str(d.add_model.file)
                for d in real.directives if d.add_model)
@@ -236,6 +243,7 @@ def test_directives_load_and_home_pose() -> None:
 
 
 def test_objects_rest_stable_on_table() -> None:
+    """All objects dropped from 1 cm settle within 1 s (default plant config)."""
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.002), builder)
     parser = make_parser(plant)
@@ -260,6 +268,7 @@ def test_objects_rest_stable_on_table() -> None:
 
 
 def test_rendered_texture_is_sift_rich() -> None:
+    """RenderEngineVtk shows the texture: plenty of SIFT keypoints from 0.8 m."""
     builder = DiagramBuilder()
     plant, sg = AddMultibodyPlantSceneGraph(builder, 0.0)
     sg.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
@@ -278,6 +287,7 @@ def test_rendered_texture_is_sift_rich() -> None:
 
 
 def test_generator_reproduces_committed_files(tmp_path: Path) -> None:
+    """Re-running the generator reproduces models/ byte-for-byte."""
     spec = importlib.util.spec_from_file_location("generate_models",
                                                   REPO / "tools" / "generate_models.py")
     gen = importlib.util.module_from_spec(spec)

@@ -118,3 +118,20 @@ def test_no_match_gives_no_grasps():
     failed = MatchResult(None, np.zeros((0, 2), int), np.zeros(SHAPE, bool), {"reason": "x"})
     assert transfer_ours(GRASPS, failed, sf, (240, 320)) == []
     assert transfer_paper(GRASPS, failed, sf, sf) == []
+
+
+def test_ours_rejects_grasps_on_an_occluded_half_outside_the_crop():
+    """The crop hugs the visible half; the occlusion mask must still cover the hidden one."""
+    tmpl = textured_image((240, 320), seed=3)
+    Mt = similarity_homography((160, 120), (320, 240), -40.0, 0.9, (0.0, 1e-4))
+    scene, _ = warp_into_scene(tmpl, Mt)
+    band = np.zeros((240, 320), np.uint8)
+    band[:, :150] = 1  # left half of the template hidden
+    hidden = cv2.warpPerspective(band, Mt, (640, 480), flags=cv2.INTER_NEAREST) > 0
+    scene[hidden] = textured_image((480, 640), seed=11)[hidden]
+    grasps = [Grasp(x, y, 40, 16, th, 0.5 + 0.05 * k) for k, (x, y, th) in
+              enumerate([(50, 60, 0.0), (60, 180, 1.0), (120, 120, -0.7), (190, 60, 0.3),
+                         (250, 180, 1.2), (270, 100, 0.0)])]
+    res = make_matcher("ours").match(extract(tmpl), sf := extract(scene))
+    kept = {s.template_index for s in transfer_ours(grasps, res, sf, tmpl.shape)}
+    assert kept and kept <= {3, 4, 5}, kept

@@ -8,7 +8,7 @@ import numpy as np
 from perception.features import SceneFeatures, TemplateFeatures, ratio_match
 from perception.matching import filters
 from perception.matching.base import IMPLAUSIBLE, TARGET_ABSENT, Matcher, MatchResult
-from perception.matching.geometry import implausibility
+from perception.matching.geometry import apply_h, implausibility
 
 
 class SiftMatcher(Matcher):
@@ -136,8 +136,12 @@ class OursMatcher(_WindowedMatcher):
         if why is not None:
             diag["implausible"] = why
             return self._fail(IMPLAUSIBLE, diag, occluded)
-        # the occlusion mask from the verified inliers only (no mismatch can fake visibility)
+        # Occlusion mask from the verified inliers only (no mismatch can fake visibility),
+        # over the whole mapped template, not just the crop: the crop hugs the visible part.
+        h, w = template.image_shape
+        outline = apply_h(M, np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]]))
+        full = filters.match_box(np.r_[outline, [s_box[:2], s_box[2:]]], scene.image_shape)
         _, occluded, diag["occluded_windows"] = filters.window_test(
-            dst[inl], s_box, scene.image_shape, self.window, self.stride,
+            dst[inl], full, scene.image_shape, self.window, self.stride,
             self.min_window_matches)
         return self._accept(M, pairs, inl, diag, occluded)

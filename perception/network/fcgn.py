@@ -64,20 +64,14 @@ def to_tensor(images: np.ndarray) -> torch.Tensor:
 
 
 def nms(boxes: torch.Tensor, scores: torch.Tensor, iou: float, keep_max: int) -> torch.Tensor:
-    """Greedy axis-aligned NMS; indices of the kept boxes, best first."""
-    order = torch.argsort(scores, descending=True)
-    boxes = boxes[order]
-    overlap = box_iou(boxes, boxes)
-    suppressed = torch.zeros(len(boxes), dtype=torch.bool)
-    keep = []
-    for i in range(len(boxes)):
-        if suppressed[i]:
-            continue
-        keep.append(i)
-        if len(keep) >= keep_max:
-            break
-        suppressed |= overlap[i] > iou
-    return order[torch.tensor(keep, dtype=torch.long)]
+    """Axis-aligned NMS of ``(cx, cy, w, h)`` boxes (``cv2.dnn.NMSBoxes``) ranked by
+    ``scores`` (any real values); kept indices, best first."""
+    b = boxes.detach().numpy().astype(float)
+    rects = np.column_stack([b[:, :2] - b[:, 2:] / 2, b[:, 2:]]).tolist()
+    conf = torch.sigmoid(scores.detach().double()).numpy().tolist()
+    idx = cv2.dnn.NMSBoxes(rects, conf, 0.0, iou,
+                           top_k=keep_max)
+    return torch.as_tensor(np.asarray(idx, dtype=np.int64).reshape(-1)[:keep_max])
 
 
 class FCGN(nn.Module):

@@ -196,25 +196,19 @@ def prepare_directory(config: EvaluationConfig, out_dir: str | os.PathLike,
     Raises ``InputError`` when the directory holds a batch with different identity settings, or
     episodes without a ``config.json``.
     """
+    stored = check_directory(config, out_dir)
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out} exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
     path = out / CONFIG_NAME
     argv = list(sys.argv if command is None else command)
     run = {"started_at": _now(), "command": argv, "command_line": shlex.join(argv),
            "canonical_command": config.command_line(out), "versions": package_versions()}
-    if path.exists():
-        stored = load_config(out)
-        _check_resume(stored, config, path)
+    if stored is not None:
         if stored.get("versions") != run["versions"]:
             print(f"warning: {path} was written with versions {stored.get('versions')}, now "
                   f"{run['versions']}", file=sys.stderr)
         runs = stored.get("runs", []) + [run]
         created = stored.get("created_at", run["started_at"])
-    elif (out / EPISODES_NAME).exists():
-        raise InputError(f"{out / EPISODES_NAME} exists but {path} does not: refusing to resume "
-                         "a batch whose settings are unknown (use a new --out)")
     else:
         runs, created = [run], run["started_at"]
     content = {"command": argv, "command_line": run["command_line"],
@@ -223,6 +217,23 @@ def prepare_directory(config: EvaluationConfig, out_dir: str | os.PathLike,
                "created_at": created, "runs": runs}
     _write_json_atomic(path, content)
     return content
+
+
+def check_directory(config: EvaluationConfig, out_dir: str | os.PathLike) -> dict | None:
+    """Check that ``config`` may run into ``out_dir`` (writes nothing); returns the stored
+    ``config.json`` content, or ``None`` for a new directory. Raises ``InputError``."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} exists and is not a directory")
+    path = out / CONFIG_NAME
+    if path.exists():
+        stored = load_config(out)
+        _check_resume(stored, config, path)
+        return stored
+    if (out / EPISODES_NAME).exists():
+        raise InputError(f"{out / EPISODES_NAME} exists but {path} does not: refusing to resume "
+                         "a batch whose settings are unknown (use a new --out)")
+    return None
 
 
 def load_config(out_dir: str | os.PathLike) -> dict:

@@ -31,6 +31,7 @@ from station.evaluation.config import (
     EPISODES_NAME,
     EpisodeRequest,
     EvaluationConfig,
+    check_directory,
     prepare_directory,
 )
 from station.evaluation.records import (
@@ -315,6 +316,7 @@ def run_batch(config: EvaluationConfig, out_dir: str | os.PathLike, *,
     out = Path(out_dir)
     jobs = job_list(config.seed, config.episodes, config.methods, config.visible)
     log_path = out / EPISODES_NAME
+    check_directory(config, out)
     _check_seeds(read_records(log_path), config.seed, log_path)
     prepare_directory(config, out, seed_table(config.seed, config.episodes, config.visible),
                       command)

@@ -4,7 +4,7 @@ robot: bundled            # or drake_models: the real iiwa14 + WSG 50 (needs int
 seed: 7
 plant_config:
   time_step: 0.002
-  contact_model: point
+  contact_model: hydroelastic_with_fallback
   discrete_contact_approximation: lagged
 camera:
   name: overhead

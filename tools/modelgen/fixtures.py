@@ -115,6 +115,9 @@ def directives(home: tuple[float, ...], real: bool = False) -> str:
         + "- add_model:\n"
         "    name: wsg\n"
         f"    file: {gripper}\n"
+        "    default_joint_positions:\n"
+        "        left_finger_sliding_joint: [-0.0535]\n"
+        "        right_finger_sliding_joint: [0.0535]\n"
         + _weld("iiwa::iiwa_link_7", "wsg::body", (0, 0, 0.114), (90, 0, 90))
         + "- add_model:\n"
         "    name: bin\n"

@@ -161,8 +161,10 @@ def face_art(w: int, h: int, rng: np.random.Generator, brand: str) -> np.ndarray
     _small_print(img, rng, (int(w * 0.05), int(h * 0.04) + bh, int(w * 0.9),
                             int(h * 0.92) - bh))
     _logo(img, rng, cx, cy, r)
-    _logo(img, rng, int(w * rng.uniform(0.1, 0.9)), int(h * rng.uniform(0.1, 0.9)), r // 2)
-    _marks(img, rng, int(8 + w * h / 2500))
+    for _ in range(int(rng.integers(2, 4))):
+        _logo(img, rng, int(w * rng.uniform(0.1, 0.9)), int(h * rng.uniform(0.1, 0.9)),
+              int(r * rng.uniform(0.3, 0.6)))
+    _marks(img, rng, int(8 + w * h / 1600))
     if short >= 40 and rng.random() < 0.6:
         bw, bhh = int(w * rng.uniform(0.25, 0.4)), int(h * rng.uniform(0.15, 0.3))
         _barcode(img, rng, (int(rng.uniform(0.02, 0.98) * (w - bw)),

@@ -1,0 +1,240 @@
+"""Grasp planner, trajectories and the pick cycle on real station diagrams."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantValueSource
+
+from perception.grasp import GraspCandidate
+from planning.grasp_planner import (
+    GraspPlan,
+    PlannerConfig,
+    arm_limits,
+    fingertip_depth,
+    plan_grasp,
+    plan_pick,
+)
+from planning.ik import forward_kinematics, pose_error, solve_pose_ik
+from planning.pick_modes import Mode
+from planning.planning_scene import PlanningScene
+from planning.run_pick import add_pick_cycle
+from station.builder import build_station
+from station.camera_io import capture
+from station.catalog import get_object
+from station.oracle import oracle_candidates, top_down_rotation
+from station.scenario import load_scenario
+from station.scene_generator import generate_scene
+from station.scene_spec import PlacedObject, SceneSpec
+
+TARGET = "mustard_bottle"  # lies with its 8 cm side along world y
+TARGET_XY = (0.6, 0.0)
+OCCLUDER = "tea_box"
+BIN_CENTRE, BIN_HALF, BIN_WALL = np.array([0.10, -0.60]), np.array([0.175, 0.225]), 0.12
+CYCLE_SEED = 3  # toothpaste_box, partly under a jello_box
+
+
+def _resting(name: str, xy, yaw: float = 0.0) -> PlacedObject:
+    info = get_object(name)
+    R = RotationMatrix.MakeZRotation(yaw) @ RotationMatrix(info.resting_rotation())
+    return PlacedObject.from_pose(name, RigidTransform(R, [*xy, info.resting_height()]))
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario()
+
+
+@pytest.fixture(scope="module")
+def bench(scenario):
+    """A hand-made scene: the target, and a tall box pressed against its +y side."""
+    half_width = 0.5 * get_object(TARGET).extents()[1]
+    occ_half = 0.5 * get_object(OCCLUDER).extents()[1]
+    objects = [_resting(TARGET, TARGET_XY),
+               _resting(OCCLUDER, (TARGET_XY[0], half_width + occ_half + 0.004))]
+    station = build_station(scenario, SceneSpec(0, TARGET, objects))
+    return station, station.diagram.CreateDefaultContext()
+
+
+def _scene(station, context, move_occluder: bool = False) -> PlanningScene:
+    if move_occluder:
+        context = context.Clone()
+        station.plant.SetFreeBodyPose(station.plant.GetMyMutableContextFromRoot(context),
+                                      station.object_body(OCCLUDER),
+                                      RigidTransform([0.6, 0.35, 0.04]))
+    return PlanningScene(station.diagram, station.plant, station.scene_graph, context,
+                         station.object_body(TARGET))
+
+
+def _top_down(xy, z: float, closing=(0.0, 1.0), score: float = 1.0) -> GraspCandidate:
+    X = RigidTransform(top_down_rotation(np.asarray(closing)), [*xy, z])
+    return GraspCandidate(X.GetAsMatrix4(), score, 0.08, "test")
+
+
+def _target_grasp() -> GraspCandidate:
+    return _top_down(TARGET_XY, get_object(TARGET).resting_height())
+
+
+def test_ik_reachable_pose_meets_forward_kinematics(bench):
+    station, context = bench
+    scene = _scene(station, context)
+    X = RigidTransform(_target_grasp().X_WG)
+    q0 = scene.arm_positions()
+    result = solve_pose_ik(station.plant, scene.plant_context("grasp"), scene.grasp_frame, X,
+                           station.arm, q0, pos_tol=0.003, min_distance=0.002)
+    assert result.success, result.reason
+    lo, hi, _ = arm_limits(station.plant, station.arm)
+    assert np.all(result.q >= lo - 1e-9) and np.all(result.q <= hi + 1e-9)
+    dp, da = pose_error(forward_kinematics(station.plant, scene.grasp_frame, station.arm,
+                                           result.q), X)
+    assert dp <= 0.003 + 1e-6 and da <= np.radians(2.0) + 1e-6
+
+
+def test_ik_unreachable_pose_is_infeasible_not_an_error(bench):
+    station, context = bench
+    scene = _scene(station, context)
+    far = RigidTransform(top_down_rotation(np.array([0.0, 1.0])), [2.0, 0.0, 0.3])
+    result = solve_pose_ik(station.plant, scene.plant_context("free"), scene.grasp_frame, far,
+                           station.arm, scene.arm_positions(), restarts=1)
+    assert not result.success and result.q is None
+    assert result.reason.startswith("ik_infeasible")
+    outcome = plan_grasp(scene, _top_down((2.0, 0.0), 0.3), scene.arm_positions(),
+                         PlannerConfig(restarts=1))
+    assert isinstance(outcome, str) and outcome.startswith("ik_infeasible at pregrasp")
+
+
+def test_finger_through_occluder_is_rejected(bench):
+    station, context = bench
+    grasp = _target_grasp()  # the +y finger would land inside the tea box
+    scene = _scene(station, context)
+    blocked = plan_grasp(scene, grasp, scene.arm_positions(), PlannerConfig(restarts=1))
+    assert isinstance(blocked, str) and blocked.startswith("ik_infeasible at grasp"), blocked
+    clear_scene = _scene(station, context, move_occluder=True)
+    clear = plan_grasp(clear_scene, grasp, clear_scene.arm_positions())
+    assert isinstance(clear, GraspPlan), clear
+
+
+def test_plan_pick_tries_candidates_in_score_order_and_reports_reasons(bench):
+    station, context = bench
+    scene = _scene(station, context)
+    q0 = scene.arm_positions()
+    config = PlannerConfig(restarts=1)
+    far = _top_down((2.0, 0.0), 0.3, score=0.9)
+    blocked = dataclasses.replace(_target_grasp(), score=0.8)
+    none = plan_pick(scene, [blocked, far], q0, config)
+    assert not none.success and [r for r, _ in none.failures] == [0, 1]
+    assert "pregrasp" in none.failures[0][1] and "grasp" in none.failures[1][1]
+    assert none.reason.startswith("no feasible grasp")
+    free = _top_down(TARGET_XY, 0.25, score=0.1)
+    found = plan_pick(scene, [far, free, blocked], q0, config)
+    assert found.success and found.chosen == 2 and len(found.failures) == 2
+
+
+def test_trajectories_respect_joint_position_and_velocity_limits(bench):
+    station, context = bench
+    scene = _scene(station, context, move_occluder=True)
+    config = PlannerConfig()
+    plan = plan_grasp(scene, _target_grasp(), scene.arm_positions(), config)
+    assert isinstance(plan, GraspPlan), plan
+    lo, hi, v_max = arm_limits(station.plant, station.arm)
+    for traj in (plan.approach, plan.lift, plan.place):
+        times = np.linspace(traj.start_time(), traj.end_time(), 400)
+        q = np.array([traj.value(t).ravel() for t in times])
+        v = np.array([traj.EvalDerivative(t, 1).ravel() for t in times])
+        a = np.array([traj.EvalDerivative(t, 2).ravel() for t in times])
+        assert np.all(q >= lo - 1e-9) and np.all(q <= hi + 1e-9)
+        assert np.all(np.abs(v) <= v_max * config.speed_scale + 1e-6)
+        assert np.all(np.abs(a) <= config.accel_limit + 1e-6)
+    np.testing.assert_allclose(plan.approach.value(plan.approach.end_time()).ravel(),
+                               plan.q["grasp"], atol=1e-9)
+    np.testing.assert_allclose(plan.lift.value(0.0).ravel(), plan.q["grasp"], atol=1e-9)
+    assert plan.timings["total"] < 10.0 and set(plan.durations) == {"approach", "lift", "place"}
+
+
+# -- the full pick cycle ----------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def cycle_scene(scenario):
+    """The seeded scene, its station and the oracle's candidates from the label image."""
+    spec = generate_scene(scenario, CYCLE_SEED)
+    station = build_station(scenario, spec)
+    context = station.diagram.CreateDefaultContext()
+    frame = capture(station, context)
+    plant = station.plant
+    X_WO = station.object_body(spec.target).EvalPoseInWorld(plant.GetMyContextFromRoot(context))
+    others = [station.object_label(n) for n in station.objects if n != spec.target]
+    candidates = oracle_candidates(get_object(spec.target), X_WO, frame.label,
+                                   station.object_label(spec.target), others, frame.K,
+                                   frame.X_WC, fingertip_depth(plant, station.scene_graph))
+    assert candidates, "the oracle found no grasp on the test scene"
+    return spec, station, candidates
+
+
+def _run_cycle(station, target: str, candidates, t_max: float = 30.0):
+    """Simulate station + PickCycle (constant candidate source) until DONE/FAILED."""
+    builder = DiagramBuilder()
+    station_sys = builder.AddSystem(station.diagram)
+    cycle = add_pick_cycle(builder, station, target, station_system=station_sys)
+    source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(candidates)))
+    builder.Connect(source.get_output_port(), cycle.GetInputPort("candidates"))
+    simulator = Simulator(builder.Build())
+    context = simulator.get_mutable_context()
+    cycle_ctx = cycle.GetMyContextFromRoot(context)
+    status = cycle.GetOutputPort("status").Eval(cycle_ctx)
+    while not status.done and context.get_time() < t_max:
+        simulator.AdvanceTo(context.get_time() + 0.5)
+        status = cycle.GetOutputPort("status").Eval(cycle_ctx)
+    plant_ctx = station.plant.GetMyContextFromRoot(context)
+    positions = {n: station.object_body(n).EvalPoseInWorld(plant_ctx).translation()
+                 for n in station.objects}
+    return status, positions
+
+
+def _in_bin(p: np.ndarray) -> bool:
+    return bool(np.all(np.abs(p[:2] - BIN_CENTRE) < BIN_HALF) and p[2] < BIN_WALL)
+
+
+def _assert_occluders_on_table(spec, positions):
+    for name in spec.occluders:
+        p = positions[name]
+        assert p[2] < 0.12 and np.linalg.norm(p[:2] - [0.6, 0.0]) < 0.35, (name, p)
+
+
+def test_cycle_picks_target_into_bin(cycle_scene):
+    spec, station, candidates = cycle_scene
+    status, positions = _run_cycle(station, spec.target, candidates)
+    assert status.mode == Mode.DONE.value, status.reason
+    assert status.retries == 0 and status.reason is None
+    assert _in_bin(positions[spec.target]), positions[spec.target]
+    _assert_occluders_on_table(spec, positions)
+    order = [m for m, _ in status.history]
+    assert order == ["PERCEIVE", "PLAN", "APPROACH", "CLOSE", "LIFT", "PLACE", "OPEN", "HOME",
+                     "DONE"]
+    assert status.stage_times["LIFT"] > status.stage_times["CLOSE"] > 0.0
+
+
+def test_forced_miss_is_detected_and_retried(cycle_scene):
+    spec, station, candidates = cycle_scene
+    best = candidates[0]
+    X = np.array(best.X_WG)
+    X[2, 3] += 0.05  # 5 cm too high: the pads close above the object
+    missed = dataclasses.replace(best, X_WG=X, score=best.score + 1.0)
+    status, positions = _run_cycle(station, spec.target, [missed, *candidates])
+    assert status.retries == 1 and len(status.misses) == 1
+    assert "closed on air" in status.misses[0]
+    assert [m for m, _ in status.history].count("RETREAT") == 1
+    assert status.mode == Mode.DONE.value, status.reason
+    assert _in_bin(positions[spec.target])
+
+
+def test_cycle_without_candidates_fails_with_the_reason(cycle_scene):
+    spec, station, _ = cycle_scene
+    status, _ = _run_cycle(station, spec.target, ([], "target_not_found"), t_max=1.0)
+    assert status.mode == Mode.FAILED.value
+    assert "target_not_found" in status.reason
