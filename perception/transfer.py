@@ -138,6 +138,10 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
     depth = None if scene_depth is None else np.asarray(scene_depth, dtype=float)
     if depth is not None and target_depth is None and len(result.pairs):
         target_depth = target_surface_depth(depth, scene.pts[result.pairs[:, 1]])
+    use_depth = depth is not None and target_depth is not None
+    if use_depth:
+        higher = (depth < target_depth - depth_margin) & np.isfinite(depth) & (depth > 0)
+        valid = np.isfinite(depth) & (depth > 0)
     out = []
     for i, g in enumerate(grasps):
         sg = map_grasp(g, result.M)
@@ -150,10 +154,8 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
         if occ > max_occluded:
             continue
         support = 1.0
-        if depth is not None and target_depth is not None:
-            near = depth < target_depth - depth_margin
-            valid = np.isfinite(depth) & (depth > 0)
-            blocked = max(_fraction(near, f & valid) for f in fingers)
+        if use_depth:
+            blocked = max(_fraction(higher, f & valid) for f in fingers)
             if blocked > max_blocked:
                 continue
             support = 1.0 - blocked

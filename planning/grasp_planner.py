@@ -23,7 +23,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.trajectories import PiecewisePolynomial
 
 from perception.grasp import GraspCandidate
-from planning.ik import solve_pose_ik
+from planning.ik import IkResult, solve_pose_ik
 from planning.planning_scene import PlanningScene
 from planning.trajectory import joint_trajectory, sample_configurations
 
@@ -46,12 +46,15 @@ class PlannerConfig:
     place_ang_tol: float = math.radians(8.0)
     min_distance: float = 0.005  # robot vs table / objects (pregrasp, lift, place)
     grasp_min_distance: float = 0.002  # at the grasp the fingertips are close to the table
-    restarts: int = 3
+    restarts: int = 3  # random restarts for the pregrasp (the first, farthest move)
+    stage_restarts: int = 1  # for grasp, lift, place (seeded from the previous stage)
+    blocked_depth: float = 0.01  # m: the gripper this deep in something = blocked
     seed: int = 0
     accel_limit: float = 4.0  # rad/s^2, every joint
     speed_scale: float = 0.8  # fraction of the plant's velocity limits
     approach_speed_scale: float = 0.35  # the final pregrasp -> grasp segment
     check_spacing: float = 0.02  # s between checked configurations
+    allowed_penetration: float = 0.001  # m of grazing contact tolerated along the paths
     max_candidates: int = 8
 
 
@@ -206,7 +209,7 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
                                       ("lift", lift, "grasp", None),
                                       ("place", place, "carry", X_GO)):
         hit = scene.first_collision(kind, sample_configurations(traj, config.check_spacing),
-                                    carried)
+                                    carried, config.allowed_penetration)
         if hit is not None:
             return f"collision on the {name} path at {hit[0] * config.check_spacing:.2f} s: " \
                    f"{hit[1]}"
@@ -219,26 +222,45 @@ def _solve_stages(scene: PlanningScene, poses: GraspPoses, q: dict, timings: dic
                   config: PlannerConfig, first: bool) -> str | None:
     """Solve the IK of each stage into ``q`` (seeded from the previous one); the failing
     stage and its reason, or None. With ``first`` False only the place stage is re-solved."""
-    plant = scene.plant
     seed = q["start"]
     for k, (stage, X) in enumerate(poses.items()):
         if not first and stage != "place":
             seed = q[stage]
             continue
-        kind = {"pregrasp": "free", "grasp": "grasp", "lift": "grasp", "place": "carry"}[stage]
-        place = stage == "place"
-        margin = config.grasp_min_distance if stage == "grasp" else config.min_distance
         t0 = time.perf_counter()
-        result = solve_pose_ik(plant, scene.plant_context(kind), scene.grasp_frame, X, scene.arm,
-                               seed, pos_tol=config.place_pos_tol if place else config.pos_tol,
-                               ang_tol=config.place_ang_tol if place else config.ang_tol,
-                               min_distance=margin, restarts=config.restarts,
-                               seed=config.seed + k)
+        result = _solve_stage(scene, stage, X, seed, config, k)
         timings[f"ik_{stage}"] = time.perf_counter() - t0
         if not result.success:
-            return f"{stage}: {result.reason}"
+            return f"{stage}: {result.reason.removeprefix('ik_infeasible: ')}"
         q[stage] = seed = result.q
     return None
+
+
+def _solve_stage(scene: PlanningScene, stage: str, X: RigidTransform, seed: np.ndarray,
+                 config: PlannerConfig, k: int) -> IkResult:
+    """IK for one stage: first without the distance constraint (cheap); keep that solution
+    when it already has the clearance, reject at once when the gripper is deep inside
+    something (no arm posture can fix that within the pose tolerance), else solve again
+    with ``AddMinimumDistanceLowerBoundConstraint``."""
+    kind = {"pregrasp": "free", "grasp": "grasp", "lift": "grasp", "place": "carry"}[stage]
+    place = stage == "place"
+    margin = config.grasp_min_distance if stage == "grasp" else config.min_distance
+    args = dict(pos_tol=config.place_pos_tol if place else config.pos_tol,
+                ang_tol=config.place_ang_tol if place else config.ang_tol, seed=config.seed + k)
+    plant, ctx = scene.plant, scene.plant_context(kind)
+    quick = solve_pose_ik(plant, ctx, scene.grasp_frame, X, scene.arm, seed, min_distance=None,
+                          restarts=config.restarts if stage == "pregrasp" else 0, **args)
+    if not quick.success:
+        return quick
+    near = scene.closest(kind, quick.q, margin)
+    if near is None:
+        return quick
+    distance, pair, gripper = near
+    if gripper and distance < -config.blocked_depth:
+        return IkResult(False, None, f"gripper blocked: {pair}")
+    restarts = config.restarts if stage == "pregrasp" else config.stage_restarts
+    return solve_pose_ik(plant, ctx, scene.grasp_frame, X, scene.arm, seed, min_distance=margin,
+                         restarts=restarts, **args)
 
 
 def plan_pick(scene: PlanningScene, candidates: list[GraspCandidate], q_start: np.ndarray,

@@ -114,10 +114,12 @@ class PlanningScene:
         return self.plant.CalcRelativeTransform(ctx, self.plant.world_frame(), self.grasp_frame)
 
     def first_collision(self, kind: str, q_samples: np.ndarray,
-                        X_GO: RigidTransform | None = None) -> tuple[int, str] | None:
+                        X_GO: RigidTransform | None = None,
+                        allowed_depth: float = 0.0) -> tuple[int, str] | None:
         """(sample index, "A vs B") of the first colliding configuration, or None.
 
         With ``X_GO`` the target is carried: it is put at X_WG(q) X_GO at every sample.
+        Penetrations up to ``allowed_depth`` (m) are tolerated (grazing contact).
         """
         ctx = self.plant_context(kind)
         sg_ctx = self.diagram.GetSubsystemContext(self.scene_graph, self._roots[kind])
@@ -129,24 +131,42 @@ class PlanningScene:
                     self.plant.SetFreeBodyPose(ctx, self.target, X_WG @ X_GO)
                 query = port.Eval(sg_ctx)
                 if query.HasCollisions():
-                    return i, self._describe(query)
+                    deepest = max(query.ComputePointPairPenetration(), key=lambda p: p.depth,
+                                  default=None)
+                    if deepest is None or deepest.depth > allowed_depth:
+                        return i, self._describe(deepest, query)
         finally:
             if X_GO is not None:
                 self.park_target(kind)
         return None
 
-    def _describe(self, query) -> str:
-        inspector = query.inspector()
-        pairs = query.ComputePointPairPenetration()
+    def closest(self, kind: str, q_arm: np.ndarray, max_distance: float):
+        """The closest unfiltered pair within ``max_distance`` at arm joints ``q_arm``:
+        (signed distance, "A vs B", whether the gripper is one of them), or None."""
+        self.hand_pose(kind, q_arm)
+        query = self.scene_graph.get_query_output_port().Eval(
+            self.diagram.GetSubsystemContext(self.scene_graph, self._roots[kind]))
+        pairs = query.ComputeSignedDistancePairwiseClosestPoints(max_distance)
         if not pairs:
+            return None
+        p = min(pairs, key=lambda pair: pair.distance)
+        bodies = [self._body(query, gid) for gid in (p.id_A, p.id_B)]
+        return (p.distance, self._names(bodies, -p.distance),
+                any(b.model_instance() == self.gripper for b in bodies))
+
+    def _describe(self, deepest, query) -> str:
+        if deepest is None:
             return "collision"
-        deepest = max(pairs, key=lambda p: p.depth)
-        names = []
-        for gid in (deepest.id_A, deepest.id_B):
-            body = self.plant.GetBodyFromFrameId(inspector.GetFrameId(gid))
-            model = self.plant.GetModelInstanceName(body.model_instance())
-            names.append(f"{model}::{body.name()}")
-        return f"{names[0]} vs {names[1]} ({1000 * deepest.depth:.1f} mm)"
+        bodies = [self._body(query, gid) for gid in (deepest.id_A, deepest.id_B)]
+        return self._names(bodies, deepest.depth)
+
+    def _body(self, query, geometry_id):
+        return self.plant.GetBodyFromFrameId(query.inspector().GetFrameId(geometry_id))
+
+    def _names(self, bodies: list, depth: float) -> str:
+        a, b = (f"{self.plant.GetModelInstanceName(x.model_instance())}::{x.name()}"
+                for x in bodies)
+        return f"{a} vs {b} ({1000 * depth:.1f} mm deep)"
 
 
 def set_gripper_opening(plant, plant_context, gripper, opening: float) -> None:

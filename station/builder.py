@@ -186,7 +186,8 @@ def build_station(scenario: Scenario, scene: SceneSpec | None = None, meshcat=No
     wsg = builder.AddSystem(SchunkWsgPositionController(
         default_force_limit=scenario.gripper_force_limit))
     builder.Connect(plant.get_state_output_port(gripper), wsg.get_state_input_port())
-    builder.Connect(wsg.get_generalized_force_output_port(), plant.get_actuation_input_port(gripper))
+    builder.Connect(wsg.get_generalized_force_output_port(),
+                    plant.get_actuation_input_port(gripper))
     wsg_state = builder.AddSystem(MakeMultibodyStateToWsgStateSystem())
     builder.Connect(plant.get_state_output_port(gripper), wsg_state.get_input_port())
 

@@ -10,10 +10,12 @@ bound in evaluations: perception is replaced by ground truth, planning and execu
 from __future__ import annotations
 
 import math
+
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 from perception.grasp import GraspCandidate
+from perception.labeler import project
 from station.catalog import ObjectInfo
 
 MAX_OPENING = 0.110
@@ -95,14 +97,6 @@ def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
                                                  score, width, "oracle"))
     candidates.sort(key=lambda c: -c.score)
     return candidates
-
-
-def project(points_W: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> np.ndarray:
-    """Pixel coordinates (N x 2) of world points (N x 3) in a pinhole camera."""
-    X_CW = np.linalg.inv(X_WC)
-    p_C = (X_CW[:3, :3] @ np.asarray(points_W).T).T + X_CW[:3, 3]
-    uv = (K @ p_C.T).T
-    return uv[:, :2] / uv[:, 2:3]
 
 
 def _footprint_visibility(xy, closing, opening, finger_width, label, target_label,

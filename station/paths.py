@@ -28,3 +28,5 @@ def resolve_package_url(url: str) -> Path:
     if url.startswith(prefix):
         return MODELS_DIR / url[len(prefix):]
     return Path(url)
+DEFAULT_LIBRARY = MODELS_DIR / "templates"
+DEFAULT_WEIGHTS = MODELS_DIR / "weights" / "fcgn_small.pt"

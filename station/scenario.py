@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.common.schema import Transform
-from pydrake.geometry import Rgba
 from pydrake.common.yaml import yaml_load_typed
+from pydrake.geometry import Rgba
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
@@ -39,7 +39,7 @@ def _default_camera() -> CameraConfig:
 
 
 def _default_plant() -> MultibodyPlantConfig:
-    return MultibodyPlantConfig(time_step=0.002, contact_model="hydroelastic_with_fallback",
+    return MultibodyPlantConfig(time_step=0.005, contact_model="hydroelastic_with_fallback",
                                 discrete_contact_approximation="lagged")
 
 
@@ -89,7 +89,8 @@ def load_scenario(path: str | Path | None = None, overrides: str | None = None) 
     except RuntimeError as err:
         raise InputError(f"invalid scenario {path}: {err}") from err
     if scenario.robot not in ("bundled", "drake_models"):
-        raise InputError(f"{path}: robot must be 'bundled' or 'drake_models', not {scenario.robot!r}")
+        raise InputError(f"{path}: robot must be 'bundled' or 'drake_models', "
+                         f"not {scenario.robot!r}")
     lo, hi = scenario.scene.visible_fraction
     if not 0.0 < lo <= hi <= 1.0:
         raise InputError(f"{path}: scene.visible_fraction must satisfy 0 < lo <= hi <= 1")

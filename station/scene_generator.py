@@ -93,7 +93,8 @@ def _place(comp: _Composition, scenario: Scenario, d: float | None) -> list[Plac
     placed = [PlacedObject.from_pose(t.name, RigidTransform(
         _yawed(t, comp.target_yaw), [*comp.target_xy, t.resting_height() + 1e-3]))]
     taken = [(comp.target_xy, _footprint_radius(t))]
-    for occ, direction, yaw in zip(comp.occluders, comp.occluder_dirs, comp.occluder_yaws):
+    for occ, direction, yaw in zip(comp.occluders, comp.occluder_dirs, comp.occluder_yaws,
+                                   strict=True):
         if d is None:
             continue
         reach = 0.9 * _half_extent_along(t, comp.target_yaw, direction)  # COM stays on top

@@ -22,7 +22,15 @@ from planning.grasp_planner import (
     plan_pick,
 )
 from planning.ik import forward_kinematics, pose_error, solve_pose_ik
-from planning.pick_modes import Mode
+from planning.pick_modes import (
+    Mode,
+    PickConfig,
+    anchor,
+    closed_on_air,
+    in_world,
+    lift_missed,
+    unpack_candidates,
+)
 from planning.planning_scene import PlanningScene
 from planning.run_pick import add_pick_cycle
 from station.builder import build_station
@@ -83,7 +91,7 @@ def _target_grasp() -> GraspCandidate:
 
 def test_ik_reachable_pose_meets_forward_kinematics(bench):
     station, context = bench
-    scene = _scene(station, context)
+    scene = _scene(station, context, move_occluder=True)
     X = RigidTransform(_target_grasp().X_WG)
     q0 = scene.arm_positions()
     result = solve_pose_ik(station.plant, scene.plant_context("grasp"), scene.grasp_frame, X,
@@ -93,7 +101,7 @@ def test_ik_reachable_pose_meets_forward_kinematics(bench):
     assert np.all(result.q >= lo - 1e-9) and np.all(result.q <= hi + 1e-9)
     dp, da = pose_error(forward_kinematics(station.plant, scene.grasp_frame, station.arm,
                                            result.q), X)
-    assert dp <= 0.003 + 1e-6 and da <= np.radians(2.0) + 1e-6
+    assert dp <= np.sqrt(3) * 0.003 + 1e-6 and da <= np.radians(2.0) + 1e-6  # box tolerance
 
 
 def test_ik_unreachable_pose_is_infeasible_not_an_error(bench):
@@ -113,11 +121,19 @@ def test_finger_through_occluder_is_rejected(bench):
     station, context = bench
     grasp = _target_grasp()  # the +y finger would land inside the tea box
     scene = _scene(station, context)
-    blocked = plan_grasp(scene, grasp, scene.arm_positions(), PlannerConfig(restarts=1))
+    X, q0 = RigidTransform(grasp.X_WG), scene.arm_positions()
+    args = (station.plant, scene.plant_context("grasp"), scene.grasp_frame, X, station.arm, q0)
+    assert solve_pose_ik(*args, min_distance=None).success  # reachable, ignoring collisions
+    assert not solve_pose_ik(*args, min_distance=0.002, restarts=1).success
+    blocked = plan_grasp(scene, grasp, q0, PlannerConfig(restarts=1))
     assert isinstance(blocked, str) and blocked.startswith("ik_infeasible at grasp"), blocked
     clear_scene = _scene(station, context, move_occluder=True)
     clear = plan_grasp(clear_scene, grasp, clear_scene.arm_positions())
     assert isinstance(clear, GraspPlan), clear
+    # the path check (same filters) sees the finger inside the box at that configuration
+    hit = scene.first_collision("grasp", [clear.q["pregrasp"], clear.q["grasp"]])
+    assert hit is not None and hit[0] == 1 and f"{OCCLUDER}::base_link" in hit[1], hit
+    assert "wsg::" in hit[1]
 
 
 def test_plan_pick_tries_candidates_in_score_order_and_reports_reasons(bench):
@@ -161,7 +177,7 @@ def test_trajectories_respect_joint_position_and_velocity_limits(bench):
 
 @pytest.fixture(scope="module")
 def cycle_scene(scenario):
-    """The seeded scene, its station and the oracle's candidates from the label image."""
+    """The seeded scene and the oracle's candidates from its label image."""
     spec = generate_scene(scenario, CYCLE_SEED)
     station = build_station(scenario, spec)
     context = station.diagram.CreateDefaultContext()
@@ -173,11 +189,12 @@ def cycle_scene(scenario):
                                    station.object_label(spec.target), others, frame.K,
                                    frame.X_WC, fingertip_depth(plant, station.scene_graph))
     assert candidates, "the oracle found no grasp on the test scene"
-    return spec, station, candidates
+    return spec, candidates
 
 
-def _run_cycle(station, target: str, candidates, t_max: float = 30.0):
-    """Simulate station + PickCycle (constant candidate source) until DONE/FAILED."""
+def _run_cycle(scenario, spec, candidates, t_max: float = 30.0):
+    """Simulate a fresh station + PickCycle (constant candidate source) until DONE/FAILED."""
+    station, target = build_station(scenario, spec), spec.target
     builder = DiagramBuilder()
     station_sys = builder.AddSystem(station.diagram)
     cycle = add_pick_cycle(builder, station, target, station_system=station_sys)
@@ -206,9 +223,9 @@ def _assert_occluders_on_table(spec, positions):
         assert p[2] < 0.12 and np.linalg.norm(p[:2] - [0.6, 0.0]) < 0.35, (name, p)
 
 
-def test_cycle_picks_target_into_bin(cycle_scene):
-    spec, station, candidates = cycle_scene
-    status, positions = _run_cycle(station, spec.target, candidates)
+def test_cycle_picks_target_into_bin(scenario, cycle_scene):
+    spec, candidates = cycle_scene
+    status, positions = _run_cycle(scenario, spec, candidates)
     assert status.mode == Mode.DONE.value, status.reason
     assert status.retries == 0 and status.reason is None
     assert _in_bin(positions[spec.target]), positions[spec.target]
@@ -219,22 +236,40 @@ def test_cycle_picks_target_into_bin(cycle_scene):
     assert status.stage_times["LIFT"] > status.stage_times["CLOSE"] > 0.0
 
 
-def test_forced_miss_is_detected_and_retried(cycle_scene):
-    spec, station, candidates = cycle_scene
+def test_forced_miss_is_detected_and_retried(scenario, cycle_scene):
+    spec, candidates = cycle_scene
     best = candidates[0]
     X = np.array(best.X_WG)
     X[2, 3] += 0.05  # 5 cm too high: the pads close above the object
     missed = dataclasses.replace(best, X_WG=X, score=best.score + 1.0)
-    status, positions = _run_cycle(station, spec.target, [missed, *candidates])
+    status, positions = _run_cycle(scenario, spec, [missed, *candidates])
     assert status.retries == 1 and len(status.misses) == 1
     assert "closed on air" in status.misses[0]
     assert [m for m, _ in status.history].count("RETREAT") == 1
+    assert status.candidate_rank == 1  # the next candidate after the missed one
     assert status.mode == Mode.DONE.value, status.reason
     assert _in_bin(positions[spec.target])
+    _assert_occluders_on_table(spec, positions)
 
 
-def test_cycle_without_candidates_fails_with_the_reason(cycle_scene):
-    spec, station, _ = cycle_scene
-    status, _ = _run_cycle(station, spec.target, ([], "target_not_found"), t_max=1.0)
+def test_cycle_without_candidates_fails_with_the_reason(scenario, cycle_scene):
+    spec, _ = cycle_scene
+    status, _ = _run_cycle(scenario, spec, ([], "target_not_found"), t_max=1.0)
     assert status.mode == Mode.FAILED.value
     assert "target_not_found" in status.reason
+
+
+def test_miss_predicates_and_candidate_input_forms():
+    cfg = PickConfig()
+    assert closed_on_air(0.001, 0.08, cfg) and not closed_on_air(0.078, 0.08, cfg)
+    assert lift_missed(0.01, 0.2, cfg) and not lift_missed(0.19, 0.2, cfg)
+    assert not lift_missed(0.0, 0.0, cfg)  # the hand did not move: nothing to judge
+    c = _top_down(TARGET_XY, 0.03)
+    assert unpack_candidates([c]) == ([c], None)
+    assert unpack_candidates(([], "occluded")) == ([], "occluded")
+    assert unpack_candidates(None)[0] == []
+    X_WO = RigidTransform(RotationMatrix.MakeZRotation(0.3), [0.5, 0.1, 0.02])
+    low = dataclasses.replace(c, score=0.1)
+    back = in_world(anchor([low, c], X_WO), X_WO)
+    assert [b.score for b in back] == [1.0, 0.1]
+    np.testing.assert_allclose(back[0].X_WG, c.X_WG, atol=1e-12)

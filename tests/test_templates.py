@@ -146,6 +146,9 @@ def test_cli_templates_add_and_detect(tmp_path, rgb):
     cv2.imwrite(str(tmp_path / "empty.png"), textured_image((480, 640), seed=42))
     assert main(detect + ["--scene", str(tmp_path / "empty.png")]) == 1
     assert json.loads(out.read_text())["reason"] in ("too_few_matches", "target_absent")
+    np.save(tmp_path / "nan.npy", np.full((480, 640), np.nan, np.float32))
+    assert main(detect + ["--scene", str(tmp_path / "s.png"), "--depth",
+                          str(tmp_path / "nan.npy")]) == 2
     (tmp_path / "bad.png").write_bytes(b"nope")
     assert main(detect + ["--scene", str(tmp_path / "bad.png")]) == 2
     assert main(["detect", "--library", str(tmp_path / "none"), "--target", "mug",

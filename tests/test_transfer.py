@@ -132,6 +132,7 @@ def test_ours_rejects_grasps_on_an_occluded_half_outside_the_crop():
     grasps = [Grasp(x, y, 40, 16, th, 0.5 + 0.05 * k) for k, (x, y, th) in
               enumerate([(50, 60, 0.0), (60, 180, 1.0), (120, 120, -0.7), (190, 60, 0.3),
                          (250, 180, 1.2), (270, 100, 0.0)])]
-    res = make_matcher("ours").match(extract(tmpl), sf := extract(scene))
+    sf = extract(scene)
+    res = make_matcher("ours").match(extract(tmpl), sf)
     kept = {s.template_index for s in transfer_ours(grasps, res, sf, tmpl.shape)}
     assert kept and kept <= {3, 4, 5}, kept

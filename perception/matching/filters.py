@@ -49,12 +49,15 @@ def window_test(pts: np.ndarray, box: Box, shape: tuple[int, int], size: int = 4
     ys = np.arange(y0, max(y0 + 1, y1 - size + stride), stride)
     ix = np.clip(np.floor(pts[:, 0]).astype(np.int64), 0, w - 1)
     iy = np.clip(np.floor(pts[:, 1]).astype(np.int64), 0, h - 1)
-    counts = np.zeros((h + 1, w + 1), dtype=np.int64)
-    np.add.at(counts, (iy + 1, ix + 1), 1)
-    integral = counts.cumsum(0).cumsum(1)
     xe, ye = np.minimum(xs + size, w), np.minimum(ys + size, h)
-    per_window = (integral[ye][:, xe] - integral[ys][:, xe]
-                  - integral[ye][:, xs] + integral[ys][:, xs])
+    # integral image of the point counts over the windows' extent only (local coordinates)
+    counts = np.zeros((ye[-1] - y0 + 1, xe[-1] - x0 + 1), dtype=np.int32)
+    sel = (ix >= x0) & (ix < xe[-1]) & (iy >= y0) & (iy < ye[-1])
+    np.add.at(counts, (iy[sel] - y0 + 1, ix[sel] - x0 + 1), 1)
+    integral = counts.cumsum(0).cumsum(1)
+    lx, ly, lxe, lye = xs - x0, ys - y0, xe - x0, ye - y0
+    per_window = (integral[lye][:, lxe] - integral[ly][:, lxe]
+                  - integral[lye][:, lx] + integral[ly][:, lx])
     occluded = per_window <= min_count
 
     def owner(v, start, n):
@@ -166,7 +169,11 @@ def few_iteration_ransac(src: np.ndarray, dst: np.ndarray, iterations: int = 5,
     best_M, best_in = None, np.zeros(n, dtype=bool)
     for _ in range(int(iterations)):
         idx = rng.choice(n, 4, replace=False)
-        M = cv2.getPerspectiveTransform(src[idx].astype(np.float32), dst[idx].astype(np.float32))
+        try:
+            M = cv2.getPerspectiveTransform(src[idx].astype(np.float32),
+                                            dst[idx].astype(np.float32))
+        except cv2.error:  # degenerate (e.g. collinear) sample
+            continue
         if not np.all(np.isfinite(M)) or abs(np.linalg.det(M)) < 1e-12:
             continue
         inl = _reproj_err(M, src, dst) < thresh

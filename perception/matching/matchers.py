@@ -121,6 +121,8 @@ class OursMatcher(_WindowedMatcher):
             template.angles[t], scene.angles[s], template.sizes[t], scene.sizes[s],
             self.angle_bin_deg, float(np.log(self.scale_bin)))
         diag["after_vote"] = len(kept)
+        if len(kept) < max(4, self.min_inliers):  # no consistent group: skip the windows
+            return self._fail(TARGET_ABSENT, diag, np.zeros(scene.image_shape[:2], bool))
         pairs, occluded = self._windows(scene, pairs[kept], s_box, diag)
         if len(pairs) < max(4, self.min_inliers):
             return self._fail(TARGET_ABSENT, diag, occluded)

@@ -3,7 +3,7 @@
 robot: bundled            # or drake_models: the real iiwa14 + WSG 50 (needs internet)
 seed: 7
 plant_config:
-  time_step: 0.002
+  time_step: 0.005
   contact_model: hydroelastic_with_fallback
   discrete_contact_approximation: lagged
 camera:

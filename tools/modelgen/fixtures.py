@@ -11,7 +11,7 @@ BIN_WALL = (0.01, 0.12)  # thickness, height
 BIN_FLOOR = 0.01
 BIN_XY = (0.10, -0.60)
 SURFACE = sdf.Contact(mu_static=0.6, mu_dynamic=0.5, dissipation=5.0, stiffness=1e6,
-                      hydro_modulus=1e7)
+                      hydro_modulus=1e7, rigid_hydroelastic=True)
 # Home: gripper pointing straight down, grasp frame about 0.45 m above the table at x = 0.35,
 # closing axis along world y; out of the overhead camera's view (see tests/test_models.py).
 # Solved once with InverseKinematics (grasp_frame at (0.35, 0, 0.45), body y = -world z).

@@ -60,7 +60,7 @@ def moments(spec: ObjectSpec) -> tuple[float, float, float]:
 
 def object_sdf(spec: ObjectSpec) -> str:
     """SDF with one link `base_link` at the primitive's centre, textured OBJ visual."""
-    hint = None if spec.shape == "box" else 0.01
+    hint = None if spec.shape == "box" else 0.02
     contact = sdf.Contact(spec.mu, spec.mu - 0.1, 5.0, 1e5, spec.modulus, resolution_hint=hint)
     geom = sdf.box(spec.size) if spec.shape == "box" else sdf.cylinder(*spec.size)
     link = sdf.link(

@@ -101,6 +101,7 @@ class Contact:
     stiffness: float | None = None  # point-contact stiffness, N/m
     hydro_modulus: float | None = None  # compliant hydroelastic modulus, Pa
     resolution_hint: float | None = None
+    rigid_hydroelastic: bool = False  # static fixtures: rigid, so object contacts stay cheap
 
     def xml(self) -> str:
         """The `<drake:proximity_properties>` element."""
@@ -115,7 +116,9 @@ class Contact:
                 f"<drake:point_contact_stiffness>{fmt(self.stiffness)}"
                 "</drake:point_contact_stiffness>"
             )
-        if self.hydro_modulus is not None:
+        if self.rigid_hydroelastic:
+            lines.append("<drake:rigid_hydroelastic/>")
+        elif self.hydro_modulus is not None:
             lines.append("<drake:compliant_hydroelastic/>")
             lines.append(
                 f"<drake:hydroelastic_modulus>{fmt(self.hydro_modulus)}"

@@ -1,0 +1,56 @@
+"""``occgrasp demo``: one seeded pick of a partly occluded target, with Meshcat and files."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``demo`` verb."""
+    p = subparsers.add_parser("demo", help="pick one partly occluded object (Meshcat + files)")
+    p.add_argument("--method", default="ours", choices=["oracle", "sift", "paper", "ours"])
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--visible", type=float, default=0.5,
+                   help="requested visible fraction of the target (+-0.05)")
+    p.add_argument("--target", default=None, help="catalog name of the target (default: seeded)")
+    p.add_argument("--scenario", default=None, help="scenario YAML (default: shipped)")
+    p.add_argument("--library", default=None, help="template library (default: shipped)")
+    p.add_argument("--out", default="out/demo", help="folder for recording, images, result.json")
+    p.add_argument("--headless", action="store_true",
+                   help="no live viewer: the Meshcat URL is not announced; files are written")
+    p.set_defaults(func=_demo)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    import json
+    import logging
+    from pathlib import Path
+
+    from station.episode import EpisodeConfig, run_episode
+    from station.recording import make_meshcat
+
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    meshcat = make_meshcat(headless=args.headless)
+    if not args.headless:
+        print(f"Meshcat (live): {meshcat.web_url()}", flush=True)
+    config = EpisodeConfig(method=args.method, visible_fraction=args.visible,
+                           scenario=args.scenario, target=args.target, library=args.library)
+    print(f"demo: method={args.method} seed={args.seed} visible~{args.visible}", flush=True)
+    record = run_episode(config, args.seed, meshcat=meshcat, out_dir=out)
+    result = {"method": record["method"], "seed": record["seed"], "target": record["target"],
+              "visible_fraction": round(record["visible_fraction"], 4),
+              "success": record["pick_success"], "reason": record["reason"],
+              "retries": record["retries"], "detection_success": record["detection_success"],
+              "stages": record["stages"], "sim_seconds": record["sim_seconds"],
+              "wall_seconds": record["wall_seconds"]}
+    (out / "result.json").write_text(json.dumps(result, indent=2))
+    for stage, info in record["stages"].items():
+        extra = "".join(f" {k}={v}" for k, v in info.items() if k != "wall_s")
+        print(f"  {stage:9s} {info['wall_s']:7.2f} s{extra}")
+    verdict = "picked" if result["success"] else f"FAILED ({result['reason']})"
+    print(f"{verdict}: {result['target']} at visible fraction {result['visible_fraction']:.2f}, "
+          f"{result['sim_seconds']:.1f} s simulated in {result['wall_seconds']:.1f} s wall")
+    print(f"wrote {out}/recording.html, {out}/camera_*.png, {out}/result.json")
+    return 0 if result["success"] else 1

@@ -1,0 +1,200 @@
+"""One pick episode as a pure function of (config, seed): the unit of batch evaluation.
+
+scene generator -> station diagram + grasp source (GraspDetector or oracle) + PickCycle ->
+simulate until the cycle is DONE/FAILED -> an episode record (JSON-ready dict).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from perception.errors import InputError
+from station.builder import Station, build_station
+from station.outcome import pick_outcome
+from station.recording import start_recording, write_recording
+from station.scenario import Scenario, load_scenario
+from station.scene_generator import generate_scene
+from station.scene_spec import SceneSpec
+
+log = logging.getLogger(__name__)
+METHODS = ("oracle", "sift", "paper", "ours")
+
+
+@dataclass
+class EpisodeConfig:
+    """What an episode runs; ``visible_fraction`` is the requested value (None: scenario's)."""
+
+    method: str = "ours"
+    visible_fraction: float | None = None
+    scenario: str | None = None
+    target: str | None = None
+    library: str | None = None  # template library folder (default: the shipped one)
+    max_sim_seconds: float = 45.0
+    visible_tolerance: float = 0.05
+
+
+def visible_range(config: EpisodeConfig, scenario: Scenario) -> tuple[float, float]:
+    """The (lo, hi) visible-fraction range to ask the scene generator for."""
+    if config.visible_fraction is None:
+        lo, hi = scenario.scene.visible_fraction
+        return float(lo), float(hi)
+    v = float(config.visible_fraction)
+    if not 0.0 < v <= 1.0:
+        raise InputError(f"visible fraction must be in (0, 1], got {v}")
+    return max(0.05, v - config.visible_tolerance), min(1.0, v + config.visible_tolerance)
+
+
+def add_grasp_source(builder: DiagramBuilder, station: Station, station_system, method: str,
+                     target: str, library: str | None):
+    """Add the method's grasp source wired to the station camera; returns the system."""
+    if method == "oracle":
+        from station.oracle_system import OracleGraspSource
+
+        source = builder.AddSystem(OracleGraspSource(station, target))
+        builder.Connect(station_system.GetOutputPort("camera.label_image"),
+                        source.GetInputPort("label_image"))
+        builder.Connect(station_system.GetOutputPort("body_poses"),
+                        source.GetInputPort("body_poses"))
+        return source
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    from perception.detector_system import GraspDetector
+
+    from perception.templates import TemplateLibrary
+    from station.paths import DEFAULT_LIBRARY
+
+    lib = TemplateLibrary.load(library or DEFAULT_LIBRARY)
+    source = builder.AddSystem(GraspDetector(lib, matcher=method, target=target))
+    builder.Connect(station_system.GetOutputPort("camera.color_image"),
+                    source.GetInputPort("color_image"))
+    builder.Connect(station_system.GetOutputPort("camera.depth_image"),
+                    source.GetInputPort("depth_image"))
+    builder.Connect(station_system.GetOutputPort("camera.X_WC"), source.GetInputPort("X_WC"))
+    return source
+
+
+def build_episode_diagram(station: Station, method: str, target: str,
+                          library: str | None = None):
+    """(diagram, station subsystem, grasp source, pick cycle) for one episode."""
+    from planning.run_pick import add_pick_cycle
+
+    builder = DiagramBuilder()
+    station_system = builder.AddSystem(station.diagram)
+    source = add_grasp_source(builder, station, station_system, method, target, library)
+    cycle = add_pick_cycle(builder, station, target, station_system=station_system)
+    builder.Connect(source.GetOutputPort("candidates"), cycle.GetInputPort("candidates"))
+    diagram = builder.Build()
+    diagram.set_name(f"episode_{method}")
+    return diagram, station_system, source, cycle
+
+
+def simulate_until_done(diagram, cycle, max_sim_seconds: float, chunk: float = 0.5):
+    """Advance until the cycle reports DONE/FAILED; returns (context, status, wall seconds)."""
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    simulator.Initialize()
+    start = time.perf_counter()
+    status = cycle.GetOutputPort("status").Eval(cycle.GetMyContextFromRoot(context))
+    while not status.done and context.get_time() < max_sim_seconds:
+        simulator.AdvanceTo(context.get_time() + chunk)
+        status = cycle.GetOutputPort("status").Eval(cycle.GetMyContextFromRoot(context))
+    return context, status, time.perf_counter() - start
+
+
+def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
+                scene: SceneSpec | None = None, out_dir: str | Path | None = None) -> dict:
+    """Run one seeded pick episode and return its record.
+
+    ``meshcat`` adds a visualizer (and, with ``out_dir``, an HTML recording of the episode);
+    ``out_dir`` also receives the camera images and the perception figure.
+    """
+    wall0 = time.perf_counter()
+    scenario = load_scenario(config.scenario)
+    if config.method not in METHODS:
+        raise InputError(f"unknown method {config.method!r}; choose from {', '.join(METHODS)}")
+    if scene is None:
+        scene = generate_scene(scenario, seed, visible_range(config, scenario), config.target)
+    scene_wall = time.perf_counter() - wall0
+    station = build_station(scenario, scene, meshcat=meshcat)
+    diagram, station_system, _, cycle = build_episode_diagram(station, config.method,
+                                                              scene.target, config.library)
+    visualizer = start_recording(diagram) if (meshcat is not None and out_dir) else None
+    if out_dir:
+        save_camera_images(station, out_dir)
+    context, status, sim_wall = simulate_until_done(diagram, cycle, config.max_sim_seconds)
+    if visualizer is not None:
+        write_recording(meshcat, visualizer, Path(out_dir) / "recording.html")
+    outcome = pick_outcome(station, station_system, context, scene)
+    perceive_wall = float(getattr(status, "perceive_wall_s", 0.0))
+    plan_wall = float(status.plan_wall_s)
+    record = {
+        "method": config.method, "seed": seed, "target": scene.target,
+        "visible_fraction": scene.visible_fraction, "occluders": scene.occluders,
+        "pick_success": bool(outcome["in_bin"] and status.mode == "DONE"),
+        "detection_success": detection_success(station, context, status, scene),
+        "occluder_disturbed": outcome["occluder_disturbed"],
+        "occluder_lifted": outcome["occluder_lifted"],
+        "retries": int(status.retries), "reason": status.reason,
+        "final_mode": status.mode,
+        "stages": {"scene": {"wall_s": scene_wall},
+                   "perceive": {"wall_s": perceive_wall,
+                                "grasps": int(getattr(status, "num_candidates", 0))},
+                   "plan": {"wall_s": plan_wall},
+                   "execute": {"wall_s": max(0.0, sim_wall - perceive_wall - plan_wall)}},
+        "sim_seconds": float(context.get_time()),
+        "wall_seconds": time.perf_counter() - wall0,
+    }
+    if not record["pick_success"] and record["reason"] is None:
+        record["reason"] = outcome["reason"]
+    return record
+
+
+def detection_success(station: Station, context, status, scene: SceneSpec) -> bool | None:
+    """Cornell metric of the best perceived grasp vs the scene's visible ground truth."""
+    from perception.metric import is_correct
+    from station.catalog import get_object
+    from station.ground_truth import candidate_image_grasp, visible_ground_truth
+
+    candidates = list(getattr(status, "perceived", None) or [])
+    if not candidates:
+        return False
+    target_label = station.object_label(scene.target)
+    obstacles = [station.object_label(n) for n in station.objects if n != scene.target]
+    target_pose = next(o for o in scene.objects if o.name == scene.target).pose()
+    gt = visible_ground_truth(get_object(scene.target), target_pose.GetAsMatrix4(),
+                              scene_label(station, scene), target_label, obstacles,
+                              station.intrinsics(), station.camera_pose().GetAsMatrix4(),
+                              seed=scene.seed)
+    if not gt:
+        return None
+    best = max(candidates, key=lambda c: c.score)
+    return bool(is_correct(candidate_image_grasp(best, station.intrinsics(),
+                                                 station.camera_pose().GetAsMatrix4()), gt))
+
+
+def scene_label(station: Station, scene: SceneSpec) -> np.ndarray:
+    """The label image of the settled scene (the station's default context holds it)."""
+    from station.camera_io import render_label
+
+    return render_label(station, station.diagram.CreateDefaultContext())
+
+
+def save_camera_images(station: Station, out_dir: str | Path) -> dict[str, str]:
+    """The settled scene as the camera sees it before the pick (color/depth/label PNGs)."""
+    from station.camera_io import capture, save_frame
+
+    return save_frame(capture(station, station.diagram.CreateDefaultContext()), out_dir)
+
+
+def save_record(record: dict, path: str | Path) -> None:
+    """Write a record as pretty JSON."""
+    import json
+
+    Path(path).write_text(json.dumps(record, indent=2, default=float))
