@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -41,6 +41,7 @@ class Template:
     mask: np.ndarray | None = None
     K: np.ndarray | None = None
     grasp_source: str = "user"
+    meta: dict = field(default_factory=dict)  # free-form (e.g. how a station render was made)
 
 
 def read_image(path: str | Path) -> np.ndarray:
@@ -118,6 +119,16 @@ class TemplateLibrary:
             raise InputError(f"template library folder not found: {self.root}")
         self._cache: dict[str, Template] = {}
 
+    @classmethod
+    def load(cls, root: str | Path) -> TemplateLibrary:
+        """Open an existing library and validate every template now (InputError when the
+        folder is missing, empty or holds a broken template)."""
+        lib = cls(root)
+        if not lib.names():
+            raise InputError(f"template library {lib.root} holds no template")
+        lib.load_all()
+        return lib
+
     def names(self) -> list[str]:
         """Object names with a manifest, sorted."""
         return sorted(p.parent.name for p in self.root.glob(f"*/{MANIFEST}"))
@@ -144,8 +155,12 @@ class TemplateLibrary:
     def add_template(self, name: str, image: np.ndarray, depth: np.ndarray | None = None,
                      mask: np.ndarray | None = None, K: np.ndarray | None = None,
                      grasps: Sequence[Grasp] = (), grasp_source: str = "user",
-                     overwrite: bool = True) -> Template:
+                     overwrite: bool = True, meta: dict | None = None,
+                     depth_scale: float | None = None) -> Template:
         """Compute SIFT once (inside ``mask`` when given) and write the template folder.
+
+        ``depth_scale`` (metres per unit) stores depth as a 16-bit PNG instead of ``.npy``;
+        ``meta`` (JSON-able) is kept in the manifest.
 
         Raises InputError for a bad name, empty grasps, mismatched shapes, or a textureless
         image (fewer than ``MIN_FEATURES`` SIFT features: "no features").
@@ -178,13 +193,20 @@ class TemplateLibrary:
                     "grasp_source": grasp_source, "feature_count": len(feats),
                     "grasps": [{"x": g.x, "y": g.y, "w": g.w, "h": g.h, "theta": g.theta,
                                 "score": g.score} for g in grasps]}
-        if depth is not None:
+        if depth is not None and depth_scale:
+            d = np.nan_to_num(np.asarray(depth, float) / depth_scale, nan=0, posinf=0)
+            cv2.imwrite(str(folder / "depth.png"), np.clip(np.round(d), 0, 65535).astype(np.uint16))
+            manifest["depth"], manifest["depth_scale"] = "depth.png", float(depth_scale)
+        elif depth is not None:
             np.save(folder / "depth.npy", np.asarray(depth, np.float32))
             manifest["depth"] = "depth.npy"
+        if meta:
+            manifest["meta"] = meta
         if mask is not None:
             cv2.imwrite(str(folder / "mask.png"), (np.asarray(mask) > 0).astype(np.uint8) * 255)
             manifest["mask"] = "mask.png"
-        np.savez(folder / "features.npz", grasps=_grasp_array(grasps), **feats.to_arrays())
+        np.savez_compressed(folder / "features.npz", grasps=_grasp_array(grasps),
+                            **feats.to_arrays())
         (folder / MANIFEST).write_text(json.dumps(manifest, indent=1))
         self._cache.pop(name, None)
         return self.get(name)
@@ -207,6 +229,8 @@ class TemplateLibrary:
             K = None if man.get("K") is None else np.asarray(man["K"], float).reshape(3, 3)
             files = {k: man[k] for k in ("image", "features", "depth", "mask")}
             count = int(man["feature_count"])
+            depth_scale = float(man.get("depth_scale", 1.0))
+            meta = dict(man.get("meta") or {})
         except (KeyError, TypeError, ValueError) as err:
             raise InputError(f"{path}: missing or bad field ({err})") from err
         image = read_image(folder / files["image"])
@@ -219,10 +243,11 @@ class TemplateLibrary:
         if len(feats) != count or feats.image_shape != image.shape[:2]:
             raise InputError(f"{npz}: features do not match the manifest/image "
                              f"({len(feats)} vs {count} features)")
-        depth = None if files["depth"] is None else read_depth(folder / files["depth"])
+        depth = (None if files["depth"] is None
+                 else read_depth(folder / files["depth"], depth_scale))
         mask = None
         if files["mask"] is not None:
             mask = read_image(folder / files["mask"])
             mask = (mask if mask.ndim == 2 else mask[:, :, 0]) > 0
         return Template(name, image, feats, grasps, depth, mask, K,
-                        str(man.get("grasp_source", "user")))
+                        str(man.get("grasp_source", "user")), meta)

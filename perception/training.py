@@ -116,8 +116,9 @@ def train(data: Path | str, out: Path | str, split_mode: str = "image", fold: in
         ckpt = torch.load(out, map_location="cpu", weights_only=False)
         start, opt_state = int(ckpt.get("step", 0)), ckpt.get("optimizer")
     else:
-        defaults = {"small": {}, "resnet18": {"roi_size": 14, "rpn_channels": 256},
-                    "resnet50": {"roi_size": 14, "rpn_channels": 512}}
+        defaults = {"small": {}, "resnet18": {"roi_size": 14, "rpn_channels": 256,
+                                              "head_pool": "avg"},
+                    "resnet50": {"roi_size": 14, "rpn_channels": 512, "head_pool": "avg"}}
         if backbone not in defaults:
             from perception.errors import InputError
             raise InputError(f"unknown backbone {backbone!r} ({'|'.join(defaults)})")

@@ -77,10 +77,21 @@ def transfer_plain(grasps: Sequence[Grasp], result: MatchResult) -> list[SceneGr
     return _ranked([SceneGrasp(map_grasp(g, result.M), i, g.score) for i, g in enumerate(grasps)])
 
 
-def _polygon_mask(corners: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+def _polygon_mask(corners: np.ndarray, shape: tuple[int, int],
+                  origin: tuple[int, int] = (0, 0)) -> np.ndarray:
+    """Bool mask of the convex polygon ``corners`` in an image of ``shape`` whose pixel
+    (0, 0) is the full image's pixel ``origin`` (x, y): a window, to keep masks small."""
     m = np.zeros(shape[:2], np.uint8)
-    cv2.fillConvexPoly(m, np.round(corners * 16).astype(np.int32), 1, cv2.LINE_8, 4)
+    local = np.asarray(corners, float) - np.asarray(origin, float)
+    cv2.fillConvexPoly(m, np.round(local * 16).astype(np.int32), 1, cv2.LINE_8, 4)
     return m.astype(bool)
+
+
+def _window(corners: np.ndarray, shape: tuple[int, int]) -> tuple[slice, slice, tuple]:
+    """(row slice, col slice, (x0, y0)) of the image window holding ``corners``."""
+    lo = np.clip(np.floor(corners.min(axis=0)).astype(int) - 1, 0, [shape[1], shape[0]])
+    hi = np.clip(np.ceil(corners.max(axis=0)).astype(int) + 2, 0, [shape[1], shape[0]])
+    return slice(lo[1], hi[1]), slice(lo[0], hi[0]), (int(lo[0]), int(lo[1]))
 
 
 def finger_footprints(g: Grasp, finger_width: float) -> list[np.ndarray]:
@@ -145,17 +156,21 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
     out = []
     for i, g in enumerate(grasps):
         sg = map_grasp(g, result.M)
-        rect = _polygon_mask(sg.corners(), shape)
+        fw = finger_width if finger_width is not None else max(3.0, 0.15 * sg.w)
+        feet = finger_footprints(sg, fw)
+        rows, cols, origin = _window(np.vstack([sg.corners(), *feet]), shape)
+        win = (rows.stop - rows.start, cols.stop - cols.start)
+        rect = _polygon_mask(sg.corners(), win, origin)
         if not rect.any():
             continue
-        fw = finger_width if finger_width is not None else max(3.0, 0.15 * sg.w)
-        fingers = [_polygon_mask(f, shape) for f in finger_footprints(sg, fw)]
-        occ = max(_fraction(occluded, m) for m in [rect, *fingers])
+        fingers = [_polygon_mask(f, win, origin) for f in feet]
+        occ = max(_fraction(occluded[rows, cols], m) for m in [rect, *fingers])
         if occ > max_occluded:
             continue
         support = 1.0
         if use_depth:
-            blocked = max(_fraction(higher, f & valid) for f in fingers)
+            blocked = max(_fraction(higher[rows, cols], f & valid[rows, cols])
+                          for f in fingers)
             if blocked > max_blocked:
                 continue
             support = 1.0 - blocked

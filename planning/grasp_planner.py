@@ -186,7 +186,6 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
     bin_xy = bin_position(plant, scene.plant_context("free"), config.bin_xy)
     timings: dict[str, float] = {}
     q = {"start": np.asarray(q_start, dtype=float)}
-    poses = None
     for turn in (0.0, math.pi):  # the gripper is symmetric: the place pose may turn by pi
         poses = grasp_poses(candidate, scene.X_WO, bin_xy, config, place_turn=turn)
         failure = _solve_stages(scene, poses, q, timings, config, first=(turn == 0.0))
@@ -208,11 +207,11 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
     for name, traj, kind, carried in (("approach", approach, "free", None),
                                       ("lift", lift, "grasp", None),
                                       ("place", place, "carry", X_GO)):
-        hit = scene.first_collision(kind, sample_configurations(traj, config.check_spacing),
-                                    carried, config.allowed_penetration)
+        samples = sample_configurations(traj, config.check_spacing)
+        hit = scene.first_collision(kind, samples, carried, config.allowed_penetration)
         if hit is not None:
-            return f"collision on the {name} path at {hit[0] * config.check_spacing:.2f} s: " \
-                   f"{hit[1]}"
+            t_hit = hit[0] / (len(samples) - 1) * (traj.end_time() - traj.start_time())
+            return f"collision on the {name} path at {t_hit:.2f} s: {hit[1]}"
     timings["path_check"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return GraspPlan(candidate, poses, q, approach, lift, place, X_GO.GetAsMatrix4(), timings)

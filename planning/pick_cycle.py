@@ -17,6 +17,7 @@ Ports -- inputs: ``iiwa.position_measured`` (7), ``wsg.state_measured`` (opening
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -120,11 +121,17 @@ class PickCycle(LeafSystem):
     def _perceive(self, s: CycleState, context, t: float) -> CycleState:
         if not self._cand_in.HasValue(context):
             return self._fail(s, t, "perception: the candidates input is not connected")
+        start = time.perf_counter()
         candidates, reason = unpack_candidates(self._cand_in.Eval(context))
+        status = dataclasses.replace(s.status, n_candidates=len(candidates),
+                                     perceive_wall_s=time.perf_counter() - start,
+                                     perceived=list(candidates))
         if not candidates:
+            s = dataclasses.replace(s, status=status)
             return self._fail(s, t, f"perception: {reason or 'no grasp candidates'}")
         X_WO = self._poses_in.Eval(context)[int(self._target.index())]
-        return s.to(Mode.PLAN, t, candidates_O=anchor(candidates, X_WO), next_rank=0)
+        return s.to(Mode.PLAN, t, candidates_O=anchor(candidates, X_WO), next_rank=0,
+                    status=status)
 
     def _plan(self, s: CycleState, context, t: float) -> CycleState:
         q, _, _ = self._measured(context)
@@ -133,7 +140,10 @@ class PickCycle(LeafSystem):
                                                 q, poses, self._target,
                                                 self._config.open_width)
         remaining = in_world(s.candidates_O[s.next_rank:], poses[int(self._target.index())])
-        result = plan_pick(scene, remaining, q, self._config.planner)
+        try:
+            result = plan_pick(scene, remaining, q, self._config.planner)
+        except RuntimeError as err:  # a solver or query error is a failed plan, not a crash
+            return self._fail(s, t, f"planning error: {err}")
         status = dataclasses.replace(s.status, plan_wall_s=s.status.plan_wall_s + result.wall_s)
         if not result.success:
             return self._fail(dataclasses.replace(s, status=status), t, result.reason)

@@ -65,10 +65,21 @@ class PickStatus:
     plan_wall_s: float = 0.0  # wall seconds spent planning (all PLAN entries)
     misses: list[str] = field(default_factory=list)
     candidate_rank: int | None = None  # rank (score order) of the candidate being executed
+    n_candidates: int = 0  # how many candidates PERCEIVE received
+    perceive_wall_s: float = 0.0  # wall seconds spent evaluating the candidates input
+    perceived: list[GraspCandidate] = field(default_factory=list)  # as received (world frame)
 
     @property
     def done(self) -> bool:
         return self.mode in (Mode.DONE.value, Mode.FAILED.value)
+
+    def mode_durations(self, t_end: float) -> dict[str, float]:
+        """Sim seconds spent in each mode (summed over repeats) up to ``t_end``."""
+        out: dict[str, float] = {}
+        ends = [t for _, t in self.history[1:]] + [t_end]
+        for (mode, t0), t1 in zip(self.history, ends, strict=True):
+            out[mode] = out.get(mode, 0.0) + max(0.0, t1 - t0)
+        return out
 
 
 @dataclass

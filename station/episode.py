@@ -66,12 +66,12 @@ def add_grasp_source(builder: DiagramBuilder, station: Station, station_system, 
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     from perception.detector_system import GraspDetector
-
     from perception.templates import TemplateLibrary
     from station.paths import DEFAULT_LIBRARY
 
     lib = TemplateLibrary.load(library or DEFAULT_LIBRARY)
-    source = builder.AddSystem(GraspDetector(lib, matcher=method, target=target))
+    source = builder.AddSystem(GraspDetector(lib, matcher=method, target=target,
+                                             intrinsics=station.intrinsics()))
     builder.Connect(station_system.GetOutputPort("camera.color_image"),
                     source.GetInputPort("color_image"))
     builder.Connect(station_system.GetOutputPort("camera.depth_image"),
@@ -132,7 +132,7 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
     if visualizer is not None:
         write_recording(meshcat, visualizer, Path(out_dir) / "recording.html")
     outcome = pick_outcome(station, station_system, context, scene)
-    perceive_wall = float(getattr(status, "perceive_wall_s", 0.0))
+    perceive_wall = float(status.perceive_wall_s)
     plan_wall = float(status.plan_wall_s)
     record = {
         "method": config.method, "seed": seed, "target": scene.target,
@@ -145,7 +145,7 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
         "final_mode": status.mode,
         "stages": {"scene": {"wall_s": scene_wall},
                    "perceive": {"wall_s": perceive_wall,
-                                "grasps": int(getattr(status, "num_candidates", 0))},
+                                "grasps": int(status.n_candidates)},
                    "plan": {"wall_s": plan_wall},
                    "execute": {"wall_s": max(0.0, sim_wall - perceive_wall - plan_wall)}},
         "sim_seconds": float(context.get_time()),
@@ -162,7 +162,7 @@ def detection_success(station: Station, context, status, scene: SceneSpec) -> bo
     from station.catalog import get_object
     from station.ground_truth import candidate_image_grasp, visible_ground_truth
 
-    candidates = list(getattr(status, "perceived", None) or [])
+    candidates = list(status.perceived)
     if not candidates:
         return False
     target_label = station.object_label(scene.target)

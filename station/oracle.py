@@ -15,6 +15,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 from perception.grasp import GraspCandidate
+from perception.grasp3d import grasp_point_height
 from perception.labeler import project
 from station.catalog import ObjectInfo
 
@@ -22,6 +23,7 @@ MAX_OPENING = 0.110
 FIT_MARGIN = 0.015  # the object must be this much narrower than the full opening
 APPROACH_CLEARANCE = 0.03  # pregrasp opening = object width + this (capped at MAX_OPENING)
 FINGER_THICKNESS = 0.018  # finger + pad, along the closing axis
+MAX_BLOCKED = 0.35  # drop grasps whose finger regions are covered more than this
 
 
 def pregrasp_opening(width: float) -> float:
@@ -44,8 +46,7 @@ def grasp_height(info: ObjectInfo, X_WO: RigidTransform, fingertip_below: float)
     half_height = 0.5 * float(np.sum(np.abs(R[2, :]) * info.extents()))
     top = X_WO.translation()[2] + half_height
     bottom = X_WO.translation()[2] - half_height
-    z = max(0.5 * (top + bottom), top - 0.025)
-    return max(z, bottom + fingertip_below + 0.003, fingertip_below + 0.003)
+    return grasp_point_height(top, bottom, fingertip_below)
 
 
 def _closing_options(info: ObjectInfo, X_WO: RigidTransform) -> list[tuple[np.ndarray, float,
@@ -73,8 +74,12 @@ def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
                       target_label: int, obstacle_labels: list[int], K: np.ndarray,
                       X_WC: np.ndarray,
                       fingertip_below: float, finger_width: float = 0.025,
-                      samples_along: int = 7) -> list[GraspCandidate]:
-    """Ranked top-down grasps on the target (best first); blocked ones are dropped."""
+                      samples_along: int = 9) -> list[GraspCandidate]:
+    """Ranked top-down grasps on the target (best first).
+
+    Grasps whose finger regions are mostly covered by other objects are dropped; partly
+    covered ones are kept but ranked down (the planner's collision checks decide).
+    """
     p_O = X_WO.translation()
     candidates = []
     for closing, width, along, length in _closing_options(info, X_WO):
@@ -87,10 +92,10 @@ def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
                                                   finger_width,
                                                   label, target_label, obstacle_labels,
                                                   K, X_WC)
-            if blocked > 0.02:
+            if blocked > MAX_BLOCKED:
                 continue
             centred = 1.0 - (abs(s) / (0.5 * length) if length > 0 else 0.0)
-            score = free * (0.7 + 0.3 * centred)
+            score = free * (0.7 + 0.3 * centred) * (1.0 - blocked) ** 4
             for sign in (1.0, -1.0):
                 R = top_down_rotation(sign * closing)
                 candidates.append(GraspCandidate(RigidTransform(R, [*xy, z]).GetAsMatrix4(),

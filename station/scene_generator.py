@@ -56,6 +56,14 @@ def _half_extent_along(info: ObjectInfo, yaw: float, direction: float) -> float:
     return 0.5 * float(np.sum(np.abs(R.T @ u) * info.extents()))
 
 
+def _long_axis_direction(info: ObjectInfo, yaw: float) -> float:
+    """World heading of the object's longest horizontal extent in its resting pose."""
+    R = _yawed(info, yaw).matrix()
+    horizontal = [i for i in range(3) if abs(R[2, i]) < 0.5]
+    axis = max(horizontal, key=lambda i: info.extents()[i])
+    return math.atan2(R[1, axis], R[0, axis])
+
+
 def _compose(scenario: Scenario, seed: int, subseed: int, target: str | None) -> _Composition:
     cfg = scenario.scene
     rng = np.random.default_rng([seed, subseed])
@@ -70,15 +78,20 @@ def _compose(scenario: Scenario, seed: int, subseed: int, target: str | None) ->
     n_objects = max(2, min(n_objects, len(others) + 1))
     chosen = [str(n) for n in rng.choice(others, size=n_objects - 1, replace=False)]
     n_occ = 1 if n_objects < 4 or rng.random() < 0.5 else 2
-    first_dir = float(rng.uniform(-math.pi, math.pi))
-    dirs = [first_dir + k * math.pi + float(rng.uniform(-0.4, 0.4)) for k in range(n_occ)]
+    target_info = get_object(target_name)
+    target_yaw = float(rng.uniform(-math.pi, math.pi))
+    # Occluders come from the ends of the target's long axis: one end (or the middle, with
+    # two occluders) stays uncovered, as in a real pile where a part is left to grasp.
+    long_axis = _long_axis_direction(target_info, target_yaw)
+    first_dir = long_axis + (math.pi if rng.random() < 0.5 else 0.0)
+    dirs = [first_dir + k * math.pi + float(rng.uniform(-0.35, 0.35)) for k in range(n_occ)]
     center = np.asarray(cfg.workspace_center, dtype=float)
     return _Composition(
-        target=get_object(target_name),
+        target=target_info,
         occluders=[get_object(n) for n in chosen[:n_occ]],
         distractors=[get_object(n) for n in chosen[n_occ:]],
         target_xy=center + rng.uniform(-0.03, 0.03, size=2),
-        target_yaw=float(rng.uniform(-math.pi, math.pi)),
+        target_yaw=target_yaw,
         occluder_dirs=dirs,
         occluder_yaws=[float(rng.uniform(-math.pi, math.pi)) for _ in range(n_occ)],
         distractor_seed=int(rng.integers(2**31)))

@@ -20,11 +20,9 @@ from tqdm import tqdm
 from perception.cornell import MAPPING_FILE, CornellSample, write_mapping, write_sample
 from perception.errors import InputError
 from perception.labeler import AntipodalLabeler, Primitive
-from station.builder import build_station
-from station.camera_io import capture
 from station.catalog import ObjectInfo, get_object, load_catalog
 from station.scenario import Scenario, load_scenario
-from station.scene_spec import PlacedObject, SceneSpec
+from station.single_object import SingleObjectRenderer
 
 
 def resting_rotations(info: ObjectInfo) -> list[tuple[np.ndarray, float]]:
@@ -99,31 +97,22 @@ def generate_dataset(out_dir: str | Path, n_images: int, seed: int,
     rng = np.random.default_rng(seed)
     labeler = AntipodalLabeler()
     center = np.asarray(scenario.scene.workspace_center, dtype=float)
-    stations = {}
+    renderer = SingleObjectRenderer(scenario)
     mapping: dict[int, str] = {}
     out = Path(out_dir)
     bar = tqdm(total=n_images, desc="rendering", unit="img", disable=not progress)
     image_id = start_id
     while len(mapping) < n_images:
         info = infos[len(mapping) % len(infos)]
-        if info.name not in stations:
-            placed = [PlacedObject.from_pose(info.name, RigidTransform([*center, 0.1]))]
-            station = build_station(scenario, SceneSpec(0, info.name, placed),
-                                    arm_position_source=True)
-            stations[info.name] = (station, station.diagram.CreateDefaultContext())
-        station, context = stations[info.name]
         X_WO = _random_pose(info, rng, center)
         X_WC = _camera_pose(scenario, rng)
-        plant_ctx = station.plant.GetMyMutableContextFromRoot(context)
-        station.plant.SetFreeBodyPose(plant_ctx, station.object_body(info.name), X_WO)
-        station.camera.SetX_PB(station.camera.GetMyMutableContextFromRoot(context), X_WC)
-        frame = capture(station, context)
+        frame, object_label = renderer.render(info.name, X_WO, X_WC)
         positives, negatives = labeler.label(Primitive(info.shape, info.size), X_WO.GetAsMatrix4(),
                                              frame.K, X_WC.GetAsMatrix4(),
                                              seed=int(rng.integers(2**31)))
         if not positives:
             continue  # pose/camera left nothing graspable in view: draw again
-        rgb = _photometric_jitter(frame.color, frame.label, station.object_label(info.name), rng)
+        rgb = _photometric_jitter(frame.color, frame.label, object_label, rng)
         depth = np.where(np.isfinite(frame.depth), frame.depth, 0.0).astype(np.float32)
         write_sample(out, CornellSample(image_id, rgb, depth, positives, negatives, info.name))
         mapping[image_id] = info.name

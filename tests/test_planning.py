@@ -192,12 +192,17 @@ def cycle_scene(scenario):
     return spec, candidates
 
 
-def _run_cycle(scenario, spec, candidates, t_max: float = 30.0):
-    """Simulate a fresh station + PickCycle (constant candidate source) until DONE/FAILED."""
+def _run_cycle(scenario, spec, candidates, t_max: float = 30.0, add_station: bool = True):
+    """Simulate a fresh station + PickCycle (constant candidate source) until DONE/FAILED.
+
+    With ``add_station`` False, ``add_pick_cycle`` adds the station diagram itself."""
     station, target = build_station(scenario, spec), spec.target
     builder = DiagramBuilder()
-    station_sys = builder.AddSystem(station.diagram)
-    cycle = add_pick_cycle(builder, station, target, station_system=station_sys)
+    if add_station:
+        station_sys = builder.AddSystem(station.diagram)
+        cycle = add_pick_cycle(builder, station, target, station_system=station_sys)
+    else:
+        cycle = add_pick_cycle(builder, station, target)
     source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(candidates)))
     builder.Connect(source.get_output_port(), cycle.GetInputPort("candidates"))
     simulator = Simulator(builder.Build())
@@ -234,6 +239,9 @@ def test_cycle_picks_target_into_bin(scenario, cycle_scene):
     assert order == ["PERCEIVE", "PLAN", "APPROACH", "CLOSE", "LIFT", "PLACE", "OPEN", "HOME",
                      "DONE"]
     assert status.stage_times["LIFT"] > status.stage_times["CLOSE"] > 0.0
+    assert status.n_candidates == len(candidates) and 0.0 < status.plan_wall_s < 10.0
+    spent = status.mode_durations(status.stage_times["DONE"])
+    assert spent["APPROACH"] > 1.0 and spent["LIFT"] > 1.0 and "DONE" in spent
 
 
 def test_forced_miss_is_detected_and_retried(scenario, cycle_scene):
@@ -254,7 +262,8 @@ def test_forced_miss_is_detected_and_retried(scenario, cycle_scene):
 
 def test_cycle_without_candidates_fails_with_the_reason(scenario, cycle_scene):
     spec, _ = cycle_scene
-    status, _ = _run_cycle(scenario, spec, ([], "target_not_found"), t_max=1.0)
+    status, _ = _run_cycle(scenario, spec, ([], "target_not_found"), t_max=1.0,
+                           add_station=False)
     assert status.mode == Mode.FAILED.value
     assert "target_not_found" in status.reason
 
@@ -273,3 +282,14 @@ def test_miss_predicates_and_candidate_input_forms():
     back = in_world(anchor([low, c], X_WO), X_WO)
     assert [b.score for b in back] == [1.0, 0.1]
     np.testing.assert_allclose(back[0].X_WG, c.X_WG, atol=1e-12)
+
+
+def test_slipping_grasp_is_caught_in_lift_and_retries_are_bounded(scenario, cycle_scene):
+    spec, candidates = cycle_scene
+    weak = dataclasses.replace(scenario, gripper_force_limit=1.0)  # 1 N cannot hold it
+    status, positions = _run_cycle(weak, spec, candidates)
+    assert status.mode == Mode.FAILED.value and status.retries == PickConfig().max_retries
+    assert len(status.misses) == status.retries + 1
+    assert all("during LIFT" in m for m in status.misses)
+    assert "missed grasp" in status.reason and "retries used" in status.reason
+    assert not _in_bin(positions[spec.target])

@@ -2,8 +2,8 @@
 
 Each backbone is split as FCGN splits ResNet-50 (paper: layers 1-40 / 41-50):
   * ``features``: input (B, 3, S, S) -> shared feature map at stride 16 (``feature_channels``);
-  * ``head``: ROI features (N, feature_channels, R, R) -> vectors (N, ``head_channels``), the
-    remaining stage (stride 2) followed by global average pooling.
+  * ``head``: ROI features (N, feature_channels, R, R) -> (N, ``head_channels``, R/2, R/2), the
+    remaining stage (stride 2); the detector pools or flattens it.
 """
 
 from __future__ import annotations
@@ -83,8 +83,8 @@ class Backbone(nn.Module):
         return self.body(self.stem(x))
 
     def head(self, rois: torch.Tensor) -> torch.Tensor:
-        """Per-ROI vectors: last stage (stride 2) + global average pooling."""
-        return self.top(rois).mean(dim=(2, 3))
+        """Per-ROI maps from the last stage (stride 2)."""
+        return self.top(rois)
 
 
 def resnet50() -> Backbone:

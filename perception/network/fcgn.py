@@ -23,7 +23,6 @@ from perception.network.anchors import (
     DEFAULT_RATIOS,
     DEFAULT_SCALES,
     STRIDE,
-    box_iou,
     decode,
     make_anchors,
 )
@@ -43,6 +42,8 @@ class FCGNConfig:
     roi_size: int = 8
     roi_context: float = 1.25   # ROI window side = context * max(w, h)
     rpn_channels: int = 128
+    head_pool: str = "flatten"  # "avg": global average pool (ResNet/FCGN); "flatten": + FC
+    head_hidden: int = 256      # FC width after flattening
     loss_weights: dict = field(default_factory=lambda: {"lambda": 1.0, "lambda2": 1.0})
 
     @classmethod
@@ -86,9 +87,16 @@ class FCGN(nn.Module):
                                       nn.ReLU(inplace=True))
         self.rpn_obj = nn.Conv2d(self.cfg.rpn_channels, a, 1)
         self.rpn_reg = nn.Conv2d(self.cfg.rpn_channels, 4 * a, 1)
-        n_cls = self.cfg.n_bins + 1
-        self.cls = nn.Linear(self.backbone.head_channels, n_cls)
-        self.reg = nn.Linear(self.backbone.head_channels, 4 * n_cls)
+        n_cls, width = self.cfg.n_bins + 1, self.backbone.head_channels
+        if self.cfg.head_pool == "avg":
+            self.pool = nn.Sequential(nn.AdaptiveAvgPool2d(1), nn.Flatten())
+        else:  # keep the ROI's spatial layout: orientation is easy to read from it
+            cells = ((self.cfg.roi_size + 1) // 2) ** 2
+            self.pool = nn.Sequential(nn.Flatten(), nn.Linear(width * cells, self.cfg.head_hidden),
+                                      nn.ReLU(inplace=True))
+            width = self.cfg.head_hidden
+        self.cls = nn.Linear(width, n_cls)
+        self.reg = nn.Linear(width, 4 * n_cls)
         for layer in (self.rpn_obj, self.rpn_reg, self.cls, self.reg):
             nn.init.normal_(layer.weight, std=0.01)
             nn.init.zeros_(layer.bias)
@@ -143,7 +151,7 @@ class FCGN(nn.Module):
 
     def head(self, roi_feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Orientation logits (N, C) and class-specific box deltas (N, C, 4)."""
-        v = self.backbone.head(roi_feats)
+        v = self.pool(self.backbone.head(roi_feats))
         return self.cls(v), self.reg(v).reshape(len(v), -1, 4)
 
     def loss(self, x: torch.Tensor, gts: list[torch.Tensor],

@@ -1,7 +1,5 @@
-"""``occgrasp templates add``: add a template from the user's own camera image.
-
-(``templates build``, which renders templates in the station, comes with the station.)
-"""
+"""``occgrasp templates build`` (render templates in the station) and ``templates add``
+(a template from the user's own camera image)."""
 
 from __future__ import annotations
 
@@ -12,6 +10,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``templates`` verb group."""
     p = subparsers.add_parser("templates", help="manage the template library")
     verbs = p.add_subparsers(dest="templates_command", metavar="VERB")
+    b = verbs.add_parser(
+        "build", help="render catalog objects with the station camera and store templates",
+        description="For each object: render it alone in its resting pose, mask it from the "
+                    "label image, label grasps (analytic antipodal labeler or the grasp "
+                    "network) and store image, mask, depth, SIFT features, grasps and K. "
+                    "Swap the shipped library to network grasps with: occgrasp templates "
+                    "build --objects all --out models/templates --grasps network")
+    b.add_argument("--objects", default="all", help="'all' or comma-separated names")
+    b.add_argument("--out", required=True, help="library folder (created if missing)")
+    b.add_argument("--grasps", choices=("analytic", "network"), default="analytic",
+                   help="grasp source (default analytic)")
+    b.add_argument("--weights", default=None,
+                   help="grasp network weights for --grasps network (default: the shipped "
+                        "models/weights file)")
+    b.add_argument("--seed", type=int, default=0, help="labeler seed (default 0)")
+    b.set_defaults(func=build)
     a = verbs.add_parser(
         "add", help="add a template from an image (and optional depth, mask, intrinsics)",
         description="Compute SIFT once and store the template. Grasps come from --grasps "
@@ -28,6 +42,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     a.add_argument("--weights", default=None, help="grasp network weights (when no --grasps)")
     a.add_argument("--overwrite", action="store_true", help="replace an existing template")
     a.set_defaults(func=add)
+
+
+def build(args: argparse.Namespace) -> int:
+    """Build station templates; returns the exit code."""
+    from station.paths import DEFAULT_WEIGHTS
+    from station.template_builder import build_library, object_names
+
+    names = object_names(args.objects)
+    weights = args.weights or (DEFAULT_WEIGHTS if args.grasps == "network" else None)
+    lib = build_library(args.out, names, args.grasps, weights, seed=args.seed)
+    total = sum(f.stat().st_size for f in lib.root.rglob("*") if f.is_file())
+    print(f"built {len(names)} templates ({args.grasps} grasps) in {lib.root}: "
+          f"{len(lib)} in the library, {total / 1e6:.2f} MB")
+    return 0
 
 
 def add(args: argparse.Namespace) -> int:

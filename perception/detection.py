@@ -1,0 +1,77 @@
+"""One template -> scene detection as 3D grasp candidates (the GraspDetector's core).
+
+``detect_candidates`` runs one SIFT pass on the scene (or takes shared ``scene_features``),
+matches the target's template, transfers its grasps and lifts them to top-down 3D grasps with
+the depth image. It never raises on bad data: failures come back as an empty
+``GraspDetections`` with a reason (``no_features``, ``too_few_matches``, ``target_absent``,
+``implausible_homography``, ``no_transferable_grasp``, ``depth_invalid``).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from perception.features import SceneFeatures, extract
+from perception.grasp import GraspDetections
+from perception.grasp3d import image_grasp_to_candidate
+from perception.matching import NO_FEATURES, make_matcher
+from perception.matching.base import Matcher
+from perception.templates import Template
+from perception.transfer import Detection, detect
+
+DEPTH_INVALID = "depth_invalid"
+NO_TEMPLATE = "no_template"
+
+
+def depth_is_valid(depth: np.ndarray | None) -> bool:
+    """True when ``depth`` has at least one finite, positive pixel."""
+    if depth is None:
+        return False
+    d = np.asarray(depth)
+    return bool(d.size and np.any(np.isfinite(d) & (d > 0)))
+
+
+def _diagnostics(det: Detection | None, template: Template, matcher: str,
+                 t0: float) -> dict:
+    diag: dict = {"target": template.name, "matcher": matcher}
+    if det is not None:
+        res = det.match
+        diag.update({k: v for k, v in res.diagnostics.items()
+                     if isinstance(v, int | float | str | list) or v is None})
+        diag["homography"] = None if res.M is None else np.asarray(res.M).tolist()
+        diag["transferred"] = len(det.grasps)
+        diag["template_indices"] = [sg.template_index for sg in det.grasps]
+    diag["wall_s"] = time.perf_counter() - t0
+    return diag
+
+
+def detect_candidates(template: Template, color: np.ndarray, depth: np.ndarray | None,
+                      K: np.ndarray, X_WC: np.ndarray, matcher: str | Matcher = "ours",
+                      scene_features: SceneFeatures | None = None) -> GraspDetections:
+    """Ranked 3D grasps (best first) on ``template``'s object in the scene, or a reason.
+
+    Every candidate keeps its image rectangle; ``diagnostics`` holds the match counts, the
+    homography, ``template_indices`` (the template grasp each candidate came from; those
+    lost to invalid depth are dropped) and ``wall_s``.
+    """
+    t0 = time.perf_counter()
+    m = make_matcher(matcher) if isinstance(matcher, str) else matcher
+    if not depth_is_valid(depth):
+        return GraspDetections([], DEPTH_INVALID, _diagnostics(None, template, m.name, t0))
+    fs = scene_features if scene_features is not None else extract(color)
+    if len(fs) < 4:
+        return GraspDetections([], NO_FEATURES, _diagnostics(None, template, m.name, t0))
+    det = detect(template, color, depth, m, scene_features=fs)
+    if det.reason is not None:
+        return GraspDetections([], det.reason, _diagnostics(det, template, m.name, t0))
+    candidates, kept = [], []
+    for sg in det.grasps:
+        c = image_grasp_to_candidate(sg.grasp, depth, K, X_WC, source=m.name)
+        if c is not None:
+            candidates.append(c)
+            kept.append(sg.template_index)
+    diag = _diagnostics(det, template, m.name, t0)
+    diag["template_indices"] = kept
+    return GraspDetections(candidates, None if candidates else DEPTH_INVALID, diag)

@@ -1,0 +1,136 @@
+"""Rendered, ground-truthed benchmark scenes with an on-disk cache.
+
+A scene is ``generate_scene(scenario, seed, (v, v), target)`` (the scenario's tolerance gives
++-0.05 around the visible fraction ``v``), rendered once by the station camera. Its colour
+(PNG), depth (float32 TIFF, metres), label (16-bit PNG) and a JSON record (SceneSpec, K, X_WC,
+labels, the visible ground-truth grasps) go under ``DIR/scenes/v<v>_s<seed>/`` so reruns skip
+scene generation, rendering and labelling.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from perception.grasp import Grasp
+from station.scene_spec import SceneSpec
+
+log = logging.getLogger(__name__)
+CACHE_VERSION = 1
+SEED_RETRY_STRIDE = 1000  # a seed whose scene cannot be generated retries as seed + 1000 k
+
+
+@dataclass
+class BenchScene:
+    """One rendered scene with what the benchmark scores against."""
+
+    spec: SceneSpec
+    color: np.ndarray  # HxWx3 uint8 RGB
+    depth: np.ndarray  # HxW float32 m
+    label: np.ndarray  # HxW int32
+    K: np.ndarray
+    X_WC: np.ndarray  # 4x4
+    target_label: int
+    obstacle_labels: list[int]
+    ground_truth: list[Grasp]
+
+    @property
+    def target(self) -> str:
+        return self.spec.target
+
+    def target_pose(self) -> np.ndarray:
+        """4x4 X_WO of the target in the settled scene."""
+        return next(o for o in self.spec.objects if o.name == self.target).pose().GetAsMatrix4()
+
+
+def scene_dir(root: Path, level: float, seed: int) -> Path:
+    return Path(root) / f"v{level:.2f}_s{seed:03d}"
+
+
+def _grasp_rows(grasps: list[Grasp]) -> list[list[float]]:
+    return [[g.x, g.y, g.w, g.h, g.theta, g.score] for g in grasps]
+
+
+def save_scene(folder: Path, s: BenchScene) -> None:
+    """Write one scene's images and record (atomically: the record is written last)."""
+    import tifffile
+
+    folder.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(folder / "color.png"), cv2.cvtColor(s.color, cv2.COLOR_RGB2BGR))
+    tifffile.imwrite(folder / "depth.tiff", s.depth.astype(np.float32))
+    cv2.imwrite(str(folder / "label.png"), np.clip(s.label, 0, 65535).astype(np.uint16))
+    record = {"version": CACHE_VERSION, "spec": s.spec.to_dict(), "K": s.K.tolist(),
+              "X_WC": np.asarray(s.X_WC).tolist(), "target_label": s.target_label,
+              "obstacle_labels": s.obstacle_labels,
+              "ground_truth": _grasp_rows(s.ground_truth)}
+    tmp = folder / "scene.json.tmp"
+    tmp.write_text(json.dumps(record))
+    tmp.replace(folder / "scene.json")
+
+
+def load_scene(folder: Path) -> BenchScene | None:
+    """A cached scene, or None when absent, incomplete or of another cache version."""
+    import tifffile
+
+    try:
+        record = json.loads((folder / "scene.json").read_text())
+        if record.get("version") != CACHE_VERSION:
+            return None
+        color = cv2.imread(str(folder / "color.png"), cv2.IMREAD_COLOR)
+        label = cv2.imread(str(folder / "label.png"), cv2.IMREAD_UNCHANGED)
+        depth = tifffile.imread(folder / "depth.tiff")
+    except (OSError, ValueError, KeyError):
+        return None
+    if color is None or label is None:
+        return None
+    return BenchScene(SceneSpec.from_dict(record["spec"]),
+                      cv2.cvtColor(color, cv2.COLOR_BGR2RGB), depth.astype(np.float32),
+                      label.astype(np.int32), np.asarray(record["K"], float),
+                      np.asarray(record["X_WC"], float), int(record["target_label"]),
+                      [int(v) for v in record["obstacle_labels"]],
+                      [Grasp(*row) for row in record["ground_truth"]])
+
+
+def render_scene(scenario, spec: SceneSpec) -> BenchScene:
+    """Render a settled scene with the station camera and compute its visible ground truth."""
+    from station.builder import build_station
+    from station.camera_io import capture
+    from station.catalog import get_object
+    from station.ground_truth import visible_ground_truth
+
+    station = build_station(scenario, spec)
+    frame = capture(station, station.diagram.CreateDefaultContext())
+    target_label = station.object_label(spec.target)
+    obstacles = [station.object_label(n) for n in station.objects if n != spec.target]
+    X_WO = next(o for o in spec.objects if o.name == spec.target).pose().GetAsMatrix4()
+    gt = visible_ground_truth(get_object(spec.target), X_WO, frame.label, target_label,
+                              obstacles, frame.K, frame.X_WC, seed=spec.seed)
+    return BenchScene(spec, frame.color, frame.depth, frame.label, np.asarray(frame.K),
+                      np.asarray(frame.X_WC), target_label, obstacles, gt)
+
+
+def get_scene(scenario, root: Path, level: float, seed: int, target: str | None,
+              retries: int = 3) -> BenchScene | None:
+    """The cached scene for (level, seed), generating and caching it when missing; a seed
+    that cannot be generated retries as ``seed + 1000 k`` (None when all fail)."""
+    from station.scene_generator import generate_scene
+
+    folder = scene_dir(root, level, seed)
+    cached = load_scene(folder)
+    if cached is not None:
+        return cached
+    for k in range(retries):
+        try:
+            spec = generate_scene(scenario, seed + SEED_RETRY_STRIDE * k, (level, level), target)
+        except RuntimeError as err:
+            log.warning("level %.2f seed %d: %s", level, seed + SEED_RETRY_STRIDE * k, err)
+            continue
+        scene = render_scene(scenario, spec)
+        save_scene(folder, scene)
+        return scene
+    return None

@@ -1,0 +1,138 @@
+"""Station templates: render each catalog object alone, label its grasps, store it.
+
+One template per object: the station camera's view of the object in its canonical resting
+pose, cropped to the object (plus a margin) with the intrinsics shifted to match; its mask from
+the label image; grasps from the analytic antipodal labeler or the grasp network. The render's
+poses (X_WC, X_WO, crop offset) go into the manifest's ``meta`` so the occlusion benchmark can
+compute the true template-to-scene homography.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from perception.errors import InputError
+from perception.grasp import Grasp
+from perception.templates import Template, TemplateLibrary
+from station.catalog import get_object, load_catalog
+
+GRASP_SOURCES = ("analytic", "network")
+CROP_MARGIN = 16  # px around the object's mask
+DEPTH_SCALE = 1e-4  # m per unit of the stored 16-bit depth PNG
+
+
+def object_names(spec: str) -> list[str]:
+    """``"all"`` or a comma-separated list of catalog names (validated)."""
+    if spec.strip() == "all":
+        return sorted(load_catalog())
+    names = [n.strip() for n in spec.split(",") if n.strip()]
+    if not names:
+        raise InputError("--objects: give 'all' or a comma-separated list of object names")
+    for n in names:
+        get_object(n)
+    return names
+
+
+def crop_box(mask: np.ndarray, margin: int = CROP_MARGIN) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) of the mask's bounding box grown by ``margin`` (clipped)."""
+    ys, xs = np.nonzero(mask)
+    if not len(xs):
+        raise InputError("the object is not visible in its template render")
+    h, w = mask.shape[:2]
+    return (max(0, int(xs.min()) - margin), max(0, int(ys.min()) - margin),
+            min(w, int(xs.max()) + margin + 1), min(h, int(ys.max()) + margin + 1))
+
+
+def centredness_scores(grasps: Sequence[Grasp], mask: np.ndarray) -> list[Grasp]:
+    """Analytic grasps ranked by closeness to the mask's centroid (1 at the centroid, 0.5 at
+    the farthest grasp), best first: grasps near the centre of mass hold best."""
+    ys, xs = np.nonzero(mask)
+    c = np.array([xs.mean(), ys.mean()])
+    d = np.array([math.hypot(*(g.center - c)) for g in grasps])
+    far = max(float(d.max()), 1e-6) if len(d) else 1.0
+    scored = [g.with_score(1.0 - 0.5 * di / far) for g, di in zip(grasps, d, strict=True)]
+    return sorted(scored, key=lambda g: -g.score)
+
+
+def analytic_grasps(name: str, X_WO: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
+                    image_size: tuple[int, int], seed: int = 0, n: int = 24) -> list[Grasp]:
+    """The antipodal labeler's positives for object ``name`` (full-image pixels)."""
+    from perception.labeler import AntipodalLabeler, Primitive
+
+    info = get_object(name)
+    positives, _ = AntipodalLabeler().label(Primitive(info.shape, info.size), X_WO, K, X_WC,
+                                            image_size=image_size, n_samples=800,
+                                            n_positive=n, n_negative=0, seed=seed)
+    return positives
+
+
+def network_grasp_fn(weights: str | Path) -> Callable[[np.ndarray, np.ndarray], list[Grasp]]:
+    """``(rgb, depth) -> grasps`` from the grasp network's weights file."""
+    from perception.network import GraspNet
+
+    net = GraspNet.load_weights(weights)
+    return lambda rgb, depth: net.predict(rgb, depth)
+
+
+def _shift(g: Grasp, dx: float, dy: float) -> Grasp:
+    return Grasp(g.x - dx, g.y - dy, g.w, g.h, g.theta, g.score)
+
+
+def build_template(renderer, lib: TemplateLibrary, name: str, grasps: str = "analytic",
+                   network: Callable | None = None, seed: int = 0) -> Template:
+    """Render ``name`` with ``renderer`` (a ``SingleObjectRenderer``), label and store it."""
+    from station.single_object import object_mask
+
+    X_WO = renderer.canonical_pose(name)
+    frame, label = renderer.render(name, X_WO)
+    mask = object_mask(frame, label) > 0
+    x0, y0, x1, y1 = crop_box(mask)
+    size = (frame.color.shape[1], frame.color.shape[0])
+    if grasps == "analytic":
+        found = analytic_grasps(name, X_WO.GetAsMatrix4(), frame.K, frame.X_WC, size, seed)
+        found = centredness_scores(found, mask)
+    elif grasps == "network":
+        if network is None:
+            raise InputError("--grasps network needs --weights (the grasp network's file)")
+        found = [g for g in network(frame.color, frame.depth)
+                 if mask[int(np.clip(round(g.y), 0, size[1] - 1)),
+                         int(np.clip(round(g.x), 0, size[0] - 1))]]
+    else:
+        raise InputError(f"unknown grasp source {grasps!r}; choose from {GRASP_SOURCES}")
+    if not found:
+        raise InputError(f"no {grasps} grasp found on the template of {name!r}")
+    K = np.array(frame.K, dtype=float)
+    K[0, 2] -= x0
+    K[1, 2] -= y0
+    meta = {"renderer": "station", "X_WC": np.asarray(frame.X_WC).tolist(),
+            "X_WO": X_WO.GetAsMatrix4().tolist(), "crop": [x0, y0, x1, y1], "seed": seed}
+    return lib.add_template(name, frame.color[y0:y1, x0:x1], depth=frame.depth[y0:y1, x0:x1],
+                            mask=mask[y0:y1, x0:x1], K=K,
+                            grasps=[_shift(g, x0, y0) for g in found], grasp_source=grasps,
+                            overwrite=True, meta=meta, depth_scale=DEPTH_SCALE)
+
+
+def build_library(out: str | Path, names: Sequence[str], grasps: str = "analytic",
+                  weights: str | Path | None = None, scenario=None, seed: int = 0,
+                  progress: bool = True) -> TemplateLibrary:
+    """Build (or refresh) the templates of ``names`` in the library folder ``out``."""
+    from tqdm import tqdm
+
+    from station.single_object import SingleObjectRenderer
+
+    if grasps not in GRASP_SOURCES:
+        raise InputError(f"unknown grasp source {grasps!r}; choose from {GRASP_SOURCES}")
+    network = None
+    if grasps == "network":
+        if weights is None or not Path(weights).is_file():
+            raise InputError(f"--grasps network needs a weights file; {weights} does not exist")
+        network = network_grasp_fn(weights)
+    lib = TemplateLibrary(out, create=True)
+    renderer = SingleObjectRenderer(scenario)
+    for name in tqdm(names, desc="templates", unit="obj", disable=not progress):
+        build_template(renderer, lib, name, grasps, network, seed)
+    return lib
