@@ -63,7 +63,7 @@ class GraspDetector(LeafSystem):
             self._calc_candidates, prerequisites_of_calc=inputs)
         self.DeclareAbstractOutputPort(
             "best_X_WG", lambda: AbstractValue.Make(RigidTransform()), self._calc_best,
-            prerequisites_of_calc={self._candidates.ticket()})
+            prerequisites_of_calc=inputs)
 
     @property
     def library(self) -> TemplateLibrary:

@@ -16,8 +16,9 @@ import numpy as np
 import torch
 
 from perception.cornell import CornellDataset, CornellSample, split
+from perception.errors import InputError
 from perception.grasp import Grasp
-from perception.network.fcgn import FCGNConfig, to_tensor
+from perception.network.fcgn import config_for, to_tensor
 from perception.network.grasp_net import GraspNet
 from perception.preprocess import CropTransform, Region, object_region, rgd_image
 
@@ -64,9 +65,11 @@ def seed_everything(seed: int) -> torch.Generator:
 
 def fit(net: GraspNet, items: list[TrainItem], steps: int, batch_size: int = 8,
         lr: float = 1e-3, seed: int = 0, start_step: int = 0, optimizer=None,
-        progress: bool = True, checkpoint=None, checkpoint_every: int = 0) -> list[float]:
-    """Train ``net`` for ``steps`` optimiser steps (Adam, cosine decay); returns losses.
+        progress: bool = True, checkpoint=None, checkpoint_every: int = 0,
+        augment: bool = True) -> list[float]:
+    """Train ``net`` for ``steps`` optimiser steps (AdamW, cosine decay); returns losses.
 
+    ``augment``: random rotation 0..360 deg of every image (the paper's augmentation).
     ``checkpoint(step, optimizer)`` is called every ``checkpoint_every`` steps and at the end.
     """
     from tqdm import tqdm
@@ -82,16 +85,16 @@ def fit(net: GraspNet, items: list[TrainItem], steps: int, batch_size: int = 8,
         for group in opt.param_groups:
             group["lr"] = lr * 0.5 * (1 + math.cos(math.pi * step / max(steps, 1)))
         idx = rng.choice(len(items), size=min(batch_size, len(items)), replace=False)
-        x, gts = make_batch([items[i] for i in idx], net.config.input_size, rng)
+        x, gts = make_batch([items[i] for i in idx], net.config.input_size, rng, augment)
         terms = model.loss(x, gts, gen)
         opt.zero_grad()
         terms["total"].backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
         opt.step()
-        losses.append(float(terms["total"].detach()))
-        bar.set_postfix(loss=f"{np.mean(losses[-20:]):.3f}",
-                        gp=f"{float(terms['gp_c'] + terms['gp_r']):.3f}",
-                        gc=f"{float(terms['gc_c'] + terms['gc_r']):.3f}")
+        t = {k: float(v.detach()) for k, v in terms.items()}
+        losses.append(t["total"])
+        bar.set_postfix(loss=f"{np.mean(losses[-20:]):.3f}", gp=f"{t['gp_c'] + t['gp_r']:.3f}",
+                        gc=f"{t['gc_c'] + t['gc_r']:.3f}")
         done = step + 1
         if checkpoint and (done == steps or (checkpoint_every and done % checkpoint_every == 0)):
             checkpoint(done, opt)
@@ -106,7 +109,6 @@ def train(data: Path | str, out: Path | str, split_mode: str = "image", fold: in
     """Train on the training part of a fold (or every image with ``use_all``); returns a
     summary. The checkpoint at ``out`` holds weights, optimiser state and the step, so
     ``resume=True`` continues where it stopped."""
-    torch.set_num_threads(min(2, torch.get_num_threads()))
     dataset = CornellDataset(data)
     train_ids = dataset.ids if use_all else split(dataset, split_mode, fold, n_folds, seed)[0]
     out = Path(out)
@@ -116,13 +118,10 @@ def train(data: Path | str, out: Path | str, split_mode: str = "image", fold: in
         ckpt = torch.load(out, map_location="cpu", weights_only=False)
         start, opt_state = int(ckpt.get("step", 0)), ckpt.get("optimizer")
     else:
-        defaults = {"small": {}, "resnet18": {"roi_size": 14, "rpn_channels": 256,
-                                              "head_pool": "avg"},
-                    "resnet50": {"roi_size": 14, "rpn_channels": 512, "head_pool": "avg"}}
-        if backbone not in defaults:
-            from perception.errors import InputError
-            raise InputError(f"unknown backbone {backbone!r} ({'|'.join(defaults)})")
-        net = GraspNet(FCGNConfig(backbone=backbone, **defaults[backbone]))
+        try:
+            net = GraspNet(config_for(backbone))
+        except ValueError as err:
+            raise InputError(str(err)) from err
     t0 = time.time()
     items = [prepare_item(dataset.load(i), net.config.input_size, rgb_only) for i in train_ids]
     steps = int(math.ceil(epochs * len(items) / batch_size))

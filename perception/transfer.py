@@ -7,7 +7,8 @@
 * ``ours``: the whole rectangle goes through M (centre by M, angle and w/h by M's local
   Jacobian); grasps whose rectangle overlaps the occluded windows (inside the target's mapped
   outline) or whose finger footprints in the depth image are covered by something higher than
-  the target surface are rejected; the rest are ranked by score x visibility x support.
+  the target surface (also inside the rectangle: an object lying across the jaws) are
+  rejected; the rest are ranked by score x visibility x support.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ class SceneGrasp:
     template_index: int  # index of the template grasp it came from
     network_score: float
     visibility: float = 1.0  # 1 - fraction of the rectangle on occluded windows
-    support: float = 1.0  # 1 - fraction of the finger footprints blocked in depth
+    support: float = 1.0  # (1 - blocked fraction of rectangle / finger footprints) ** power
 
 
 def _ranked(items: list[SceneGrasp]) -> list[SceneGrasp]:
@@ -125,7 +126,8 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
                   template_shape: tuple[int, int], template_mask: np.ndarray | None = None,
                   scene_depth: np.ndarray | None = None, target_depth: float | None = None,
                   max_occluded: float = 0.15, finger_width: float | None = None,
-                  depth_margin: float = 0.01, max_blocked: float = 0.1) -> list[SceneGrasp]:
+                  depth_margin: float = 0.01, max_blocked: float = 0.1,
+                  support_power: float = 4.0) -> list[SceneGrasp]:
     """Map whole rectangles through M, reject occluded or depth-blocked ones, rank the rest.
 
     Visibility = 1 - the largest occluded fraction of the rectangle and of its two finger
@@ -134,9 +136,11 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
 
     ``template_mask`` (template pixels) bounds the region where occluded windows count; without
     it the whole template image is used. ``target_depth`` (metres, camera z of the target's
-    top surface) defaults to the median scene depth at the inlier features. A finger footprint
-    is blocked where more than ``max_blocked`` of its valid pixels are nearer the camera than
-    ``target_depth - depth_margin``.
+    top surface) defaults to the median scene depth at the inlier features. A grasp is
+    blocked where more than ``max_blocked`` of the valid pixels of its rectangle or of a finger
+    footprint are nearer the camera than ``target_depth - depth_margin``; otherwise its
+    support is (1 - that largest fraction) ** ``support_power``, which ranks grasps that
+    graze an occluder below clear ones.
     """
     if not result.ok or not grasps:
         return []
@@ -170,10 +174,10 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
         support = 1.0
         if use_depth:
             blocked = max(_fraction(higher[rows, cols], f & valid[rows, cols])
-                          for f in fingers)
+                          for f in [rect, *fingers])
             if blocked > max_blocked:
                 continue
-            support = 1.0 - blocked
+            support = (1.0 - blocked) ** support_power
         vis = 1.0 - occ
         out.append(SceneGrasp(sg.with_score(g.score * vis * support), i, g.score, vis, support))
     return _ranked(out)

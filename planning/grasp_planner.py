@@ -23,9 +23,9 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.trajectories import PiecewisePolynomial
 
 from perception.grasp import GraspCandidate
-from planning.ik import IkResult, solve_pose_ik
+from planning.ik import IkResult, cartesian_path, refine_pose_ik, solve_pose_ik
 from planning.planning_scene import PlanningScene
-from planning.trajectory import joint_trajectory, sample_configurations
+from planning.trajectory import joint_trajectory, path_trajectory, sample_configurations
 
 STAGES = ("pregrasp", "grasp", "lift", "place")
 BIN_MODEL = "bin"
@@ -82,6 +82,7 @@ class GraspPlan:
     lift: PiecewisePolynomial  # grasp -> lift
     place: PiecewisePolynomial  # lift -> place
     X_GO: np.ndarray  # 4x4 target pose in the grasp frame at the grasp
+    paths: dict[str, list[np.ndarray]] = field(default_factory=dict)  # straight-line moves
     timings: dict[str, float] = field(default_factory=dict)  # wall s per IK stage, path, total
 
     @property
@@ -186,9 +187,10 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
     bin_xy = bin_position(plant, scene.plant_context("free"), config.bin_xy)
     timings: dict[str, float] = {}
     q = {"start": np.asarray(q_start, dtype=float)}
+    paths: dict[str, list[np.ndarray]] = {}
     for turn in (0.0, math.pi):  # the gripper is symmetric: the place pose may turn by pi
         poses = grasp_poses(candidate, scene.X_WO, bin_xy, config, place_turn=turn)
-        failure = _solve_stages(scene, poses, q, timings, config, first=(turn == 0.0))
+        failure = _solve_stages(scene, poses, q, paths, timings, config, first=(turn == 0.0))
         if failure is None or not failure.startswith("place"):
             break
     if failure is not None:
@@ -197,11 +199,11 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
     _, _, v_max = arm_limits(plant, scene.arm)
     v, a = v_max * config.speed_scale, np.full(7, config.accel_limit)
     approach = joint_trajectory([q["start"], q["pregrasp"]], v, a)
-    approach.ConcatenateInTime(joint_trajectory(
-        [q["pregrasp"], q["grasp"]], v, a, t0=approach.end_time(),
+    approach.ConcatenateInTime(path_trajectory(
+        [q["pregrasp"], *paths.get("grasp", [q["grasp"]])], v, a, t0=approach.end_time(),
         speed_scale=config.approach_speed_scale))
-    lift = joint_trajectory([q["grasp"], q["lift"]], v, a,
-                            speed_scale=config.approach_speed_scale)
+    lift = path_trajectory([q["grasp"], *paths.get("lift", [q["lift"]])], v, a,
+                           speed_scale=config.approach_speed_scale)
     place = joint_trajectory([q["lift"], q["place"]], v, a)
     X_GO = scene.hand_pose("grasp", q["grasp"]).inverse() @ scene.X_WO
     for name, traj, kind, carried in (("approach", approach, "free", None),
@@ -214,13 +216,15 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
             return f"collision on the {name} path at {t_hit:.2f} s: {hit[1]}"
     timings["path_check"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
-    return GraspPlan(candidate, poses, q, approach, lift, place, X_GO.GetAsMatrix4(), timings)
+    return GraspPlan(candidate, poses, q, approach, lift, place, X_GO.GetAsMatrix4(), paths,
+                     timings)
 
 
-def _solve_stages(scene: PlanningScene, poses: GraspPoses, q: dict, timings: dict,
-                  config: PlannerConfig, first: bool) -> str | None:
-    """Solve the IK of each stage into ``q`` (seeded from the previous one); the failing
-    stage and its reason, or None. With ``first`` False only the place stage is re-solved."""
+def _solve_stages(scene: PlanningScene, poses: GraspPoses, q: dict, paths: dict,
+                  timings: dict, config: PlannerConfig, first: bool) -> str | None:
+    """Solve the IK of each stage into ``q`` (seeded from the previous one; straight-line
+    waypoints into ``paths``); the failing stage and its reason, or None. With ``first``
+    False only the place stage is re-solved."""
     seed = q["start"]
     for k, (stage, X) in enumerate(poses.items()):
         if not first and stage != "place":
@@ -232,32 +236,48 @@ def _solve_stages(scene: PlanningScene, poses: GraspPoses, q: dict, timings: dic
         if not result.success:
             return f"{stage}: {result.reason.removeprefix('ik_infeasible: ')}"
         q[stage] = seed = result.q
+        if result.path is not None:
+            paths[stage] = result.path
+        else:
+            paths.pop(stage, None)
     return None
 
 
 def _solve_stage(scene: PlanningScene, stage: str, X: RigidTransform, seed: np.ndarray,
                  config: PlannerConfig, k: int) -> IkResult:
-    """IK for one stage: first without the distance constraint (cheap); keep that solution
-    when it already has the clearance, reject at once when the gripper is deep inside
-    something (no arm posture can fix that within the pose tolerance), else solve again
-    with ``AddMinimumDistanceLowerBoundConstraint``."""
+    """IK for one stage. The grasp and the lift are straight-line moves from the previous
+    stage: first followed exactly by ``cartesian_path`` (Jacobian steps). Otherwise solve
+    without the distance constraint (cheap; pregrasp polished to the exact pose); keep that
+    solution when it already has the clearance, reject at once when the gripper is deep
+    inside something (no arm posture can fix that within the pose tolerance), else solve
+    again with ``AddMinimumDistanceLowerBoundConstraint``."""
     kind = {"pregrasp": "free", "grasp": "grasp", "lift": "grasp", "place": "carry"}[stage]
     place = stage == "place"
     margin = config.grasp_min_distance if stage == "grasp" else config.min_distance
     args = dict(pos_tol=config.place_pos_tol if place else config.pos_tol,
                 ang_tol=config.place_ang_tol if place else config.ang_tol, seed=config.seed + k)
     plant, ctx = scene.plant, scene.plant_context(kind)
-    quick = solve_pose_ik(plant, ctx, scene.grasp_frame, X, scene.arm, seed, min_distance=None,
-                          restarts=config.restarts if stage == "pregrasp" else 0, **args)
-    if not quick.success:
-        return quick
+    restarts = config.restarts if stage == "pregrasp" else config.stage_restarts
+    quick = None
+    if stage in ("grasp", "lift"):
+        path = cartesian_path(plant, ctx, scene.grasp_frame, scene.arm, seed, X)
+        if path is not None:
+            quick = IkResult(True, path[-1], path=path)
+    if quick is None:
+        quick = solve_pose_ik(plant, ctx, scene.grasp_frame, X, scene.arm, seed,
+                              min_distance=None, restarts=restarts, **args)
+        if not quick.success:
+            return quick
+        if stage == "pregrasp":
+            exact = refine_pose_ik(plant, ctx, scene.grasp_frame, scene.arm, quick.q, X)
+            quick.q = quick.q if exact is None else exact
     near = scene.closest(kind, quick.q, margin)
     if near is None:
         return quick
     distance, pair, gripper = near
-    if gripper and distance < -config.blocked_depth:
-        return IkResult(False, None, f"gripper blocked: {pair}")
-    restarts = config.restarts if stage == "pregrasp" else config.stage_restarts
+    if gripper and distance < 0.0:  # within the pose tolerance no posture frees it
+        word = "blocked" if distance < -config.blocked_depth else "in contact"
+        return IkResult(False, None, f"gripper {word}: {pair}")
     return solve_pose_ik(plant, ctx, scene.grasp_frame, X, scene.arm, seed, min_distance=margin,
                          restarts=restarts, **args)
 

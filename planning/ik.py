@@ -4,6 +4,11 @@ Position and orientation constraints with small tolerances, joint limits, and op
 minimum-distance constraint against everything the scene's collision filters leave in play
 (table, bin, other objects). Seeded from the current joints plus a few seeded random restarts.
 Infeasibility is a result with a reason, never an exception.
+
+``refine_pose_ik`` / ``cartesian_path`` are the cheap, exact complement: damped least-squares
+Newton steps on the frame's Jacobian from a nearby configuration (the previous stage), used
+for the straight-line moves (descent to the grasp, the lift) and to polish SNOPT's answers
+to the exact pose.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.solvers import Solve
 
 
@@ -25,6 +31,7 @@ class IkResult:
     reason: str | None = None
     position_error: float = float("nan")
     angle_error: float = float("nan")
+    path: list[np.ndarray] | None = None  # waypoints of a straight-line move ending at q
 
 
 def pose_error(X_a: RigidTransform, X_b: RigidTransform) -> tuple[float, float]:
@@ -99,3 +106,54 @@ def forward_kinematics(plant, frame, arm, q_arm: np.ndarray,
     ctx = context.Clone() if context is not None else plant.CreateDefaultContext()
     plant.SetPositions(ctx, arm, q_arm)
     return plant.CalcRelativeTransform(ctx, plant.world_frame(), frame)
+
+
+def _pose_twist_error(X_WF: RigidTransform, X_goal: RigidTransform) -> np.ndarray:
+    """(rotation vector, translation) from ``X_WF`` to ``X_goal``, in the world frame."""
+    aa = (X_goal.rotation() @ X_WF.rotation().inverse()).ToAngleAxis()
+    return np.concatenate([aa.angle() * aa.axis(), X_goal.translation() - X_WF.translation()])
+
+
+def refine_pose_ik(plant, plant_context, frame, arm, q_seed: np.ndarray, X_WF: RigidTransform,
+                   iterations: int = 40, damping: float = 1e-4, pos_tol: float = 2e-4,
+                   ang_tol: float = 2e-3) -> np.ndarray | None:
+    """Arm joints near ``q_seed`` that put ``frame`` at ``X_WF`` exactly (damped least squares,
+    joint limits by clamping), or None when it does not converge. Sets the arm's positions
+    in ``plant_context`` (other joints stay as they are)."""
+    cols = _arm_position_indices(plant, arm)
+    lo, hi = (lim[cols] for lim in
+              (plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()))
+    q = np.clip(np.asarray(q_seed, dtype=float), lo, hi)
+    for _ in range(iterations):
+        plant.SetPositions(plant_context, arm, q)
+        err = _pose_twist_error(plant.CalcRelativeTransform(plant_context, plant.world_frame(),
+                                                            frame), X_WF)
+        if np.linalg.norm(err[3:]) < pos_tol and np.linalg.norm(err[:3]) < ang_tol:
+            return q
+        J = plant.CalcJacobianSpatialVelocity(plant_context, JacobianWrtVariable.kQDot, frame,
+                                              np.zeros(3), plant.world_frame(),
+                                              plant.world_frame())[:, cols]
+        step = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), err)
+        q = np.clip(q + step / max(1.0, np.max(np.abs(step)) / 0.3), lo, hi)
+    return None
+
+
+def cartesian_path(plant, plant_context, frame, arm, q_from: np.ndarray, X_to: RigidTransform,
+                   step: float = 0.02) -> list[np.ndarray] | None:
+    """Joint waypoints (``q_from`` excluded) that move ``frame`` from where ``q_from`` puts it
+    along the straight line to ``X_to`` (rotation interpolated), every ``step`` m; None when a
+    waypoint cannot be reached."""
+    plant.SetPositions(plant_context, arm, np.asarray(q_from, dtype=float))
+    X_from = plant.CalcRelativeTransform(plant_context, plant.world_frame(), frame)
+    n = max(1, int(np.ceil(np.linalg.norm(X_to.translation() - X_from.translation()) / step)))
+    q_from_quat = X_from.rotation().ToQuaternion()
+    path, q = [], np.asarray(q_from, dtype=float)
+    for k in range(1, n + 1):
+        s = k / n
+        R = RotationMatrix(q_from_quat.slerp(s, X_to.rotation().ToQuaternion()))
+        p = (1 - s) * X_from.translation() + s * X_to.translation()
+        q = refine_pose_ik(plant, plant_context, frame, arm, q, RigidTransform(R, p))
+        if q is None:
+            return None
+        path.append(q)
+    return path

@@ -3,7 +3,8 @@
 It reads the target's true pose from the plant and its primitive from the catalog, proposes
 top-down parallel-jaw grasps across every horizontal extent that fits the gripper, at several
 points along the object, and ranks them by how much of the gripper's footprint in the label
-image is the target itself (free) rather than another object (blocked). It is the upper
+image is the target itself (free) rather than another object (blocked); a grasp with
+something lying between its fingers is dropped (that object would come along). It is the upper
 bound in evaluations: perception is replaced by ground truth, planning and execution are not.
 """
 
@@ -23,7 +24,9 @@ MAX_OPENING = 0.110
 FIT_MARGIN = 0.015  # the object must be this much narrower than the full opening
 APPROACH_CLEARANCE = 0.03  # pregrasp opening = object width + this (capped at MAX_OPENING)
 FINGER_THICKNESS = 0.018  # finger + pad, along the closing axis
-MAX_BLOCKED = 0.35  # drop grasps whose finger regions are covered more than this
+MAX_BLOCKED = 0.35  # drop grasps with a finger region covered more than this ...
+MAX_COVERED = 0.05  # ... or the object's span between the fingers covered more than this
+END_MARGIN = 0.005  # m: the fingers' edge stays this far inside the object's end
 
 
 def pregrasp_opening(width: float) -> float:
@@ -77,22 +80,23 @@ def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
                       samples_along: int = 9) -> list[GraspCandidate]:
     """Ranked top-down grasps on the target (best first).
 
-    Grasps whose finger regions are mostly covered by other objects are dropped; partly
-    covered ones are kept but ranked down (the planner's collision checks decide).
+    Grasps are dropped when either finger's path is mostly covered by another object or
+    when something lies on the part between the fingers (it would be squeezed or lifted
+    with the target); partly covered finger paths are kept but ranked down (the planner's
+    collision checks decide).
     """
     p_O = X_WO.translation()
+    z = grasp_height(info, X_WO, fingertip_below)
     candidates = []
     for closing, width, along, length in _closing_options(info, X_WO):
-        usable = max(0.0, 0.5 * length - 0.5 * finger_width - 0.01)
+        usable = max(0.0, 0.5 * length - 0.5 * finger_width - END_MARGIN)
         offsets = np.linspace(-usable, usable, samples_along) if usable > 0 else [0.0]
         for s in offsets:
             xy = p_O[:2] + s * along
-            z = grasp_height(info, X_WO, fingertip_below)
-            free, blocked = _footprint_visibility(xy, closing, pregrasp_opening(width),
-                                                  finger_width,
-                                                  label, target_label, obstacle_labels,
-                                                  K, X_WC)
-            if blocked > MAX_BLOCKED:
+            free, blocked, covered = _footprint_visibility(
+                xy, closing, width, pregrasp_opening(width), finger_width, label,
+                target_label, obstacle_labels, K, X_WC)
+            if blocked > MAX_BLOCKED or covered > MAX_COVERED:
                 continue
             centred = 1.0 - (abs(s) / (0.5 * length) if length > 0 else 0.0)
             score = free * (0.7 + 0.3 * centred) * (1.0 - blocked) ** 4
@@ -104,27 +108,33 @@ def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
     return candidates
 
 
-def _footprint_visibility(xy, closing, opening, finger_width, label, target_label,
-                          obstacle_labels, K, X_WC):
-    """(fraction of the grasp's central strip that is target, fraction of its finger
-    regions covered by other objects) in the label image."""
+def _footprint_visibility(xy, closing, width, opening, finger_width, label, target_label,
+                          obstacle_labels, K, X_WC) -> tuple[float, float, float]:
+    """In the label image: (fraction of the grasp's central strip that is target, the larger
+    fraction of a finger's region covered by other objects, fraction of the span between
+    the fingers -- the object's width -- covered by other objects)."""
     import cv2
 
     u = np.array([closing[0], closing[1], 0.0])
     v = np.array([-closing[1], closing[0], 0.0])
     c = np.array([xy[0], xy[1], 0.0])
+    obstacles = np.asarray(obstacle_labels, dtype=label.dtype)
 
-    def rect_mask(half_u, half_v, offset_u=0.0):
-        pts = np.array([c + (offset_u + a * half_u) * u + b * half_v * v
-                        for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    def rect_mask(u0: float, u1: float) -> np.ndarray:
+        half_v = 0.5 * finger_width
+        pts = np.array([c + a * u + b * half_v * v
+                        for a, b in ((u0, -1), (u1, -1), (u1, 1), (u0, 1))])
         mask = np.zeros(label.shape, np.uint8)
         cv2.fillConvexPoly(mask, np.round(project(pts, K, X_WC)).astype(np.int32), 1)
         return mask.astype(bool)
 
-    centre = rect_mask(0.01, 0.5 * finger_width)
-    fingers = (rect_mask(0.5 * opening + FINGER_THICKNESS, 0.5 * finger_width)
-               & ~rect_mask(0.5 * opening, 0.5 * finger_width))
-    lab_c, lab_f = label[centre], label[fingers]
-    free = float(np.mean(lab_c == target_label)) if lab_c.size else 0.0
-    others = np.isin(lab_f, np.asarray(obstacle_labels, dtype=label.dtype))
-    return free, float(np.mean(others)) if lab_f.size else 1.0
+    def covered(mask: np.ndarray) -> float:
+        values = label[mask]
+        return float(np.mean(np.isin(values, obstacles))) if values.size else 1.0
+
+    centre = label[rect_mask(-0.01, 0.01)]
+    free = float(np.mean(centre == target_label)) if centre.size else 0.0
+    outer = 0.5 * opening + FINGER_THICKNESS
+    blocked = max(covered(rect_mask(0.5 * opening, outer)),
+                  covered(rect_mask(-outer, -0.5 * opening)))
+    return free, blocked, covered(rect_mask(-0.5 * width, 0.5 * width))

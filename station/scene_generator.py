@@ -1,7 +1,8 @@
 """Seeded cluttered scenes in which the target is partly covered by objects resting on it.
 
-The generator picks the objects and the target from the seed, lays the target in its
-resting pose, drops one or two occluders so that they rest on (or lean against) it at an
+The generator picks the objects and the target (a random target is elongated: see
+``has_free_end``) from the seed, lays the target in its resting pose, drops an occluder
+roughly along its long axis so that it rests on (or leans against) one end of it at an
 offset ``d`` from its centre, scatters the remaining objects as distractors, lets physics
 settle and *measures* the target's visible fraction from the label image. It searches
 ``d`` (bisection) until the fraction lands in the requested range within the tolerance;
@@ -26,6 +27,10 @@ from station.scenario import Scenario
 from station.scene_spec import PlacedObject, SceneSpec
 
 log = logging.getLogger(__name__)
+FREE_END_ASPECT = 1.4  # random targets: long side / short side of the footprint at least this
+OCCLUDER_YAW_SPREAD = 0.35  # rad: occluders lie within this of the target's long axis
+END_OVERLAP = 0.01  # m: the least an occluder overlaps the target's end
+FREE_END = 0.4  # this fraction of the target's length at its far end must stay visible
 
 
 @dataclass
@@ -56,6 +61,16 @@ def _half_extent_along(info: ObjectInfo, yaw: float, direction: float) -> float:
     return 0.5 * float(np.sum(np.abs(R.T @ u) * info.extents()))
 
 
+def has_free_end(info: ObjectInfo, min_aspect: float = FREE_END_ASPECT) -> bool:
+    """Whether the resting object is elongated enough that one end can be covered while the
+    other stays graspable top-down (not an upright can or a near-square box)."""
+    R = info.resting_rotation()
+    horizontal = sorted(info.extents()[i] for i in range(3) if abs(R[2, i]) < 0.5)
+    if info.shape == "cylinder" and abs(R[2, 2]) > 0.5:
+        return False
+    return horizontal[-1] >= min_aspect * horizontal[0]
+
+
 def _long_axis_direction(info: ObjectInfo, yaw: float) -> float:
     """World heading of the object's longest horizontal extent in its resting pose."""
     R = _yawed(info, yaw).matrix()
@@ -71,20 +86,24 @@ def _compose(scenario: Scenario, seed: int, subseed: int, target: str | None) ->
     for name in names:
         get_object(name)
     target_name = target or cfg.target or str(rng.choice(names))
+    if not (target or cfg.target) and not has_free_end(get_object(target_name)):
+        target_name = str(rng.choice([n for n in names if has_free_end(get_object(n))]))
     if target_name not in names:
         names.append(target_name)
     others = [n for n in names if n != target_name]
     n_objects = int(rng.integers(cfg.min_objects, cfg.max_objects + 1))
     n_objects = max(2, min(n_objects, len(others) + 1))
     chosen = [str(n) for n in rng.choice(others, size=n_objects - 1, replace=False)]
-    n_occ = 1 if n_objects < 4 or rng.random() < 0.5 else 2
+    rng.random()  # (was: one or two occluders; a pile of two was too tall for the palm)
+    n_occ = 1
     target_info = get_object(target_name)
     target_yaw = float(rng.uniform(-math.pi, math.pi))
-    # Occluders come from the ends of the target's long axis: one end (or the middle, with
-    # two occluders) stays uncovered, as in a real pile where a part is left to grasp.
+    # The occluder comes from one end of the target's long axis, lying roughly along it:
+    # the other end stays uncovered, as in a real pile where a part is left to grasp, and
+    # nothing overhangs the part left free.
     long_axis = _long_axis_direction(target_info, target_yaw)
     first_dir = long_axis + (math.pi if rng.random() < 0.5 else 0.0)
-    dirs = [first_dir + k * math.pi + float(rng.uniform(-0.35, 0.35)) for k in range(n_occ)]
+    dirs = [first_dir + float(rng.uniform(-0.15, 0.15)) for _ in range(n_occ)]
     center = np.asarray(cfg.workspace_center, dtype=float)
     return _Composition(
         target=target_info,
@@ -93,26 +112,32 @@ def _compose(scenario: Scenario, seed: int, subseed: int, target: str | None) ->
         target_xy=center + rng.uniform(-0.03, 0.03, size=2),
         target_yaw=target_yaw,
         occluder_dirs=dirs,
-        occluder_yaws=[float(rng.uniform(-math.pi, math.pi)) for _ in range(n_occ)],
+        occluder_yaws=[long_axis + OCCLUDER_YAW_SPREAD * float(rng.uniform(-1.0, 1.0))
+                       for _ in range(n_occ)],
         distractor_seed=int(rng.integers(2**31)))
 
 
 def _place(comp: _Composition, scenario: Scenario, d: float | None) -> list[PlacedObject]:
     """Initial (pre-settle) poses; ``d`` in [0, 1]: 0 = occluder centred on the target,
-    1 = its centre over the target's edge (it still rests on it, overhanging);
+    1 = it just overlaps the target's end (leaning on it from the table);
     ``None`` = no occlusion (occluders become distractors)."""
     t = comp.target
     t_top = 2.0 * t.resting_height()
     placed = [PlacedObject.from_pose(t.name, RigidTransform(
         _yawed(t, comp.target_yaw), [*comp.target_xy, t.resting_height() + 1e-3]))]
     taken = [(comp.target_xy, _footprint_radius(t))]
+    z_top = t_top  # occluders at one end pile up
     for occ, direction, yaw in zip(comp.occluders, comp.occluder_dirs, comp.occluder_yaws,
                                    strict=True):
         if d is None:
             continue
-        reach = 0.9 * _half_extent_along(t, comp.target_yaw, direction)  # COM stays on top
+        # d = 1: the occluder overlaps the target's end by END_OVERLAP; beyond about 0.5 its
+        # centre is past the end and it tips over, leaning on the end from the table
+        reach = (_half_extent_along(t, comp.target_yaw, direction)
+                 + _half_extent_along(occ, yaw, direction) - END_OVERLAP)
         xy = comp.target_xy + d * reach * np.array([math.cos(direction), math.sin(direction)])
-        z = t_top + occ.resting_height() + 0.004
+        z = z_top + occ.resting_height() + 0.004
+        z_top = z + occ.resting_height()
         placed.append(PlacedObject.from_pose(occ.name, RigidTransform(_yawed(occ, yaw), [*xy, z])))
         taken.append((xy, _footprint_radius(occ)))
     free = comp.distractors + (comp.occluders if d is None else [])
@@ -156,6 +181,34 @@ def _settle(station, placed: list[PlacedObject], seconds: float):
     return context, settled
 
 
+def _free_end_visible(station, context, comp: _Composition, target: PlacedObject,
+                      min_visible: float = 0.9) -> bool:
+    """Whether the target's end away from the occluder (its last ``FREE_END`` of length,
+    top face) is at least ``min_visible`` visible in the label image: a part to grasp."""
+    import cv2
+
+    from perception.labeler import project
+    from station.camera_io import render_label
+
+    X = target.pose()
+    R, ext = X.rotation().matrix(), comp.target.extents()
+    horizontal = [i for i in range(3) if abs(R[2, i]) < 0.5]
+    axis = max(horizontal, key=lambda i: ext[i])
+    across = min(horizontal, key=lambda i: ext[i])
+    away = -np.array([math.cos(comp.occluder_dirs[0]), math.sin(comp.occluder_dirs[0]), 0.0])
+    u = R[:, axis] * (1.0 if R[:, axis] @ away > 0 else -1.0)
+    v = R[:, across]
+    top = X.translation() + [0.0, 0.0, 0.5 * float(np.sum(np.abs(R[2, :]) * ext))]
+    a0, a1, b = 0.5 * ext[axis] * (1 - 2 * FREE_END), 0.5 * ext[axis] - 0.003, 0.4 * ext[across]
+    corners = np.array([top + s * u + t * v for s, t in ((a0, -b), (a1, -b), (a1, b), (a0, b))])
+    mask = np.zeros((station.scenario.camera.height, station.scenario.camera.width), np.uint8)
+    K, X_WC = station.intrinsics(), station.camera_pose().GetAsMatrix4()
+    cv2.fillConvexPoly(mask, np.round(project(corners, K, X_WC)).astype(np.int32), 1)
+    pixels = render_label(station, context)[mask.astype(bool)]
+    label = station.object_label(comp.target.name)
+    return pixels.size > 0 and float(np.mean(pixels == label)) >= min_visible
+
+
 def _on_table(settled: list[PlacedObject], scenario: Scenario) -> bool:
     center = np.asarray(scenario.scene.workspace_center)
     return all(o.position[2] > 0.0 and np.linalg.norm(np.asarray(o.position[:2]) - center) < 0.35
@@ -186,9 +239,10 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
             context, settled = _settle(station, _place(comp, scenario, d), cfg.settle_seconds)
             frac, seen, alone = visible_fraction(station, context, comp.target.name)
             ok_pose = _on_table(settled, scenario) and alone > 200
+            end_clear = d is None or _free_end_visible(station, context, comp, settled[0])
             log.debug("seed %d sub %d attempt %d d=%s visible=%.3f", seed, subseed, attempt,
                       d, frac)
-            if ok_pose and lo - tol <= frac <= hi + tol:
+            if ok_pose and end_clear and lo - tol <= frac <= hi + tol:
                 spec.objects, spec.visible_fraction = settled, frac
                 spec.target_pixels, spec.target_pixels_alone = seen, alone
                 spec.attempts = attempt
@@ -198,7 +252,9 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
                 best = frac
             if d is None or (d < 0.1 and frac > 0.99):
                 break  # nothing to search / occluders slide off even when centred
-            if not ok_pose or frac > hi:  # too visible (or slid off): cover more
+            if not end_clear:  # the occluder reaches the far end: move it out
+                d_lo = d
+            elif not ok_pose or frac > hi:  # too visible (or slid off): cover more
                 d_hi = d
             else:
                 d_lo = d

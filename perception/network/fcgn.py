@@ -36,7 +36,7 @@ class FCGNConfig:
 
     backbone: str = "small"
     input_size: int = 227
-    scales: tuple[float, ...] = DEFAULT_SCALES
+    scales: tuple[float, ...] | None = None  # default: DEFAULT_SCALES * input_size / 227
     ratios: tuple[float, ...] = DEFAULT_RATIOS
     n_bins: int = 19
     roi_size: int = 8
@@ -44,7 +44,12 @@ class FCGNConfig:
     rpn_channels: int = 128
     head_pool: str = "flatten"  # "avg": global average pool (ResNet/FCGN); "flatten": + FC
     head_hidden: int = 256      # FC width after flattening
+    angle_smoothing: bool = True  # score = p(bin) + p(neighbour bins), see FCGN.detect
     loss_weights: dict = field(default_factory=lambda: {"lambda": 1.0, "lambda2": 1.0})
+
+    def __post_init__(self) -> None:
+        if self.scales is None:
+            self.scales = tuple(round(s * self.input_size / 227.0, 2) for s in DEFAULT_SCALES)
 
     @classmethod
     def from_dict(cls, d: dict) -> FCGNConfig:
@@ -56,6 +61,21 @@ class FCGNConfig:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+_BACKBONE_DEFAULTS = {
+    "small": {"input_size": 160},
+    "resnet18": {"input_size": 227, "roi_size": 14, "rpn_channels": 256, "head_pool": "avg"},
+    "resnet50": {"input_size": 227, "roi_size": 14, "rpn_channels": 512, "head_pool": "avg"},
+}
+
+
+def config_for(backbone: str, **overrides: object) -> FCGNConfig:
+    """Default configuration per backbone: ResNets as FCGN (227 input, 14x14 ROI align,
+    average-pooled head); ``small`` at 160 px with an 8x8 ROI and a flattened FC head."""
+    if backbone not in _BACKBONE_DEFAULTS:
+        raise ValueError(f"unknown backbone {backbone!r}; choose from {sorted(_BACKBONE_DEFAULTS)}")
+    return FCGNConfig(backbone=backbone, **{**_BACKBONE_DEFAULTS[backbone], **overrides})
 
 
 def to_tensor(images: np.ndarray) -> torch.Tensor:
@@ -181,7 +201,9 @@ class FCGN(nn.Module):
                nms_iou: float = 0.3, n_proposals: int = 50) -> list[np.ndarray]:
         """Per image an (N, 6) array ``(cx, cy, w, h, theta, score)``, best first.
 
-        Each proposal yields a grasp for its two most likely orientation classes; candidates
+        Each proposal yields a grasp for its two most likely orientation classes, scored by
+        the class probability (plus both neighbouring bins' with ``angle_smoothing``, which
+        ranks grasps by the confidence of the angle within +-1.5 bins); candidates
         under ``min_score`` are dropped (but an image keeps at least its best one), then
         rotated NMS over all of them.
         """
@@ -194,6 +216,8 @@ class FCGN(nn.Module):
             n = len(boxes)
             p, d = probs[start:start + n, 1:], box_deltas[start:start + n, 1:]
             start += n
+            if self.cfg.angle_smoothing:  # P(angle within one bin), the bins wrap at +-90 deg
+                p = p + torch.roll(p, 1, dims=1) + torch.roll(p, -1, dims=1)
             k = min(2, p.shape[1])
             score, cls = torch.topk(p, k, dim=1)
             rows = torch.arange(n)[:, None].expand(n, k).reshape(-1)

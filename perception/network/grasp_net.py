@@ -8,6 +8,7 @@ RG-D then lose their depth cue, so prefer weights trained with ``--rgb-only`` fo
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +40,8 @@ class GraspNet:
             ckpt = torch.load(path, map_location="cpu", weights_only=False)
             model = FCGN(FCGNConfig.from_dict(ckpt["config"]))
             model.load_state_dict(ckpt["model"])
-        except (KeyError, RuntimeError, TypeError, ValueError, EOFError) as err:
+        except (pickle.UnpicklingError, KeyError, RuntimeError, TypeError, ValueError,
+                EOFError, AttributeError) as err:
             raise InputError(f"corrupt or incompatible weights file {path}: {err}") from err
         return cls(model=model, meta=ckpt.get("meta", {}))
 

@@ -68,8 +68,8 @@ def proposal_loss(logits: torch.Tensor, deltas: torch.Tensor, anchors: torch.Ten
     return cls_loss, lam * reg / max(len(idx), 1)
 
 
-def sample_rois(proposals: torch.Tensor, gt: torch.Tensor, n_bins: int, batch: int = 64,
-                fg_fraction: float = 0.25, fg_iou: float = 0.5,
+def sample_rois(proposals: torch.Tensor, gt: torch.Tensor, n_bins: int, batch: int = 32,
+                fg_fraction: float = 0.5, fg_iou: float = 0.5,
                 gen: torch.Generator | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Training ROIs for one image: (rois (N, 4), classes (N,), box targets (N, 4)).

@@ -16,8 +16,12 @@ def _data_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fold", type=int, default=0, help="fold index 0..folds-1 (default 0)")
     p.add_argument("--folds", type=int, default=5, help="number of folds (default 5)")
     p.add_argument("--all", action="store_true", help="use every image (no split)")
-    p.add_argument("--seed", type=int, default=0, help="split/training seed (default 0)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="split (and training) seed; default 0, for eval-cornell the seed the "
+                        "weights were trained with, so the fold matches")
     p.add_argument("--rgb-only", action="store_true", help="ignore depth (RGB input)")
+    p.add_argument("--threads", type=int, default=2,
+                   help="torch CPU threads (default 2; 1 is faster on an oversubscribed CPU)")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -55,11 +59,11 @@ def run_train(args: argparse.Namespace) -> int:
     from perception.errors import InputError
     from perception.training import train
 
-    torch.set_num_threads(2)
+    torch.set_num_threads(max(1, args.threads))
     if args.epochs <= 0 or args.batch_size <= 0:
         raise InputError("--epochs and --batch-size must be positive")
     summary = train(args.data, args.out, args.split, args.fold, args.backbone, args.epochs,
-                    args.batch_size, args.lr, args.seed, args.resume, args.rgb_only,
+                    args.batch_size, args.lr, args.seed or 0, args.resume, args.rgb_only,
                     args.folds, args.all, args.checkpoint_every)
     print(json.dumps(summary))
     return 0
@@ -72,10 +76,11 @@ def run_eval(args: argparse.Namespace) -> int:
     from perception.evaluation import evaluate_dataset, format_table
     from perception.network.grasp_net import GraspNet
 
-    torch.set_num_threads(2)
+    torch.set_num_threads(max(1, args.threads))
     net = GraspNet.load_weights(args.weights)
     show_dir = args.show_dir or (Path(args.json).parent / "show" if args.json else Path("show"))
-    result = evaluate_dataset(net, args.data, args.split, args.fold, args.folds, args.seed,
+    seed = args.seed if args.seed is not None else int(net.meta.get("seed", 0))
+    result = evaluate_dataset(net, args.data, args.split, args.fold, args.folds, seed,
                               args.all, args.show, show_dir,
                               args.rgb_only or bool(net.meta.get("rgb_only")))
     print(format_table(result))

@@ -1,0 +1,60 @@
+"""``occgrasp bench occlusion``: the image-level occlusion benchmark."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def _floats(text: str) -> list[float]:
+    from perception.errors import InputError
+
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(f"--levels: expected comma-separated numbers, got {text!r}") from None
+    if not values or not all(0.0 < v <= 1.0 for v in values):
+        raise InputError(f"--levels: visible fractions must lie in (0, 1], got {text!r}")
+    return values
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``bench`` verb group."""
+    p = subparsers.add_parser("bench", help="benchmarks")
+    verbs = p.add_subparsers(dest="bench_command", metavar="VERB")
+    o = verbs.add_parser(
+        "occlusion", help="grasp success vs visible fraction for sift/paper/ours/network",
+        description="Seeded station scenes at each visible fraction (cached under "
+                    "OUT/scenes), scored against the visible analytic ground truth. Writes "
+                    "OUT/occlusion.json, OUT/occlusion.png and OUT/occlusion_details.json.")
+    o.add_argument("--scenes", type=int, default=30, help="scenes per level (default 30)")
+    o.add_argument("--levels", default="1.0,0.8,0.6,0.5,0.4,0.3",
+                   help="visible fractions (default 1.0,0.8,0.6,0.5,0.4,0.3)")
+    o.add_argument("--methods", default="sift,paper,ours,network",
+                   help="comma-separated subset of sift,paper,ours,network")
+    o.add_argument("--templates", type=int, choices=(1, 10), default=1,
+                   help="templates matched per scene (the target's first; default 1)")
+    o.add_argument("--library", default=None, help="template library (default: shipped)")
+    o.add_argument("--weights", default=None, help="grasp network weights (default: shipped)")
+    o.add_argument("--out", default="out/bench/occlusion", help="output folder")
+    o.add_argument("--cache", default=None, help="scene cache folder (default OUT/scenes)")
+    o.add_argument("--no-progress", action="store_true", help="no progress bar")
+    o.set_defaults(func=occlusion)
+
+
+def occlusion(args: argparse.Namespace) -> int:
+    """Run the occlusion benchmark; returns the exit code."""
+    from perception.errors import InputError
+    from station.occlusion_bench import METHODS, format_table, run_occlusion_bench
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    bad = [m for m in methods if m not in METHODS]
+    if bad or not methods:
+        raise InputError(f"--methods: unknown {bad or methods}; choose from {', '.join(METHODS)}")
+    if args.scenes < 1:
+        raise InputError("--scenes must be >= 1")
+    report = run_occlusion_bench(args.out, args.scenes, _floats(args.levels), methods,
+                                 args.templates, args.library, args.weights,
+                                 progress=not args.no_progress, cache=args.cache)
+    print(format_table(report))
+    print(f"wrote {args.out}/occlusion.json and {args.out}/occlusion.png")
+    return 0

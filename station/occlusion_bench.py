@@ -1,0 +1,257 @@
+"""The image-level occlusion benchmark (``occgrasp bench occlusion``).
+
+For each visible fraction and fixed seed ``0..N-1`` (target = the library's objects in turn)
+a cached scene (``station.bench_scenes``) is scored for every method: ``sift``, ``paper``,
+``ours`` (template matching + transfer, ``perception.detection``) and ``network`` (the grasp
+network on the whole scene). Per level and method: Cornell success of the best grasp and of
+the top 3 against the visible ground truth (scenes without any visible ground-truth grasp are
+not scored), median homography corner error of the template outline against the true
+homography (from the known template and scene poses), mean matched / inlier counts, the
+fraction of scenes with a homography, and the mean time per scene (scene SIFT included).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from perception.detection import detect_candidates
+from perception.features import extract
+from perception.matching import corner_error, make_matcher
+from perception.metric import is_correct, topk_correct
+from perception.templates import Template, TemplateLibrary
+from station.bench_scenes import BenchScene, get_scene
+
+log = logging.getLogger(__name__)
+LEVELS = (1.0, 0.8, 0.6, 0.5, 0.4, 0.3)
+MATCHERS = ("sift", "paper", "ours")
+METHODS = (*MATCHERS, "network")
+
+
+def _top_face(template: Template) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(X_WO of the template render, plane normal n_O and point p_O of the object's top face
+    in the object frame): the face whose normal points most nearly up in the render."""
+    from station.catalog import get_object
+
+    X_WO = np.asarray(template.meta["X_WO"], float)
+    ext = get_object(template.name).extents()
+    up_O = X_WO[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    i = int(np.argmax(np.abs(up_O)))
+    n_O = np.zeros(3)
+    n_O[i] = math.copysign(1.0, up_O[i])
+    return X_WO, n_O, 0.5 * ext[i] * n_O
+
+
+def true_homography(template: Template, X_WO_scene: np.ndarray, K: np.ndarray,
+                    X_WC: np.ndarray) -> np.ndarray | None:
+    """Template pixels -> scene pixels through the object's top face (a plane): template ray
+    -> top face at the render pose -> object frame -> scene pose -> scene camera.
+    None for templates without station render poses (``meta``)."""
+    from perception.labeler import project
+
+    if not {"X_WO", "X_WC"} <= set(template.meta) or template.K is None:
+        return None
+    X_WO_t, n_O, p_O = _top_face(template)
+    X_WC_t = np.asarray(template.meta["X_WC"], float)
+    h, w = template.image.shape[:2]
+    uv = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1], [w / 2, h / 2]], float)
+    rays = X_WC_t[:3, :3] @ (np.linalg.inv(template.K) @ np.c_[uv, np.ones(5)].T)
+    n_W, p_W = X_WO_t[:3, :3] @ n_O, X_WO_t[:3, :3] @ p_O + X_WO_t[:3, 3]
+    s = (n_W @ (p_W - X_WC_t[:3, 3])) / (n_W @ rays)
+    P_W = X_WC_t[:3, 3] + (rays * s).T
+    P_O = (P_W - X_WO_t[:3, 3]) @ X_WO_t[:3, :3]
+    P_S = P_O @ np.asarray(X_WO_scene)[:3, :3].T + np.asarray(X_WO_scene)[:3, 3]
+    M, _ = cv2.findHomography(uv, project(P_S, K, X_WC), 0)
+    return None if M is None else M / M[2, 2]
+
+
+def bench_templates(lib: TemplateLibrary, target: str, n: int) -> list[Template]:
+    """The target's template first, then ``n - 1`` other library templates (by name)."""
+    others = [t for t in lib.names() if t != target][: max(0, n - 1)]
+    return [lib.get(target)] + [lib.get(t) for t in others]
+
+
+def score_matcher(scene: BenchScene, templates: Sequence[Template], matcher,
+                  sift_s: float, scene_features) -> dict:
+    """One scene, one matcher: success, top-3, corner error, counts, time (ms)."""
+    t0 = time.perf_counter()
+    dets = [detect_candidates(t, scene.color, scene.depth, scene.K, scene.X_WC, matcher,
+                              scene_features) for t in templates]
+    elapsed = sift_s + time.perf_counter() - t0
+    det, diag = dets[0], dets[0].diagnostics or {}
+    grasps = [c.image_grasp for c in det.candidates]
+    M = diag.get("homography")
+    M_true = true_homography(templates[0], scene.target_pose(), scene.K, scene.X_WC)
+    err = (corner_error(np.asarray(M), M_true, templates[0].image.shape)
+           if M is not None and M_true is not None else None)
+    return {"success": bool(grasps) and is_correct(grasps[0], scene.ground_truth),
+            "top3": topk_correct(grasps, scene.ground_truth, 3), "corner_err_px": err,
+            "found": M is not None, "matches": int(diag.get("matches", 0)),
+            "inliers": int(diag.get("inliers", 0)), "time_ms": 1e3 * elapsed,
+            "reason": det.reason}
+
+
+def score_network(scene: BenchScene, net) -> dict:
+    """The grasp network on the whole scene, its best grasps scored like the matchers'."""
+    t0 = time.perf_counter()
+    grasps = net.predict(scene.color, scene.depth)
+    elapsed = time.perf_counter() - t0
+    return {"success": bool(grasps) and is_correct(grasps[0], scene.ground_truth),
+            "top3": topk_correct(grasps, scene.ground_truth, 3), "corner_err_px": None,
+            "found": None, "matches": None, "inliers": None, "time_ms": 1e3 * elapsed,
+            "reason": None if grasps else "no_grasp"}
+
+
+def score_scene(scene: BenchScene, lib: TemplateLibrary, methods: Sequence[str],
+                n_templates: int, net=None) -> dict[str, dict]:
+    """Every method on one scene (one shared scene SIFT pass for the matchers)."""
+    t0 = time.perf_counter()
+    fs = extract(scene.color)
+    sift_s = time.perf_counter() - t0
+    templates = bench_templates(lib, scene.target, n_templates)
+    out = {m: score_matcher(scene, templates, make_matcher(m), sift_s, fs)
+           for m in methods if m in MATCHERS}
+    if "network" in methods and net is not None:
+        out["network"] = score_network(scene, net)
+    return out
+
+
+def _mean(values) -> float | None:
+    v = [float(x) for x in values if x is not None]
+    return float(np.mean(v)) if v else None
+
+
+def aggregate(rows: list[dict]) -> dict:
+    """Per-level summary of one method's per-scene rows (``rows[i]["gt"]``: scored?)."""
+    scored = [r for r in rows if r["gt"]]
+    errs = [r["corner_err_px"] for r in rows
+            if r["corner_err_px"] is not None and math.isfinite(r["corner_err_px"])]
+    return {"success": _mean(r["success"] for r in scored),
+            "top3": _mean(r["top3"] for r in scored),
+            "corner_err_px": float(np.median(errs)) if errs else None,
+            "time_ms": _mean(r["time_ms"] for r in rows),
+            "matches": _mean(r["matches"] for r in rows),
+            "inliers": _mean(r["inliers"] for r in rows),
+            "found": _mean(r["found"] for r in rows),
+            "scored": len(scored), "scenes": len(rows)}
+
+
+def load_network(weights: str | Path | None):
+    """The grasp network, or None (with the note why) when its weights file is missing."""
+    if weights is None or not Path(weights).is_file():
+        return None, f"network skipped: no weights file at {weights}"
+    from perception.network import GraspNet
+
+    return GraspNet.load_weights(weights), None
+
+
+def run_occlusion_bench(out_dir: str | Path, scenes: int = 30,
+                        levels: Sequence[float] = LEVELS, methods: Sequence[str] = METHODS,
+                        n_templates: int = 1, library: str | Path | None = None,
+                        weights: str | Path | None = None, scenario=None,
+                        progress: bool = True, cache: str | Path | None = None) -> dict:
+    """Run the benchmark; writes ``occlusion.json``, ``occlusion.png`` and
+    ``occlusion_details.json`` (per-scene rows, notes) under ``out_dir``; returns the JSON.
+    Scenes are cached under ``cache`` (default ``out_dir/scenes``)."""
+    from tqdm import tqdm
+
+    from station.paths import DEFAULT_LIBRARY, DEFAULT_WEIGHTS
+    from station.scenario import load_scenario
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cache = Path(cache) if cache is not None else out / "scenes"
+    scenario = scenario or load_scenario()
+    lib = TemplateLibrary.load(library or DEFAULT_LIBRARY)
+    names = lib.names()
+    notes = [f"{n_templates} template(s) matched per scene; library {lib.root}"]
+    net = None
+    if "network" in methods:
+        net, note = load_network(weights or DEFAULT_WEIGHTS)
+        if note:
+            notes.append(note)
+            log.warning(note)
+    rows: dict[str, dict[str, list]] = {m: {} for m in methods if m != "network" or net}
+    details = []
+    bar = tqdm(total=scenes * len(levels), desc="occlusion", unit="scene",
+               disable=not progress)
+    for level in levels:
+        key = str(float(level))
+        for seed in range(scenes):
+            scene = get_scene(scenario, cache, level, seed, names[seed % len(names)])
+            bar.update(1)
+            if scene is None:
+                notes.append(f"level {key} seed {seed}: no scene could be generated")
+                continue
+            result = score_scene(scene, lib, list(rows), n_templates, net)
+            for m, r in result.items():
+                r["gt"] = bool(scene.ground_truth)
+                rows[m].setdefault(key, []).append(r)
+            details.append({"level": key, "seed": seed, "scene_seed": scene.spec.seed,
+                            "target": scene.target, "visible": scene.spec.visible_fraction,
+                            "ground_truth": len(scene.ground_truth), "methods": result})
+            bar.set_postfix_str(_postfix(rows, key))
+    bar.close()
+    report = {"methods": {m: {k: aggregate(v) for k, v in per.items()}
+                          for m, per in rows.items()}, "scenes_per_level": scenes}
+    (out / "occlusion.json").write_text(json.dumps(report, indent=1))
+    (out / "occlusion_details.json").write_text(json.dumps(
+        {"notes": notes, "templates": n_templates, "scenes": details}, indent=1, default=float))
+    plot_success(report, out / "occlusion.png")
+    return report
+
+
+def _postfix(rows: dict, key: str) -> str:
+    parts = []
+    for m, per in rows.items():
+        s = aggregate(per.get(key, []))["success"]
+        parts.append(f"{m} {s:.2f}" if s is not None else f"{m} -")
+    return " ".join(parts)
+
+
+def plot_success(report: dict, path: Path) -> None:
+    """Success vs visible fraction, one line per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for m, per in report["methods"].items():
+        pts = sorted((float(k), v["success"]) for k, v in per.items()
+                     if v["success"] is not None)
+        if pts:
+            ax.plot(*zip(*pts, strict=True), marker="o", label=m)
+    ax.set_xlabel("visible fraction of the target")
+    ax.set_ylabel("grasp success (Cornell, best grasp)")
+    ax.set_ylim(0, 1.02)
+    ax.invert_xaxis()
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(f"Occlusion benchmark ({report['scenes_per_level']} scenes per level)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def format_table(report: dict) -> str:
+    """A plain-text table: success / top-3 / corner error / time per level and method."""
+    lines = [f"{'method':8s} {'level':>5s} {'succ':>5s} {'top3':>5s} {'err px':>7s} "
+             f"{'inl':>6s} {'ms':>7s} {'n':>3s}"]
+
+    def f(v, fmt):
+        return format(v, fmt) if v is not None else "-".rjust(int(fmt.split(".")[0]))
+
+    for m, per in report["methods"].items():
+        for k, v in per.items():
+            lines.append(f"{m:8s} {k:>5s} {f(v['success'], '5.2f')} {f(v['top3'], '5.2f')} "
+                         f"{f(v['corner_err_px'], '7.1f')} {f(v['inliers'], '6.1f')} "
+                         f"{f(v['time_ms'], '7.1f')} {v['scored']:3d}")
+    return "\n".join(lines)
