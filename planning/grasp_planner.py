@@ -5,10 +5,12 @@ pregrasp (backed off along the approach), grasp, lift (straight up) and place (a
 bin, the object's centre over the bin's centre, turned with the arm's base so the wrist
 barely rotates) -- and solves each with ``planning.ik.solve_pose_ik`` in the filtered
 copies of ``planning.planning_scene.PlanningScene``, each seeded from the previous solution
-(the first from the current joints). Then rest-to-rest trajectories
-(``planning.trajectory.joint_trajectory``) within the arm's velocity limits and a chosen
-acceleration limit, and a collision check of interpolated configurations; on the place
-segment the target is carried. Candidates are tried in score order until one is feasible
+(the first from the current joints); the descent to the grasp and the lift are straight
+lines, followed exactly by ``planning.ik.cartesian_path`` waypoints. Then rest-to-rest
+trajectories (``planning.trajectory.joint_trajectory``, ``path_trajectory`` through the
+straight-line waypoints) within the arm's velocity limits and a chosen acceleration limit,
+and a collision check of interpolated configurations; on the place segment the target is
+carried. Candidates are tried in score order until one is feasible
 end to end; otherwise the result lists the reason for each candidate.
 """
 
@@ -52,7 +54,7 @@ class PlannerConfig:
     seed: int = 0
     accel_limit: float = 4.0  # rad/s^2, every joint
     speed_scale: float = 0.8  # fraction of the plant's velocity limits
-    approach_speed_scale: float = 0.35  # the final pregrasp -> grasp segment
+    approach_speed_scale: float = 0.5  # the straight descent to the grasp and the lift
     check_spacing: float = 0.02  # s between checked configurations
     allowed_penetration: float = 0.001  # m of grazing contact tolerated along the paths
     max_candidates: int = 8

@@ -40,11 +40,11 @@ class PickConfig:
 
     period: float = 0.02  # s between mode updates
     start_delay: float = 0.05  # s in HOME before PERCEIVE
-    settle: float = 0.2  # s to wait after a trajectory ends
-    close_min: float = 0.4  # s: CLOSE lasts at least this long ...
+    settle: float = 0.1  # s to wait after a trajectory ends
+    close_min: float = 0.3  # s: CLOSE lasts at least this long ...
     close_max: float = 1.5  # ... and at most this long
     close_rate: float = 0.005  # m/s: fingers count as stopped below this opening rate
-    open_time: float = 0.5  # s for OPEN
+    open_time: float = 0.3  # s for OPEN
     open_width: float = 0.107  # m commanded when open
     miss_opening: float = 0.004  # m: a closed opening below max(this, fraction * width) misses
     miss_width_fraction: float = 0.25

@@ -95,7 +95,7 @@ def build_episode_diagram(station: Station, method: str, target: str,
     return diagram, station_system, source, cycle
 
 
-def simulate_until_done(diagram, cycle, max_sim_seconds: float, chunk: float = 0.5):
+def simulate_until_done(diagram, cycle, max_sim_seconds: float, chunk: float = 0.25):
     """Advance until the cycle reports DONE/FAILED; returns (context, status, wall seconds)."""
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()

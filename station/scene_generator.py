@@ -31,6 +31,7 @@ FREE_END_ASPECT = 1.4  # random targets: long side / short side of the footprint
 OCCLUDER_YAW_SPREAD = 0.35  # rad: occluders lie within this of the target's long axis
 END_OVERLAP = 0.01  # m: the least an occluder overlaps the target's end
 FREE_END = 0.4  # this fraction of the target's length at its far end must stay visible
+MIN_SETTLE, SETTLE_CHECK = 0.3, 0.1  # s: settling stops early once everything is still
 
 
 @dataclass
@@ -168,17 +169,31 @@ def _scatter(objects: list[ObjectInfo], taken: list, scenario: Scenario,
 
 
 def _settle(station, placed: list[PlacedObject], seconds: float):
-    """Simulate the scene from ``placed`` for ``seconds``; returns (context, settled objects)."""
+    """Simulate the scene from ``placed`` until every object is still (checked every
+    ``SETTLE_CHECK`` s after ``MIN_SETTLE`` s) or ``seconds`` have passed; returns
+    (context, settled objects)."""
     context = station.diagram.CreateDefaultContext()
     plant = station.plant
     plant_ctx = plant.GetMyMutableContextFromRoot(context)
-    for obj in placed:
-        plant.SetFreeBodyPose(plant_ctx, station.object_body(obj.name), obj.pose())
+    bodies = [station.object_body(obj.name) for obj in placed]
+    for obj, body in zip(placed, bodies, strict=True):
+        plant.SetFreeBodyPose(plant_ctx, body, obj.pose())
     simulator = Simulator(station.diagram, context)
-    simulator.AdvanceTo(seconds)
-    settled = [PlacedObject.from_pose(o.name, plant.EvalBodyPoseInWorld(
-        plant_ctx, station.object_body(o.name))) for o in placed]
+    t = 0.0
+    while t < seconds - 1e-9:
+        t = min(seconds, t + SETTLE_CHECK)
+        simulator.AdvanceTo(t)
+        if t >= MIN_SETTLE and all(_still(plant.EvalBodySpatialVelocityInWorld(plant_ctx, b))
+                                   for b in bodies):
+            break
+    settled = [PlacedObject.from_pose(o.name, plant.EvalBodyPoseInWorld(plant_ctx, b))
+               for o, b in zip(placed, bodies, strict=True)]
     return context, settled
+
+
+def _still(V, speed: float = 0.005, rate: float = 0.05) -> bool:
+    return bool(np.linalg.norm(V.translational()) < speed
+                and np.linalg.norm(V.rotational()) < rate)
 
 
 def _free_end_visible(station, context, comp: _Composition, target: PlacedObject,
@@ -248,7 +263,7 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
                 spec.attempts = attempt
                 spec.occluders = [] if d is None else [o.name for o in comp.occluders]
                 return spec
-            if ok_pose and (best is None or abs(frac - goal) < abs(best - goal)):
+            if ok_pose and end_clear and (best is None or abs(frac - goal) < abs(best - goal)):
                 best = frac
             if d is None or (d < 0.1 and frac > 0.99):
                 break  # nothing to search / occluders slide off even when centred
@@ -262,7 +277,7 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
             if d_hi - d_lo < 0.01:
                 break
         log.warning("scene seed %d: sub-seed %d could not reach visible fraction %.2f-%.2f "
-                    "(closest %.2f); retrying with sub-seed %d", seed, subseed, lo, hi,
-                    best if best is not None else float("nan"), subseed + 1)
+                    "with a free end (closest %.2f); retrying with sub-seed %d", seed, subseed,
+                    lo, hi, best if best is not None else float("nan"), subseed + 1)
     raise RuntimeError(f"scene seed {seed}: no composition reached visible fraction "
                        f"{lo:.2f}-{hi:.2f} within {tol} after {cfg.max_subseeds} sub-seeds")

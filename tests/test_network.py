@@ -118,6 +118,7 @@ def test_predict_save_load_and_bad_input(tmp_path):
         GraspNet.load_weights(tmp_path / "bad.pt")
 
 
+@pytest.mark.slow  # ~45 s on an idle 2-core CPU (1 thread)
 def test_training_fits_16_images(tmp_path):
     """A few hundred steps drive the loss down and fit the 16 training images (top-1)."""
     from perception.metric import evaluate

@@ -173,6 +173,24 @@ def test_trajectories_respect_joint_position_and_velocity_limits(bench):
     assert plan.timings["total"] < 10.0 and set(plan.durations) == {"approach", "lift", "place"}
 
 
+def test_descent_and_lift_follow_straight_vertical_lines(bench):
+    station, context = bench
+    scene = _scene(station, context, move_occluder=True)
+    plan = plan_grasp(scene, _target_grasp(), scene.arm_positions())
+    assert isinstance(plan, GraspPlan), plan
+    assert len(plan.paths["grasp"]) > 2 and len(plan.paths["lift"]) > 2
+    xy = plan.poses.grasp.translation()[:2]
+    t_pre = plan.approach.get_segment_times()[1]  # start -> pregrasp ends here
+    for traj, t0 in ((plan.approach, t_pre), (plan.lift, 0.0)):
+        for t in np.linspace(t0, traj.end_time(), 25):
+            X = scene.hand_pose("free", traj.value(t).ravel())
+            assert np.linalg.norm(X.translation()[:2] - xy) < 1e-3, t
+            assert pose_error(X, RigidTransform(plan.poses.grasp.rotation(),
+                                                X.translation()))[1] < np.radians(0.5)
+    dp, da = pose_error(scene.hand_pose("free", plan.q["grasp"]), plan.poses.grasp)
+    assert dp < 1e-3 and da < np.radians(0.5)  # the grasp pose is met exactly
+
+
 # -- the full pick cycle ----------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
