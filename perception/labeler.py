@@ -29,11 +29,11 @@ class Gripper:
     """Parallel-jaw gripper geometry (metres)."""
 
     max_opening: float = 0.110
-    finger_width: float = 0.020      # pad extent across the closing axis (rectangle h)
-    finger_depth: float = 0.030      # pad extent along the approach (vertical)
+    finger_width: float = 0.025      # pad extent across the closing axis (rectangle h)
+    finger_depth: float = 0.035      # pad extent along the approach (vertical)
     finger_thickness: float = 0.010  # along the closing axis
     clearance: float = 0.008         # per side, between open pad and contact
-    table_clearance: float = 0.003
+    table_clearance: float = 0.008  # as perception.grasp3d.TABLE_MARGIN
 
 
 @dataclass(frozen=True)

@@ -122,10 +122,14 @@ class PickCycle(LeafSystem):
         if not self._cand_in.HasValue(context):
             return self._fail(s, t, "perception: the candidates input is not connected")
         start = time.perf_counter()
-        candidates, reason = unpack_candidates(self._cand_in.Eval(context))
+        value = self._cand_in.Eval(context)
+        candidates, reason = unpack_candidates(value)
+        diagnostics = dict(getattr(value, "diagnostics", None) or {})
         status = dataclasses.replace(s.status, n_candidates=len(candidates),
-                                     perceive_wall_s=time.perf_counter() - start,
-                                     perceived=list(candidates))
+                                     perceive_wall_s=float(diagnostics.get(
+                                         "wall_s", time.perf_counter() - start)),
+                                     perceived=list(candidates),
+                                     perceive_diagnostics=diagnostics)
         if not candidates:
             s = dataclasses.replace(s, status=status)
             return self._fail(s, t, f"perception: {reason or 'no grasp candidates'}")

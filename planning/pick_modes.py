@@ -68,6 +68,7 @@ class PickStatus:
     n_candidates: int = 0  # how many candidates PERCEIVE received
     perceive_wall_s: float = 0.0  # wall seconds spent evaluating the candidates input
     perceived: list[GraspCandidate] = field(default_factory=list)  # as received (world frame)
+    perceive_diagnostics: dict = field(default_factory=dict)  # the source's own diagnostics
 
     @property
     def done(self) -> bool:

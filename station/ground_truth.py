@@ -17,7 +17,7 @@ from perception.grasp import Grasp, GraspCandidate
 from perception.labeler import AntipodalLabeler, Primitive, project
 from station.catalog import ObjectInfo
 
-FINGER_WIDTH = 0.02  # m, the rectangle's h
+FINGER_WIDTH = 0.025  # m, the rectangle's h (the pad width, as the labeler)
 PAD_CLEARANCE = 0.008  # m per side, as the labeler's rectangles
 
 

@@ -7,6 +7,8 @@ label image instead of SIFT matching).
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
@@ -36,6 +38,7 @@ class OracleGraspSource(LeafSystem):
             GraspDetections([])), self._calc_candidates)
 
     def _calc_candidates(self, context, output) -> None:
+        start = time.perf_counter()
         label = np.array(self.get_input_port(0).Eval(context).data[:, :, 0], dtype=np.int32)
         X_WO = self.get_input_port(1).Eval(context)[int(self._target_index)]
         if not np.any(label == self._target_label):
@@ -44,4 +47,5 @@ class OracleGraspSource(LeafSystem):
         candidates = oracle_candidates(self._info, X_WO, label, self._target_label,
                                        self._obstacles, self._K, self._X_WC,
                                        fingertip_below=self._fingertip_below)
-        output.set_value(GraspDetections(candidates, None if candidates else "all_blocked"))
+        output.set_value(GraspDetections(candidates, None if candidates else "all_blocked",
+                                         {"wall_s": time.perf_counter() - start}))

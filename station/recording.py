@@ -15,6 +15,7 @@ def make_meshcat(headless: bool) -> Meshcat:
     if headless:
         params.port = 0  # any free port
     meshcat = Meshcat(params)
+    meshcat.SetCameraPose(camera_in_world=[1.25, -1.05, 0.85], target_in_world=[0.35, -0.2, 0.05])
     return meshcat
 
 

@@ -25,6 +25,9 @@ from station.scenario import Scenario, load_scenario
 from station.single_object import SingleObjectRenderer
 
 
+POSITIVES_PER_IMAGE = 20  # dense labels: fewer graspable spots are trained as background
+
+
 def resting_rotations(info: ObjectInfo) -> list[tuple[np.ndarray, float]]:
     """Stable resting rotations R_WO (at zero yaw) with sampling weights."""
     if info.shape == "cylinder":
@@ -109,6 +112,7 @@ def generate_dataset(out_dir: str | Path, n_images: int, seed: int,
         frame, object_label = renderer.render(info.name, X_WO, X_WC)
         positives, negatives = labeler.label(Primitive(info.shape, info.size), X_WO.GetAsMatrix4(),
                                              frame.K, X_WC.GetAsMatrix4(),
+                                             n_samples=600, n_positive=POSITIVES_PER_IMAGE,
                                              seed=int(rng.integers(2**31)))
         if not positives:
             continue  # pose/camera left nothing graspable in view: draw again
