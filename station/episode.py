@@ -127,7 +127,7 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
                                                               scene.target, config.library)
     visualizer = start_recording(diagram) if (meshcat is not None and out_dir) else None
     if out_dir:
-        save_camera_images(station, out_dir)
+        save_camera_images(station, out_dir, config.method, scene.target, config.library)
     context, status, sim_wall = simulate_until_done(diagram, cycle, config.max_sim_seconds)
     if visualizer is not None:
         write_recording(meshcat, visualizer, Path(out_dir) / "recording.html")
@@ -186,11 +186,28 @@ def scene_label(station: Station, scene: SceneSpec) -> np.ndarray:
     return render_label(station, station.diagram.CreateDefaultContext())
 
 
-def save_camera_images(station: Station, out_dir: str | Path) -> dict[str, str]:
-    """The settled scene as the camera sees it before the pick (color/depth/label PNGs)."""
+def save_camera_images(station: Station, out_dir: str | Path, method: str = "oracle",
+                       target: str | None = None,
+                       library: str | None = None) -> dict[str, str]:
+    """The settled scene as the camera sees it before the pick (color/depth/label PNGs) and,
+    for the perception methods, the paper's Fig.-8-style matching figure (``perception.png``).
+    """
     from station.camera_io import capture, save_frame
 
-    return save_frame(capture(station, station.diagram.CreateDefaultContext()), out_dir)
+    frame = capture(station, station.diagram.CreateDefaultContext())
+    paths = save_frame(frame, out_dir)
+    if method != "oracle" and target:
+        from perception.figures import detection_figure, save_figure
+        from perception.templates import TemplateLibrary
+        from perception.transfer import detect
+        from station.paths import DEFAULT_LIBRARY
+
+        template = TemplateLibrary.load(library or DEFAULT_LIBRARY).get(target)
+        det = detect(template, frame.color, frame.depth, method)
+        paths["perception"] = str(Path(out_dir) / "perception.png")
+        save_figure(paths["perception"], detection_figure(template.image, template.grasps,
+                                                          frame.color, det))
+    return paths
 
 
 def save_record(record: dict, path: str | Path) -> None:

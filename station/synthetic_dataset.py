@@ -24,7 +24,6 @@ from station.catalog import ObjectInfo, get_object, load_catalog
 from station.scenario import Scenario, load_scenario
 from station.single_object import SingleObjectRenderer
 
-
 POSITIVES_PER_IMAGE = 20  # dense labels: fewer graspable spots are trained as background
 
 

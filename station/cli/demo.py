@@ -9,7 +9,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``demo`` verb."""
     p = subparsers.add_parser("demo", help="pick one partly occluded object (Meshcat + files)")
     p.add_argument("--method", default="ours", choices=["oracle", "sift", "paper", "ours"])
-    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--seed", type=int, default=1)
     p.add_argument("--visible", type=float, default=0.5,
                    help="requested visible fraction of the target (+-0.05)")
     p.add_argument("--target", default=None, help="catalog name of the target (default: seeded)")
@@ -52,5 +52,6 @@ def _demo(args: argparse.Namespace) -> int:
     verdict = "picked" if result["success"] else f"FAILED ({result['reason']})"
     print(f"{verdict}: {result['target']} at visible fraction {result['visible_fraction']:.2f}, "
           f"{result['sim_seconds']:.1f} s simulated in {result['wall_seconds']:.1f} s wall")
-    print(f"wrote {out}/recording.html, {out}/camera_*.png, {out}/result.json")
+    print(f"wrote {out}/recording.html, camera_*.png, perception.png (perception methods), "
+          "result.json")
     return 0 if result["success"] else 1
