@@ -160,9 +160,16 @@ class AntipodalLabeler:
         g = self.gripper
         R, t = X_WO[:3, :3], X_WO[:3, 3]
         perp = np.array([-d[1], d[0], 0.0])
+        # The pads touch the object where their vertical extent overlaps it: for objects
+        # thinner than the pads' lowest allowed centre that is below the pad centre.
+        contact = centre.copy()
+        contact[2] = float(np.clip(centre[2], _bottom_z(prim, X_WO) + 0.002,
+                                   _top_z(prim, X_WO) - 0.002))
+        if abs(contact[2] - centre[2]) > g.finger_depth / 2 - 0.004:
+            return None
         hits = []
         for off in (-g.finger_width / 2, 0.0, g.finger_width / 2):
-            p_o = R.T @ (centre + off * perp - t)
+            p_o = R.T @ (contact + off * perp - t)
             hit = prim.intersect(p_o, R.T @ d)
             if hit is not None:
                 hits.append(hit)

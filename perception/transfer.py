@@ -127,7 +127,9 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
                   scene_depth: np.ndarray | None = None, target_depth: float | None = None,
                   max_occluded: float = 0.15, finger_width: float | None = None,
                   depth_margin: float = 0.01, max_blocked: float = 0.1,
-                  support_power: float = 4.0) -> list[SceneGrasp]:
+                  support_power: float = 4.0,
+                  depth_confirms_windows: bool = True,
+                  confirm_radius: int = 12) -> list[SceneGrasp]:
     """Map whole rectangles through M, reject occluded or depth-blocked ones, rank the rest.
 
     Visibility = 1 - the largest occluded fraction of the rectangle and of its two finger
@@ -140,7 +142,11 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
     blocked where more than ``max_blocked`` of the valid pixels of its rectangle or of a finger
     footprint are nearer the camera than ``target_depth - depth_margin``; otherwise its
     support is (1 - that largest fraction) ** ``support_power``, which ranks grasps that
-    graze an occluder below clear ones.
+    graze an occluder below clear ones. With depth and ``depth_confirms_windows``, an
+    occluded window counts only within ``confirm_radius`` px of where the depth shows
+    something above the target (seen from above, an occluder is nearer the camera; the
+    radius covers an occluder's low edge), so textureless parts of the target that the window
+    test marks occluded do not reject its grasps.
     """
     if not result.ok or not grasps:
         return []
@@ -157,6 +163,9 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
     if use_depth:
         higher = (depth < target_depth - depth_margin) & np.isfinite(depth) & (depth > 0)
         valid = np.isfinite(depth) & (depth > 0)
+        if depth_confirms_windows:
+            k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * confirm_radius + 1,) * 2)
+            occluded = occluded & (cv2.dilate(higher.astype(np.uint8), k) > 0)
     out = []
     for i, g in enumerate(grasps):
         sg = map_grasp(g, result.M)

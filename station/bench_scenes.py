@@ -114,15 +114,19 @@ def render_scene(scenario, spec: SceneSpec) -> BenchScene:
                       np.asarray(frame.X_WC), target_label, obstacles, gt)
 
 
+FAILED = "failed.json"
+
+
 def get_scene(scenario, root: Path, level: float, seed: int, target: str | None,
               retries: int = 3) -> BenchScene | None:
     """The cached scene for (level, seed), generating and caching it when missing; a seed
-    that cannot be generated retries as ``seed + 1000 k`` (None when all fail)."""
+    that cannot be generated retries as ``seed + 1000 k``. None when all fail (remembered in
+    ``failed.json`` so reruns do not search again)."""
     from station.scene_generator import generate_scene
 
     folder = scene_dir(root, level, seed)
     cached = load_scene(folder)
-    if cached is not None:
+    if cached is not None or (folder / FAILED).is_file():
         return cached
     for k in range(retries):
         try:
@@ -133,4 +137,7 @@ def get_scene(scenario, root: Path, level: float, seed: int, target: str | None,
         scene = render_scene(scenario, spec)
         save_scene(folder, scene)
         return scene
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / FAILED).write_text(json.dumps({"version": CACHE_VERSION, "target": target,
+                                             "retries": retries}))
     return None

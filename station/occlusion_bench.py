@@ -1,7 +1,8 @@
 """The image-level occlusion benchmark (``occgrasp bench occlusion``).
 
-For each visible fraction and fixed seed ``0..N-1`` (target = the library's objects in turn)
-a cached scene (``station.bench_scenes``) is scored for every method: ``sift``, ``paper``,
+For each visible fraction, N scenes from the fixed seeds ``0, 1, ...`` (target = the library's
+objects in turn; a seed whose scene cannot be generated is replaced by the next one after the
+range) are cached (``station.bench_scenes``) and scored for every method: ``sift``, ``paper``,
 ``ours`` (template matching + transfer, ``perception.detection``) and ``network`` (the grasp
 network on the whole scene). Per level and method: Cornell success of the best grasp and of
 the top 3 against the visible ground truth (scenes without any visible ground-truth grasp are
@@ -33,6 +34,7 @@ log = logging.getLogger(__name__)
 LEVELS = (1.0, 0.8, 0.6, 0.5, 0.4, 0.3)
 MATCHERS = ("sift", "paper", "ours")
 METHODS = (*MATCHERS, "network")
+MAX_EXTRA_SEEDS = 20  # seeds beyond N tried when some scenes cannot be generated
 
 
 def _top_face(template: Template) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -184,12 +186,16 @@ def run_occlusion_bench(out_dir: str | Path, scenes: int = 30,
                disable=not progress)
     for level in levels:
         key = str(float(level))
-        for seed in range(scenes):
+        done, seed = 0, -1
+        while done < scenes and seed < scenes + MAX_EXTRA_SEEDS:
+            seed += 1
             scene = get_scene(scenario, cache, level, seed, names[seed % len(names)])
-            bar.update(1)
             if scene is None:
-                notes.append(f"level {key} seed {seed}: no scene could be generated")
+                notes.append(f"level {key} seed {seed}: no scene could be generated; "
+                             "the next seed after the range replaces it")
                 continue
+            done += 1
+            bar.update(1)
             result = score_scene(scene, lib, list(rows), n_templates, net)
             for m, r in result.items():
                 r["gt"] = bool(scene.ground_truth)

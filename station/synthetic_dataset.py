@@ -24,6 +24,7 @@ from station.catalog import ObjectInfo, get_object, load_catalog
 from station.scenario import Scenario, load_scenario
 from station.single_object import SingleObjectRenderer
 
+MAX_EMPTY_DRAWS = 50  # consecutive poses without a positive before giving up on an object
 POSITIVES_PER_IMAGE = 20  # dense labels: fewer graspable spots are trained as background
 
 
@@ -100,6 +101,7 @@ def generate_dataset(out_dir: str | Path, n_images: int, seed: int,
     labeler = AntipodalLabeler()
     center = np.asarray(scenario.scene.workspace_center, dtype=float)
     renderer = SingleObjectRenderer(scenario)
+    misses: dict[str, int] = {}
     mapping: dict[int, str] = {}
     out = Path(out_dir)
     bar = tqdm(total=n_images, desc="rendering", unit="img", disable=not progress)
@@ -113,8 +115,13 @@ def generate_dataset(out_dir: str | Path, n_images: int, seed: int,
                                              frame.K, X_WC.GetAsMatrix4(),
                                              n_samples=600, n_positive=POSITIVES_PER_IMAGE,
                                              seed=int(rng.integers(2**31)))
-        if not positives:
-            continue  # pose/camera left nothing graspable in view: draw again
+        if not positives:  # pose/camera left nothing graspable in view: draw again
+            misses[info.name] = misses.get(info.name, 0) + 1
+            if misses[info.name] > MAX_EMPTY_DRAWS:
+                raise RuntimeError(f"the labeler found no graspable rectangle on {info.name} "
+                                   f"in {MAX_EMPTY_DRAWS} random poses")
+            continue
+        misses[info.name] = 0
         rgb = _photometric_jitter(frame.color, frame.label, object_label, rng)
         depth = np.where(np.isfinite(frame.depth), frame.depth, 0.0).astype(np.float32)
         write_sample(out, CornellSample(image_id, rgb, depth, positives, negatives, info.name))
