@@ -230,7 +230,7 @@ class AntipodalLabeler:
             if not (0 <= rect.x < image_size[0] and 0 <= rect.y < image_size[1]):
                 continue
             (pos if cand.positive else neg).append(rect)
-        return _diverse(pos, n_positive), _diverse(neg, n_negative)
+        return diverse_subset(pos, n_positive), diverse_subset(neg, n_negative)
 
     def _to_image(self, c: _Candidate, z: float, K: np.ndarray, X_WC: np.ndarray) -> Grasp:
         g = self.gripper
@@ -256,7 +256,8 @@ def _bottom_z(prim: Primitive, X_WO: np.ndarray) -> float:
     return float((prim.corners() @ X_WO[:3, :3].T + X_WO[:3, 3])[:, 2].min())
 
 
-def _diverse(rects: list[Grasp], n: int, angle_tol: float = math.radians(15)) -> list[Grasp]:
+def diverse_subset(rects: list[Grasp], n: int,
+                   angle_tol: float = math.radians(15)) -> list[Grasp]:
     """Up to ``n`` rectangles, greedily skipping near-duplicates (close centre and angle)."""
     chosen: list[Grasp] = []
     for r in rects:

@@ -4,11 +4,13 @@ A scene is ``generate_scene(scenario, seed, (v, v), target)`` (the scenario's to
 +-0.05 around the visible fraction ``v``), rendered once by the station camera. Its colour
 (PNG), depth (float32 TIFF, metres), label (16-bit PNG) and a JSON record (SceneSpec, K, X_WC,
 labels, the visible ground-truth grasps) go under ``DIR/scenes/v<v>_s<seed>/`` so reruns skip
-scene generation, rendering and labelling.
+scene generation, rendering and labelling. The ground truth carries a key of the labeler and
+ground-truth code; when that code changes it is recomputed from the cached label image.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 from dataclasses import dataclass
@@ -48,6 +50,28 @@ class BenchScene:
         return next(o for o in self.spec.objects if o.name == self.target).pose().GetAsMatrix4()
 
 
+def ground_truth_key() -> str:
+    """Hash of the code that defines the ground truth (labeler + ground_truth modules)."""
+    import perception.labeler
+    import station.ground_truth
+
+    h = hashlib.sha1()
+    for module in (perception.labeler, station.ground_truth):
+        h.update(Path(module.__file__).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def compute_ground_truth(spec: SceneSpec, label: np.ndarray, target_label: int,
+                         obstacles: list[int], K: np.ndarray, X_WC: np.ndarray) -> list[Grasp]:
+    """The target's visible analytic grasps in this scene (``visible_ground_truth``)."""
+    from station.catalog import get_object
+    from station.ground_truth import visible_ground_truth
+
+    X_WO = next(o for o in spec.objects if o.name == spec.target).pose().GetAsMatrix4()
+    return visible_ground_truth(get_object(spec.target), X_WO, label, target_label, obstacles,
+                                K, X_WC, seed=spec.seed)
+
+
 def scene_dir(root: Path, level: float, seed: int) -> Path:
     return Path(root) / f"v{level:.2f}_s{seed:03d}"
 
@@ -67,7 +91,7 @@ def save_scene(folder: Path, s: BenchScene) -> None:
     record = {"version": CACHE_VERSION, "spec": s.spec.to_dict(), "K": s.K.tolist(),
               "X_WC": np.asarray(s.X_WC).tolist(), "target_label": s.target_label,
               "obstacle_labels": s.obstacle_labels,
-              "ground_truth": _grasp_rows(s.ground_truth)}
+              "ground_truth": _grasp_rows(s.ground_truth), "gt_key": ground_truth_key()}
     tmp = folder / "scene.json.tmp"
     tmp.write_text(json.dumps(record))
     tmp.replace(folder / "scene.json")
@@ -88,28 +112,32 @@ def load_scene(folder: Path) -> BenchScene | None:
         return None
     if color is None or label is None:
         return None
-    return BenchScene(SceneSpec.from_dict(record["spec"]),
-                      cv2.cvtColor(color, cv2.COLOR_BGR2RGB), depth.astype(np.float32),
-                      label.astype(np.int32), np.asarray(record["K"], float),
-                      np.asarray(record["X_WC"], float), int(record["target_label"]),
-                      [int(v) for v in record["obstacle_labels"]],
-                      [Grasp(*row) for row in record["ground_truth"]])
+    scene = BenchScene(SceneSpec.from_dict(record["spec"]),
+                       cv2.cvtColor(color, cv2.COLOR_BGR2RGB), depth.astype(np.float32),
+                       label.astype(np.int32), np.asarray(record["K"], float),
+                       np.asarray(record["X_WC"], float), int(record["target_label"]),
+                       [int(v) for v in record["obstacle_labels"]],
+                       [Grasp(*row) for row in record["ground_truth"]])
+    if record.get("gt_key") != ground_truth_key():  # the labeler changed: relabel
+        scene.ground_truth = compute_ground_truth(scene.spec, scene.label, scene.target_label,
+                                                  scene.obstacle_labels, scene.K, scene.X_WC)
+        record.update(ground_truth=_grasp_rows(scene.ground_truth), gt_key=ground_truth_key())
+        tmp = folder / "scene.json.tmp"
+        tmp.write_text(json.dumps(record))
+        tmp.replace(folder / "scene.json")
+    return scene
 
 
 def render_scene(scenario, spec: SceneSpec) -> BenchScene:
     """Render a settled scene with the station camera and compute its visible ground truth."""
     from station.builder import build_station
     from station.camera_io import capture
-    from station.catalog import get_object
-    from station.ground_truth import visible_ground_truth
 
     station = build_station(scenario, spec)
     frame = capture(station, station.diagram.CreateDefaultContext())
     target_label = station.object_label(spec.target)
     obstacles = [station.object_label(n) for n in station.objects if n != spec.target]
-    X_WO = next(o for o in spec.objects if o.name == spec.target).pose().GetAsMatrix4()
-    gt = visible_ground_truth(get_object(spec.target), X_WO, frame.label, target_label,
-                              obstacles, frame.K, frame.X_WC, seed=spec.seed)
+    gt = compute_ground_truth(spec, frame.label, target_label, obstacles, frame.K, frame.X_WC)
     return BenchScene(spec, frame.color, frame.depth, frame.label, np.asarray(frame.K),
                       np.asarray(frame.X_WC), target_label, obstacles, gt)
 

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from perception.grasp import Grasp, GraspCandidate
-from perception.labeler import AntipodalLabeler, Primitive, project
+from perception.labeler import AntipodalLabeler, Primitive, diverse_subset, project
 from station.catalog import ObjectInfo
 
 FINGER_WIDTH = 0.025  # m, the rectangle's h (the pad width, as the labeler)
@@ -52,12 +52,14 @@ def visible_ground_truth(info: ObjectInfo, X_WO: np.ndarray, label: np.ndarray,
                          target_label: int, obstacle_labels: list[int], K: np.ndarray,
                          X_WC: np.ndarray, seed: int = 0) -> list[Grasp]:
     """The target's analytic positives that are visible and unblocked in this scene."""
+    # Filter every sampled positive first, then thin out near-duplicates: thinning first
+    # would leave occluded scenes with only one or two ground-truth rectangles.
     positives, _ = AntipodalLabeler().label(Primitive(info.shape, info.size), X_WO, K, X_WC,
                                             image_size=(label.shape[1], label.shape[0]),
-                                            n_samples=800, n_positive=40, n_negative=0,
+                                            n_samples=800, n_positive=800, n_negative=0,
                                             seed=seed)
-    return [g for g in positives
-            if grasp_is_usable(g, label, target_label, obstacle_labels)]
+    usable = [g for g in positives if grasp_is_usable(g, label, target_label, obstacle_labels)]
+    return diverse_subset(usable, 40)
 
 
 def candidate_image_grasp(candidate: GraspCandidate, K: np.ndarray, X_WC: np.ndarray,

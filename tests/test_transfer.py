@@ -136,3 +136,22 @@ def test_ours_rejects_grasps_on_an_occluded_half_outside_the_crop():
     res = make_matcher("ours").match(extract(tmpl), sf)
     kept = {s.template_index for s in transfer_ours(grasps, res, sf, tmpl.shape)}
     assert kept and kept <= {3, 4, 5}, kept
+
+
+def test_ours_occluded_windows_need_depth_confirmation():
+    """Windows marked occluded over a flat (textureless) part of the target do not reject its
+    grasps when the depth shows nothing above the target; a real occluder there does."""
+    t_pts = np.random.default_rng(0).uniform([0, 0], [320, 240], (50, 2))
+    c = apply_h(M, GRASPS[1].center)[0].astype(int)
+    occ = np.zeros(SHAPE, bool)
+    occ[c[1] - 40:c[1] + 40, c[0] - 40:c[0] + 40] = True
+    tf, sf, res = _result(t_pts, occ)
+    depth = np.full(SHAPE, 0.70, np.float32)  # flat target surface, nothing on top
+    kept = transfer_ours(GRASPS, res, sf, (240, 320), scene_depth=depth)
+    assert sorted(s.template_index for s in kept) == [0, 1, 2]
+    depth[c[1] - 40:c[1] + 40, c[0] - 40:c[0] + 40] = 0.6  # an occluder lies there
+    out = transfer_ours(GRASPS, res, sf, (240, 320), scene_depth=depth)
+    assert sorted(s.template_index for s in out) == [0, 2]
+    loose = transfer_ours(GRASPS, res, sf, (240, 320), scene_depth=np.full(SHAPE, 0.7),
+                          depth_confirms_windows=False)
+    assert sorted(s.template_index for s in loose) == [0, 2]
