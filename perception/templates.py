@@ -4,12 +4,19 @@
 with scores, feature count) next to ``image.png`` (RGB), optional ``depth.npy`` (float32
 metres) and ``mask.png`` (object = 255), and ``features.npz`` (SIFT keypoints, descriptors and
 grasps as arrays). SIFT runs once, in :meth:`TemplateLibrary.add_template`.
+
+Version 2 adds optional extra *views* of the same object (e.g. a lying can rolled about its
+axis): the manifest's ``views`` lists sub-folders (``views/<id>``) that each hold a complete
+version-2 template folder without further views. ``TemplateLibrary.get(name)`` still returns
+the primary view; its ``views`` field holds the others (``Template.all_views``: primary
+first). Version-1 manifests (no ``views``) still load.
 """
 
 from __future__ import annotations
 
 import json
 import re
+import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,10 +30,12 @@ from perception.features import Features, extract
 from perception.grasp import Grasp
 
 SCHEMA = "occgrasp-template"
-VERSION = 1
+VERSION = 2
+READABLE_VERSIONS = (1, 2)
 MANIFEST = "template.json"
 MIN_FEATURES = 20
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+VIEWS_DIR = "views"
 
 
 @dataclass
@@ -42,6 +51,12 @@ class Template:
     K: np.ndarray | None = None
     grasp_source: str = "user"
     meta: dict = field(default_factory=dict)  # free-form (e.g. how a station render was made)
+    views: list[Template] = field(default_factory=list)  # extra views (primary excluded)
+
+    @property
+    def all_views(self) -> list[Template]:
+        """The primary view first, then the extra views in manifest order."""
+        return [self, *self.views]
 
 
 def read_image(path: str | Path) -> np.ndarray:
@@ -157,7 +172,8 @@ class TemplateLibrary:
                      grasps: Sequence[Grasp] = (), grasp_source: str = "user",
                      overwrite: bool = True, meta: dict | None = None,
                      depth_scale: float | None = None) -> Template:
-        """Compute SIFT once (inside ``mask`` when given) and write the template folder.
+        """Compute SIFT once (inside ``mask`` when given) and write the template folder
+        (replacing an existing template and its extra views when ``overwrite``).
 
         ``depth_scale`` (metres per unit) stores depth as a 16-bit PNG instead of ``.npy``;
         ``meta`` (JSON-able) is kept in the manifest.
@@ -169,6 +185,40 @@ class TemplateLibrary:
             raise InputError(f"bad template name {name!r} (letters, digits, _ . - only)")
         if name in self and not overwrite:
             raise InputError(f"template {name!r} already exists in {self.root}")
+        folder = self.root / name
+        shutil.rmtree(folder / VIEWS_DIR, ignore_errors=True)
+        self._write(folder, name, image, depth, mask, K, grasps, grasp_source, meta,
+                    depth_scale)
+        self._cache.pop(name, None)
+        return self.get(name)
+
+    def add_view(self, name: str, view_id: str, image: np.ndarray,
+                 depth: np.ndarray | None = None, mask: np.ndarray | None = None,
+                 K: np.ndarray | None = None, grasps: Sequence[Grasp] = (),
+                 grasp_source: str = "user", meta: dict | None = None,
+                 depth_scale: float | None = None) -> Template:
+        """Add (or replace) the extra view ``view_id`` of the existing template ``name``
+        (same checks as :meth:`add_template`); returns the primary template."""
+        if name not in self:
+            raise InputError(f"no template {name!r} in {self.root}: add it before its views")
+        if not _NAME_RE.match(view_id) or view_id in (".", ".."):
+            raise InputError(f"bad view id {view_id!r} (letters, digits, _ . - only)")
+        rel = f"{VIEWS_DIR}/{view_id}"
+        self._write(self.root / name / rel, name, image, depth, mask, K, grasps,
+                    grasp_source, meta, depth_scale)
+        path = self.root / name / MANIFEST
+        man = json.loads(path.read_text())
+        man["version"] = VERSION
+        man["views"] = [*[v for v in man.get("views", []) if v != rel], rel]
+        path.write_text(json.dumps(man, indent=1))
+        self._cache.pop(name, None)
+        return self.get(name)
+
+    @staticmethod
+    def _write(folder: Path, name: str, image: np.ndarray, depth: np.ndarray | None,
+               mask: np.ndarray | None, K: np.ndarray | None, grasps: Sequence[Grasp],
+               grasp_source: str, meta: dict | None, depth_scale: float | None) -> None:
+        """Validate one view, run SIFT and write its folder (manifest without views)."""
         image = np.ascontiguousarray(image)
         hw = image.shape[:2]
         for label, arr in (("depth", depth), ("mask", mask)):
@@ -182,7 +232,6 @@ class TemplateLibrary:
         if len(feats) < MIN_FEATURES:
             raise InputError(f"template {name!r} has no features: {len(feats)} SIFT keypoints "
                              f"(need >= {MIN_FEATURES}); a textureless object cannot be matched")
-        folder = self.root / name
         folder.mkdir(parents=True, exist_ok=True)
         bgr = image if image.ndim == 2 else cv2.cvtColor(image[:, :, :3], cv2.COLOR_RGB2BGR)
         cv2.imwrite(str(folder / "image.png"), bgr)
@@ -193,6 +242,8 @@ class TemplateLibrary:
                     "grasp_source": grasp_source, "feature_count": len(feats),
                     "grasps": [{"x": g.x, "y": g.y, "w": g.w, "h": g.h, "theta": g.theta,
                                 "score": g.score} for g in grasps]}
+        for stale in ("depth.npy", "depth.png", "mask.png"):
+            (folder / stale).unlink(missing_ok=True)
         if depth is not None and depth_scale:
             d = np.nan_to_num(np.asarray(depth, float) / depth_scale, nan=0, posinf=0)
             cv2.imwrite(str(folder / "depth.png"), np.clip(np.round(d), 0, 65535).astype(np.uint16))
@@ -208,10 +259,8 @@ class TemplateLibrary:
         np.savez_compressed(folder / "features.npz", grasps=_grasp_array(grasps),
                             **feats.to_arrays())
         (folder / MANIFEST).write_text(json.dumps(manifest, indent=1))
-        self._cache.pop(name, None)
-        return self.get(name)
 
-    def _load(self, folder: Path) -> Template:
+    def _load(self, folder: Path, is_view: bool = False) -> Template:
         path = folder / MANIFEST
         try:
             man = json.loads(path.read_text())
@@ -219,9 +268,9 @@ class TemplateLibrary:
             raise InputError(f"corrupt template manifest {path}: {err}") from err
         if not isinstance(man, dict) or man.get("schema") != SCHEMA:
             raise InputError(f"{path}: not an occgrasp template manifest")
-        if man.get("version") != VERSION:
+        if man.get("version") not in READABLE_VERSIONS:
             raise InputError(f"{path}: unsupported template version {man.get('version')!r} "
-                             f"(this occgrasp reads version {VERSION})")
+                             f"(this occgrasp reads versions {READABLE_VERSIONS})")
         try:
             name = str(man["name"])
             grasps = [Grasp(g["x"], g["y"], g["w"], g["h"], g["theta"], g["score"])
@@ -231,6 +280,7 @@ class TemplateLibrary:
             count = int(man["feature_count"])
             depth_scale = float(man.get("depth_scale", 1.0))
             meta = dict(man.get("meta") or {})
+            view_dirs = _view_dirs(man, is_view)
         except (KeyError, TypeError, ValueError) as err:
             raise InputError(f"{path}: missing or bad field ({err})") from err
         image = read_image(folder / files["image"])
@@ -249,5 +299,29 @@ class TemplateLibrary:
         if files["mask"] is not None:
             mask = read_image(folder / files["mask"])
             mask = (mask if mask.ndim == 2 else mask[:, :, 0]) > 0
+        views = []
+        for rel in view_dirs:
+            if not (folder / rel / MANIFEST).is_file():
+                raise InputError(f"{path}: view {rel!r} has no {MANIFEST}")
+            view = self._load(folder / rel, is_view=True)
+            if view.name != name:
+                raise InputError(f"{folder / rel / MANIFEST}: view of {view.name!r}, "
+                                 f"expected {name!r}")
+            views.append(view)
         return Template(name, image, feats, grasps, depth, mask, K,
-                        str(man.get("grasp_source", "user")), meta)
+                        str(man.get("grasp_source", "user")), meta, views)
+
+
+def _view_dirs(man: dict, is_view: bool) -> list[str]:
+    """The manifest's extra-view folders (relative, ``views/<id>``), validated."""
+    views = man.get("views") or []
+    if views and (is_view or man["version"] < 2):
+        raise ValueError("views need version 2 and cannot nest")
+    if not isinstance(views, list):
+        raise TypeError("views must be a list of folder names")
+    for v in views:
+        parts = str(v).split("/")
+        if (len(parts) != 2 or parts[0] != VIEWS_DIR or parts[1] in (".", "..")
+                or not _NAME_RE.match(parts[1])):
+            raise ValueError(f"bad view folder {v!r} (need {VIEWS_DIR}/<id>)")
+    return [str(v) for v in views]

@@ -9,6 +9,9 @@
   outline) or whose finger footprints in the depth image are covered by something higher than
   the target surface (also inside the rectangle: an object lying across the jaws) are
   rejected; the rest are ranked by score x visibility x support.
+
+A template with several views (``Template.all_views``) is matched view by view against the
+same scene features (``match_views``); the transfer uses the view that matched best.
 """
 
 from __future__ import annotations
@@ -88,10 +91,12 @@ def _polygon_mask(corners: np.ndarray, shape: tuple[int, int],
     return m.astype(bool)
 
 
-def _window(corners: np.ndarray, shape: tuple[int, int]) -> tuple[slice, slice, tuple]:
-    """(row slice, col slice, (x0, y0)) of the image window holding ``corners``."""
-    lo = np.clip(np.floor(corners.min(axis=0)).astype(int) - 1, 0, [shape[1], shape[0]])
-    hi = np.clip(np.ceil(corners.max(axis=0)).astype(int) + 2, 0, [shape[1], shape[0]])
+def _window(corners: np.ndarray, shape: tuple[int, int],
+            pad: int = 0) -> tuple[slice, slice, tuple]:
+    """(row slice, col slice, (x0, y0)) of the image window holding ``corners`` (grown by
+    ``pad`` px, clipped to the image)."""
+    lo = np.clip(np.floor(corners.min(axis=0)).astype(int) - 1 - pad, 0, [shape[1], shape[0]])
+    hi = np.clip(np.ceil(corners.max(axis=0)).astype(int) + 2 + pad, 0, [shape[1], shape[0]])
     return slice(lo[1], hi[1]), slice(lo[0], hi[0]), (int(lo[0]), int(lo[1]))
 
 
@@ -151,39 +156,45 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
     if not result.ok or not grasps:
         return []
     shape = scene.image_shape[:2]
+    mapped = [map_grasp(g, result.M) for g in grasps]
+    feet = [finger_footprints(sg, finger_width if finger_width is not None
+                              else max(3.0, 0.15 * sg.w)) for sg in mapped]
+    boxes = [np.vstack([sg.corners(), *f]) for sg, f in zip(mapped, feet, strict=True)]
+    # All image-wide work happens in one window around every grasp, grown by the dilation
+    # radius so that the window's border cannot change any grasp pixel's result.
+    rows, cols, (x0, y0) = _window(np.vstack(boxes), shape, pad=confirm_radius + 1)
+    win = (rows.stop - rows.start, cols.stop - cols.start)
     src = (np.full(template_shape[:2], 255, np.uint8) if template_mask is None
            else (np.asarray(template_mask) > 0).astype(np.uint8) * 255)
-    region = cv2.warpPerspective(src, result.M, (shape[1], shape[0]),
-                                 flags=cv2.INTER_NEAREST) > 0
-    occluded = result.occluded & region
+    to_win = np.array([[1.0, 0, -x0], [0, 1, -y0], [0, 0, 1]]) @ result.M
+    region = cv2.warpPerspective(src, to_win, (win[1], win[0]), flags=cv2.INTER_NEAREST) > 0
+    occluded = result.occluded[rows, cols] & region
     depth = None if scene_depth is None else np.asarray(scene_depth, dtype=float)
     if depth is not None and target_depth is None and len(result.pairs):
         target_depth = target_surface_depth(depth, scene.pts[result.pairs[:, 1]])
     use_depth = depth is not None and target_depth is not None
     if use_depth:
-        higher = (depth < target_depth - depth_margin) & np.isfinite(depth) & (depth > 0)
-        valid = np.isfinite(depth) & (depth > 0)
+        d = depth[rows, cols]
+        valid = np.isfinite(d) & (d > 0)
+        higher = (d < target_depth - depth_margin) & valid
         if depth_confirms_windows:
             k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * confirm_radius + 1,) * 2)
             occluded = occluded & (cv2.dilate(higher.astype(np.uint8), k) > 0)
     out = []
-    for i, g in enumerate(grasps):
-        sg = map_grasp(g, result.M)
-        fw = finger_width if finger_width is not None else max(3.0, 0.15 * sg.w)
-        feet = finger_footprints(sg, fw)
-        rows, cols, origin = _window(np.vstack([sg.corners(), *feet]), shape)
-        win = (rows.stop - rows.start, cols.stop - cols.start)
-        rect = _polygon_mask(sg.corners(), win, origin)
+    for i, (g, sg, f, box) in enumerate(zip(grasps, mapped, feet, boxes, strict=True)):
+        r, c, origin = _window(box, shape)
+        r, c = slice(r.start - y0, r.stop - y0), slice(c.start - x0, c.stop - x0)
+        sub = (r.stop - r.start, c.stop - c.start)
+        rect = _polygon_mask(sg.corners(), sub, origin)
         if not rect.any():
             continue
-        fingers = [_polygon_mask(f, win, origin) for f in feet]
-        occ = max(_fraction(occluded[rows, cols], m) for m in [rect, *fingers])
+        masks = [rect, *(_polygon_mask(fp, sub, origin) for fp in f)]
+        occ = max(_fraction(occluded[r, c], m) for m in masks)
         if occ > max_occluded:
             continue
         support = 1.0
         if use_depth:
-            blocked = max(_fraction(higher[rows, cols], f & valid[rows, cols])
-                          for f in [rect, *fingers])
+            blocked = max(_fraction(higher[r, c], m & valid[r, c]) for m in masks)
             if blocked > max_blocked:
                 continue
             support = (1.0 - blocked) ** support_power
@@ -198,6 +209,42 @@ NO_GRASP = "no_transferable_grasp"
 DEFAULT_TRANSFER = {"sift": "paper", "paper": "paper", "ours": "ours"}
 
 
+# Views whose full match is estimated, best ratio-test match counts first. The ratio test is
+# per template feature, so every view's initial matches cost one descriptor search (no extra
+# scene SIFT); the count ranks views by how much of each is visible, and estimating the
+# runner-up too covers a roll halfway between two views (both see half the visible side).
+VIEWS_ESTIMATED = 2
+
+
+def match_views(template, scene: SceneFeatures, matcher: Matcher,
+                n_estimate: int = VIEWS_ESTIMATED) -> tuple[int, MatchResult]:
+    """(view index, result): the views of ``template`` (primary first; any object without
+    ``all_views`` is one view) ranked by their initial ratio-test matches against the shared
+    ``scene`` features and matched in full in that order: the ``n_estimate`` best, then more
+    only while none is accepted and the next view still has ``min_inliers`` initial matches
+    (fewer could not make an accepted match). The accepted result with the most inliers
+    wins (the best-ranked view's failure when none is). ``diagnostics`` gain ``view`` and
+    ``views_tried`` (views matched in full)."""
+    views = getattr(template, "all_views", None) or [template]
+    if len(views) == 1:
+        res = matcher.match(views[0].features, scene)
+        res.diagnostics.update(view=0, views_tried=1)
+        return 0, res
+    initial = [matcher.initial_matches(v.features, scene) for v in views]
+    order = sorted(range(len(views)), key=lambda i: (-len(initial[i]), i))
+    results: dict[int, MatchResult] = {}
+    for i in order:
+        accepted = any(r.ok for r in results.values())
+        if results and (len(results) >= n_estimate and accepted
+                        or not accepted and len(initial[i]) < matcher.min_inliers):
+            break
+        results[i] = matcher.match(views[i].features, scene, initial[i])
+    accepted = [i for i in results if results[i].ok]
+    best = max(accepted, key=lambda i: results[i].n_inliers) if accepted else order[0]
+    results[best].diagnostics.update(view=best, views_tried=len(results))
+    return best, results[best]
+
+
 @dataclass
 class Detection:
     """Matching + transfer of one template in one scene: ``grasps`` best first; ``reason`` is
@@ -208,21 +255,24 @@ class Detection:
     template_features: TemplateFeatures
     scene_features: SceneFeatures
     reason: str | None
+    view: int = 0  # index into the template's ``all_views`` of the view that matched
 
 
 def detect(template, scene_image: np.ndarray, scene_depth: np.ndarray | None = None,
            matcher: str | Matcher = "ours", scene_features: SceneFeatures | None = None,
            method: str | None = None, **transfer_kw) -> Detection:
-    """Find ``template`` (a ``templates.Template``) in the scene and transfer its grasps.
+    """Find ``template`` (a ``templates.Template``, any of its views) in the scene and
+    transfer the grasps of the view that matched best (``match_views``).
 
     ``scene_features`` lets callers share one SIFT pass between templates. ``method`` is the
     transfer (``"plain"``, ``"paper"`` or ``"ours"``), by default ``DEFAULT_TRANSFER``.
     """
     m = make_matcher(matcher) if isinstance(matcher, str) else matcher
     fs = scene_features if scene_features is not None else extract(scene_image)
-    res = m.match(template.features, fs)
+    k, res = match_views(template, fs, m)
+    template = (getattr(template, "all_views", None) or [template])[k]
     if not res.ok:
-        return Detection(res, [], template.features, fs, res.reason)
+        return Detection(res, [], template.features, fs, res.reason, k)
     method = method or DEFAULT_TRANSFER.get(m.name, "ours")
     if method == "plain":
         grasps = transfer_plain(template.grasps, res)
@@ -233,4 +283,4 @@ def detect(template, scene_image: np.ndarray, scene_depth: np.ndarray | None = N
         grasps = transfer_paper(template.grasps, res, template.features, fs, **transfer_kw)
     else:
         raise ValueError(f"unknown transfer method {method!r} (plain, paper or ours)")
-    return Detection(res, grasps, template.features, fs, None if grasps else NO_GRASP)
+    return Detection(res, grasps, template.features, fs, None if grasps else NO_GRASP, k)

@@ -205,7 +205,8 @@ def save_camera_images(station: Station, out_dir: str | Path, method: str = "ora
         template = TemplateLibrary.load(library or DEFAULT_LIBRARY).get(target)
         det = detect(template, frame.color, frame.depth, method)
         paths["perception"] = str(Path(out_dir) / "perception.png")
-        save_figure(paths["perception"], detection_figure(template.image, template.grasps,
+        view = template.all_views[det.view]  # the view that matched
+        save_figure(paths["perception"], detection_figure(view.image, view.grasps,
                                                           frame.color, det))
     return paths
 

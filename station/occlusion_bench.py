@@ -90,14 +90,15 @@ def score_matcher(scene: BenchScene, templates: Sequence[Template], matcher,
     det, diag = dets[0], dets[0].diagnostics or {}
     grasps = [c.image_grasp for c in det.candidates]
     M = diag.get("homography")
-    M_true = true_homography(templates[0], scene.target_pose(), scene.K, scene.X_WC)
-    err = (corner_error(np.asarray(M), M_true, templates[0].image.shape)
+    view = templates[0].all_views[int(diag.get("view") or 0)]
+    M_true = true_homography(view, scene.target_pose(), scene.K, scene.X_WC)
+    err = (corner_error(np.asarray(M), M_true, view.image.shape)
            if M is not None and M_true is not None else None)
     return {"success": bool(grasps) and is_correct(grasps[0], scene.ground_truth),
             "top3": topk_correct(grasps, scene.ground_truth, 3), "corner_err_px": err,
             "found": M is not None, "matches": int(diag.get("matches", 0)),
             "inliers": int(diag.get("inliers", 0)), "time_ms": 1e3 * elapsed,
-            "reason": det.reason}
+            "view": diag.get("view"), "reason": det.reason}
 
 
 def score_network(scene: BenchScene, net) -> dict:

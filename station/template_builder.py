@@ -1,7 +1,8 @@
 """Station templates: render each catalog object alone, label its grasps, store it.
 
 One template per object: the station camera's view of the object in its canonical resting
-pose, cropped to the object (plus a margin) with the intrinsics shifted to match; its mask from
+pose (plus, for a lying cylinder, extra views rolled about its axis: a can settles on any side),
+cropped to the object (plus a margin) with the intrinsics shifted to match; its mask from
 the label image; grasps from the analytic antipodal labeler or the grasp network. The render's
 poses (X_WC, X_WO, crop offset) go into the manifest's ``meta`` so the occlusion benchmark can
 compute the true template-to-scene homography.
@@ -23,6 +24,11 @@ from station.catalog import get_object, load_catalog
 GRASP_SOURCES = ("analytic", "network")
 CROP_MARGIN = 16  # px around the object's mask
 DEPTH_SCALE = 1e-4  # m per unit of the stored 16-bit depth PNG
+# Views of a lying cylinder, evenly spaced in roll. Matched against clean renders of the two
+# lying cans rolled away from a view, "ours" keeps 25-45 inliers up to 25 deg of roll and
+# falls to 0-20 by 35-40 deg (the label curves out of sight), so 8 views (45 deg apart)
+# leave every settled roll within 22.5 deg of one.
+CYLINDER_ROLLS = 8
 
 
 def object_names(spec: str) -> list[str]:
@@ -82,12 +88,22 @@ def _shift(g: Grasp, dx: float, dy: float) -> Grasp:
     return Grasp(g.x - dx, g.y - dy, g.w, g.h, g.theta, g.score)
 
 
-def build_template(renderer, lib: TemplateLibrary, name: str, grasps: str = "analytic",
-                   network: Callable | None = None, seed: int = 0) -> Template:
-    """Render ``name`` with ``renderer`` (a ``SingleObjectRenderer``), label and store it."""
+def view_rolls(name: str, rolls: int = CYLINDER_ROLLS) -> list[float]:
+    """Roll angles (rad, about the body z axis) of ``name``'s template views: ``rolls`` evenly
+    spaced ones for a cylinder lying on its side, just 0 for anything else (a box settles on
+    its face; an upright can's roll is an in-plane rotation that the homography covers)."""
+    info = get_object(name)
+    lying = info.shape == "cylinder" and abs(info.resting_rotation()[2, 2]) < 0.5
+    n = max(1, int(rolls)) if lying else 1
+    return [2.0 * math.pi * k / n for k in range(n)]
+
+
+def render_view(renderer, name: str, X_WO, grasps: str = "analytic",
+                network: Callable | None = None, seed: int = 0) -> dict:
+    """Render ``name`` at ``X_WO`` (a RigidTransform), crop it and label its grasps: the
+    keyword arguments of ``TemplateLibrary.add_template`` / ``add_view``."""
     from station.single_object import object_mask
 
-    X_WO = renderer.canonical_pose(name)
     frame, label = renderer.render(name, X_WO)
     mask = object_mask(frame, label) > 0
     x0, y0, x1, y1 = crop_box(mask)
@@ -110,15 +126,33 @@ def build_template(renderer, lib: TemplateLibrary, name: str, grasps: str = "ana
     K[1, 2] -= y0
     meta = {"renderer": "station", "X_WC": np.asarray(frame.X_WC).tolist(),
             "X_WO": X_WO.GetAsMatrix4().tolist(), "crop": [x0, y0, x1, y1], "seed": seed}
-    return lib.add_template(name, frame.color[y0:y1, x0:x1], depth=frame.depth[y0:y1, x0:x1],
-                            mask=mask[y0:y1, x0:x1], K=K,
-                            grasps=[_shift(g, x0, y0) for g in found], grasp_source=grasps,
-                            overwrite=True, meta=meta, depth_scale=DEPTH_SCALE)
+    return {"image": frame.color[y0:y1, x0:x1], "depth": frame.depth[y0:y1, x0:x1],
+            "mask": mask[y0:y1, x0:x1], "K": K, "grasps": [_shift(g, x0, y0) for g in found],
+            "grasp_source": grasps, "meta": meta, "depth_scale": DEPTH_SCALE}
+
+
+def build_template(renderer, lib: TemplateLibrary, name: str, grasps: str = "analytic",
+                   network: Callable | None = None, seed: int = 0,
+                   rolls: int = CYLINDER_ROLLS) -> Template:
+    """Render ``name`` with ``renderer`` (a ``SingleObjectRenderer``), label and store it:
+    the canonical resting pose as the primary view, rolled poses (``view_rolls``) as extra
+    views ``roll<deg>``."""
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    X_WO = renderer.canonical_pose(name)
+    template = lib.add_template(name, **render_view(renderer, name, X_WO, grasps, network,
+                                                    seed), overwrite=True)
+    for roll in view_rolls(name, rolls)[1:]:
+        X_roll = X_WO @ RigidTransform(RotationMatrix.MakeZRotation(roll))
+        view = render_view(renderer, name, X_roll, grasps, network, seed)
+        view["meta"]["roll"] = roll
+        template = lib.add_view(name, f"roll{round(math.degrees(roll)):03d}", **view)
+    return template
 
 
 def build_library(out: str | Path, names: Sequence[str], grasps: str = "analytic",
                   weights: str | Path | None = None, scenario=None, seed: int = 0,
-                  progress: bool = True) -> TemplateLibrary:
+                  progress: bool = True, rolls: int = CYLINDER_ROLLS) -> TemplateLibrary:
     """Build (or refresh) the templates of ``names`` in the library folder ``out``."""
     from tqdm import tqdm
 
@@ -134,5 +168,5 @@ def build_library(out: str | Path, names: Sequence[str], grasps: str = "analytic
     lib = TemplateLibrary(out, create=True)
     renderer = SingleObjectRenderer(scenario)
     for name in tqdm(names, desc="templates", unit="obj", disable=not progress):
-        build_template(renderer, lib, name, grasps, network, seed)
+        build_template(renderer, lib, name, grasps, network, seed, rolls)
     return lib

@@ -186,11 +186,17 @@ def test_templates_build_two_objects(tmp_path, capsys):
     from station.occlusion_bench import true_homography
 
     code, _ = _run_cli(["templates", "build", "--objects", "soda_can,cracker_box",
-                        "--out", tmp_path / "lib", "--grasps", "analytic"], capsys)
+                        "--out", tmp_path / "lib", "--grasps", "analytic", "--rolls", "4"],
+                       capsys)
     assert code == 0
     lib = TemplateLibrary.load(tmp_path / "lib")
     assert lib.names() == ["cracker_box", "soda_can"]
+    can = lib.get("soda_can")  # lies on its side: one view per 90 deg of roll
+    assert [round(math.degrees(v.meta.get("roll", 0.0))) for v in can.all_views] == [0, 90,
+                                                                                    180, 270]
+    assert all(v.grasps and len(v.features) >= 20 for v in can.all_views)
     t = lib.get("cracker_box")
+    assert not t.views  # a box settles on its face: one view
     assert t.grasp_source == "analytic" and len(t.grasps) >= 4 and len(t.features) >= 50
     assert t.mask.any() and t.depth is not None and np.nanmax(t.depth) < 1.0
     scores = [g.score for g in t.grasps]

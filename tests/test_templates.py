@@ -13,6 +13,7 @@ from perception.grasp import Grasp
 from perception.matching.synthetic import textured_image
 from perception.templates import (
     MANIFEST,
+    VERSION,
     TemplateLibrary,
     read_depth,
     read_image,
@@ -47,7 +48,7 @@ def test_library_round_trip(tmp_path, rgb):
     np.testing.assert_allclose(again.features.angles, made.features.angles)
     assert again.grasps == GRASPS
     man = json.loads((tmp_path / "lib" / "mug" / MANIFEST).read_text())
-    assert man["version"] == 1 and man["feature_count"] == len(made.features)
+    assert man["version"] == VERSION and man["feature_count"] == len(made.features)
 
 
 def test_user_grasp_file_ranked_in_order(tmp_path):

@@ -56,8 +56,14 @@ class Matcher:
         self.min_inliers = min_inliers
         self.seed = seed
 
-    def match(self, template: TemplateFeatures, scene: SceneFeatures) -> MatchResult:
-        """Estimate the template->scene homography; never raises on bad data, sets a reason."""
+    def initial_matches(self, template: TemplateFeatures, scene: SceneFeatures) -> np.ndarray:
+        """The ratio-test (template idx, scene idx) pairs that :meth:`match` starts from."""
+        return ratio_match(template, scene, self.ratio, self.descriptor_matcher)
+
+    def match(self, template: TemplateFeatures, scene: SceneFeatures,
+              pairs: np.ndarray | None = None) -> MatchResult:
+        """Estimate the template->scene homography; never raises on bad data, sets a reason.
+        ``pairs`` = precomputed :meth:`initial_matches` (else computed here)."""
         t0 = time.perf_counter()
         diag: dict = {"matcher": self.name, "template_features": len(template),
                       "scene_features": len(scene), "reason": None}
@@ -65,7 +71,8 @@ class Matcher:
         if len(template) < 4 or len(scene) < 4:
             result = self._fail(NO_FEATURES, diag, empty)
         else:
-            pairs = ratio_match(template, scene, self.ratio, self.descriptor_matcher)
+            if pairs is None:
+                pairs = self.initial_matches(template, scene)
             diag["matches"] = len(pairs)
             if len(pairs) < 4:
                 result = self._fail(TOO_FEW_MATCHES, diag, empty)

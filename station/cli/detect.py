@@ -46,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
     det = detect(template, scene, depth, args.matcher)
     record = detection_record(args.target, args.matcher, det)
     if args.out:
-        save_figure(args.out, detection_figure(template.image, template.grasps, scene, det))
+        view = template.all_views[det.view]  # the view that matched (a rolled can's side)
+        save_figure(args.out, detection_figure(view.image, view.grasps, scene, det))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(record, indent=1))

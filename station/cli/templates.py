@@ -25,6 +25,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="grasp network weights for --grasps network (default: the shipped "
                         "models/weights file)")
     b.add_argument("--seed", type=int, default=0, help="labeler seed (default 0)")
+    b.add_argument("--rolls", type=int, default=None,
+                   help="views of a lying cylinder, evenly spaced in roll about its axis "
+                        "(default 8; 1 = the resting pose only)")
     b.set_defaults(func=build)
     a = verbs.add_parser(
         "add", help="add a template from an image (and optional depth, mask, intrinsics)",
@@ -46,15 +49,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def build(args: argparse.Namespace) -> int:
     """Build station templates; returns the exit code."""
+    from perception.errors import InputError
     from station.paths import DEFAULT_WEIGHTS
-    from station.template_builder import build_library, object_names
+    from station.template_builder import CYLINDER_ROLLS, build_library, object_names
 
     names = object_names(args.objects)
+    rolls = CYLINDER_ROLLS if args.rolls is None else args.rolls
+    if rolls < 1:
+        raise InputError(f"--rolls must be >= 1 (got {rolls})")
     weights = args.weights or (DEFAULT_WEIGHTS if args.grasps == "network" else None)
-    lib = build_library(args.out, names, args.grasps, weights, seed=args.seed)
+    lib = build_library(args.out, names, args.grasps, weights, seed=args.seed, rolls=rolls)
     total = sum(f.stat().st_size for f in lib.root.rglob("*") if f.is_file())
-    print(f"built {len(names)} templates ({args.grasps} grasps) in {lib.root}: "
-          f"{len(lib)} in the library, {total / 1e6:.2f} MB")
+    views = sum(len(lib.get(n).all_views) for n in names)
+    print(f"built {len(names)} templates, {views} views ({args.grasps} grasps) in "
+          f"{lib.root}: {len(lib)} in the library, {total / 1e6:.2f} MB")
     return 0
 
 
