@@ -133,28 +133,28 @@ class Contact:
         return f"<drake:proximity_properties>\n{body}\n</drake:proximity_properties>"
 
 
-def collision(name: str, geometry: str, contact: Contact | None = None, at: str = "") -> str:
-    """A `<collision>` element; `at` is an optional `<pose>`."""
-    parts = [f'<collision name="{name}">']
+def _geometry_element(tag: str, name: str, geometry: str, at: str, extra: str | None) -> str:
+    """A `<collision>`/`<visual>` element: optional `<pose>`, geometry, then ``extra``."""
+    parts = [f'<{tag} name="{name}">']
     if at:
         parts.append("  " + at)
     parts.append(f"  <geometry>{geometry}</geometry>")
-    if contact is not None:
-        parts.append(indent(contact.xml(), 2))
-    parts.append("</collision>")
+    if extra:
+        parts.append(indent(extra, 2))
+    parts.append(f"</{tag}>")
     return "\n".join(parts)
+
+
+def collision(name: str, geometry: str, contact: Contact | None = None, at: str = "") -> str:
+    """A `<collision>` element; `at` is an optional `<pose>`."""
+    return _geometry_element("collision", name, geometry, at,
+                             contact.xml() if contact is not None else None)
 
 
 def visual(name: str, geometry: str, rgba: Vec3 | None = None, at: str = "") -> str:
     """A `<visual>` element with an optional diffuse colour."""
-    parts = [f'<visual name="{name}">']
-    if at:
-        parts.append("  " + at)
-    parts.append(f"  <geometry>{geometry}</geometry>")
-    if rgba is not None:
-        parts.append(f"  <material><diffuse>{vec(rgba)}</diffuse></material>")
-    parts.append("</visual>")
-    return "\n".join(parts)
+    material = f"<material><diffuse>{vec(rgba)}</diffuse></material>" if rgba is not None else None
+    return _geometry_element("visual", name, geometry, at, material)
 
 
 def link(name: str, body: Sequence[str], at: str = "") -> str:
