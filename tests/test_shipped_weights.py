@@ -3,10 +3,11 @@
 ``models/weights/fcgn_small.pt`` is the ``small`` FCGN trained image-wise (fold 0 of 5) on the
 synthetic set rendered with seed 1 (command, accuracies and wall time in
 ``models/weights/fcgn_small.json``). ``tests/data/synth_heldout`` holds 15 images rendered with
-a DIFFERENT seed (12345), one per training object (see its README.md), so the network never saw
-them; depth TIFFs are stored deflate-compressed (lossless float32). Measured when shipped:
-every image's top-scored grasp is correct by the Cornell rectangle metric (see
-``heldout`` in the JSON); the bar is 90% top-1 as the issue asks.
+a DIFFERENT seed (12345), one per catalog object (see its README.md), so the network never saw
+them; depth TIFFs are stored deflate-compressed (lossless float32). Measured when shipped
+(``occgrasp eval-cornell --data tests/data/synth_heldout --all --weights
+models/weights/fcgn_small.pt``): 15/15 top-1 by the Cornell rectangle metric (``heldout`` in
+the JSON); the bar is 90% top-1 as the issue asks.
 """
 
 from __future__ import annotations
