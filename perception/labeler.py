@@ -306,3 +306,31 @@ def toy_scene(prim: Primitive, X_WO: np.ndarray, K: np.ndarray, X_WC: np.ndarray
     cv2.fillConvexPoly(rgb, hull, colour)
     cv2.fillConvexPoly(depth, hull, cam_z - _top_z(prim, X_WO))
     return rgb, depth
+
+
+def write_toy_dataset(root, n: int, seed: int = 0, first_id: int = 100,
+                      prefix: str = "obj") -> None:
+    """Write ``n`` labelled box/cylinder toy scenes (no Drake; 8 object ids) in Cornell layout."""
+    from pathlib import Path
+
+    from perception.cornell import CornellSample, write_mapping, write_sample
+
+    root = Path(root)
+    rng = np.random.default_rng(seed)
+    K, X_WC = default_camera()
+    labeler = AntipodalLabeler()
+    for i in range(n):
+        if i % 2 == 0:
+            prim = Primitive("box", (rng.uniform(0.08, 0.18), rng.uniform(0.03, 0.08),
+                                     rng.uniform(0.03, 0.1)))
+        else:
+            prim = Primitive("cylinder", (rng.uniform(0.02, 0.045), rng.uniform(0.06, 0.15)))
+        yaw = rng.uniform(0, 2 * math.pi)
+        X = np.eye(4)
+        X[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0],
+                     [0, 0, 1]]
+        X[:3, 3] = [0.6 + rng.uniform(-0.12, 0.12), rng.uniform(-0.12, 0.12), prim.size[-1] / 2]
+        rgb, depth = toy_scene(prim, X, K, X_WC, seed=seed * 1000 + i)
+        pos, neg = labeler.label(prim, X, K, X_WC, seed=seed * 1000 + i)
+        write_sample(root, CornellSample(first_id + i, rgb, depth, pos, neg))
+    write_mapping(root / "z.txt", {first_id + i: f"{prefix}{i % 8}" for i in range(n)})

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from perception.cornell import CornellDataset, CornellSample, write_mapping, write_sample
+from perception.cornell import CornellDataset
 from perception.grasp import Grasp
-from perception.labeler import AntipodalLabeler, Primitive, default_camera, toy_scene
+from perception.labeler import write_toy_dataset
 from perception.network import GraspNet, config_for
 from perception.network.anchors import decode, encode, make_anchors
 from perception.network.backbones import build_backbone
@@ -23,24 +23,7 @@ torch.set_num_threads(1)  # 1 thread beats 2 on a shared 2-core machine
 
 def toy_dataset(root, n: int, seed: int = 0) -> CornellDataset:
     """``n`` labelled box/cylinder scenes (no Drake) written in Cornell layout."""
-    rng = np.random.default_rng(seed)
-    K, X_WC = default_camera()
-    labeler = AntipodalLabeler()
-    for i in range(n):
-        if i % 2 == 0:
-            prim = Primitive("box", (rng.uniform(0.08, 0.18), rng.uniform(0.03, 0.08),
-                                     rng.uniform(0.03, 0.1)))
-        else:
-            prim = Primitive("cylinder", (rng.uniform(0.02, 0.045), rng.uniform(0.06, 0.15)))
-        yaw = rng.uniform(0, 2 * math.pi)
-        X = np.eye(4)
-        X[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0],
-                     [0, 0, 1]]
-        X[:3, 3] = [0.6 + rng.uniform(-0.12, 0.12), rng.uniform(-0.12, 0.12), prim.size[-1] / 2]
-        rgb, depth = toy_scene(prim, X, K, X_WC, seed=seed * 1000 + i)
-        pos, neg = labeler.label(prim, X, K, X_WC, seed=seed * 1000 + i)
-        write_sample(root, CornellSample(100 + i, rgb, depth, pos, neg))
-    write_mapping(root / "z.txt", {100 + i: f"obj{i % 8}" for i in range(n)})
+    write_toy_dataset(root, n, seed)
     return CornellDataset(root)
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import tempfile
 import time
@@ -27,34 +26,11 @@ from perception.cornell import (  # noqa: E402
     CornellDataset,
     CornellSample,
     split,
-    write_mapping,
-    write_sample,
 )
-from perception.labeler import AntipodalLabeler, Primitive, default_camera, toy_scene  # noqa: E402
+from perception.labeler import write_toy_dataset  # noqa: E402
 from perception.metric import evaluate  # noqa: E402
 from perception.network import GraspNet, config_for  # noqa: E402
 from perception.training import fit, prepare_item  # noqa: E402
-
-
-def write_toy_dataset(root: Path, n: int, seed: int) -> None:
-    """``n`` labelled box/cylinder toy scenes (8 objects) in Cornell layout."""
-    rng = np.random.default_rng(seed)
-    K, X_WC = default_camera()
-    labeler = AntipodalLabeler()
-    for i in range(n):
-        if i % 2 == 0:
-            prim = Primitive("box", tuple(rng.uniform([0.08, 0.03, 0.03], [0.18, 0.08, 0.1])))
-        else:
-            prim = Primitive("cylinder", tuple(rng.uniform([0.02, 0.06], [0.045, 0.15])))
-        yaw = rng.uniform(0, 2 * math.pi)
-        X = np.eye(4)
-        X[:3, :3] = [[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0],
-                     [0, 0, 1]]
-        X[:3, 3] = [0.6 + rng.uniform(-0.12, 0.12), rng.uniform(-0.12, 0.12), prim.size[-1] / 2]
-        rgb, depth = toy_scene(prim, X, K, X_WC, seed=seed * 100000 + i)
-        pos, neg = labeler.label(prim, X, K, X_WC, seed=seed * 100000 + i)
-        write_sample(root, CornellSample(i, rgb, depth, pos, neg))
-    write_mapping(root / "z.txt", {i: f"toy{i % 8}" for i in range(n)})
 
 
 def _score(net: GraspNet, samples: list[CornellSample], rgb_only: bool) -> dict:
@@ -89,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.data) if args.data else Path(tmp)
         if not args.data:
-            write_toy_dataset(root, args.toy, args.seed)
+            write_toy_dataset(root, args.toy, args.seed, first_id=0, prefix="toy")
         ds = CornellDataset(root)
         train_ids, test_ids = split(ds, args.split, args.fold, seed=args.seed)
         if args.max_images:
