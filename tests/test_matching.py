@@ -20,7 +20,7 @@ from perception.matching.synthetic import (
     warp_into_scene,
 )
 
-BOAT = Path("/work/shared/data/homography/boat")
+BOAT = Path(__file__).resolve().parents[2] / "shared" / "data" / "homography" / "boat"
 needs_boat = pytest.mark.skipif(not BOAT.is_dir(), reason="staged boat data not present")
 HALF = np.diag([0.5, 0.5, 1.0])
 
