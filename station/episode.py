@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from perception.errors import InputError
@@ -95,9 +95,12 @@ def build_episode_diagram(station: Station, method: str, target: str,
     return diagram, station_system, source, cycle
 
 
-def simulate_until_done(diagram, cycle, max_sim_seconds: float, chunk: float = 0.25):
+def simulate_until_done(diagram, cycle, max_sim_seconds: float, chunk: float = 0.25,
+                        simulator_config=None):
     """Advance until the cycle reports DONE/FAILED; returns (context, status, wall seconds)."""
     simulator = Simulator(diagram)
+    if simulator_config is not None:
+        ApplySimulatorConfig(simulator_config, simulator)
     context = simulator.get_mutable_context()
     simulator.Initialize()
     start = time.perf_counter()
@@ -128,7 +131,8 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
     visualizer = start_recording(diagram) if (meshcat is not None and out_dir) else None
     if out_dir:
         save_camera_images(station, out_dir, config.method, scene.target, config.library)
-    context, status, sim_wall = simulate_until_done(diagram, cycle, config.max_sim_seconds)
+    context, status, sim_wall = simulate_until_done(diagram, cycle, config.max_sim_seconds,
+                                                    simulator_config=scenario.simulator_config)
     if visualizer is not None:
         write_recording(meshcat, visualizer, Path(out_dir) / "recording.html")
     outcome = pick_outcome(station, station_system, context, scene)
