@@ -136,7 +136,7 @@ def render_scene(scenario, spec: SceneSpec) -> BenchScene:
     station = build_station(scenario, spec)
     frame = capture(station, station.diagram.CreateDefaultContext())
     target_label = station.object_label(spec.target)
-    obstacles = [station.object_label(n) for n in station.objects if n != spec.target]
+    obstacles = station.obstacle_labels(spec.target)
     gt = compute_ground_truth(spec, frame.label, target_label, obstacles, frame.K, frame.X_WC)
     return BenchScene(spec, frame.color, frame.depth, frame.label, np.asarray(frame.K),
                       np.asarray(frame.X_WC), target_label, obstacles, gt)

@@ -73,6 +73,10 @@ class Station:
         """The render label of an object's body in the label image."""
         return int(self.object_body(name).index())
 
+    def obstacle_labels(self, target: str) -> list[int]:
+        """Render labels of every scene object except ``target``."""
+        return [self.object_label(n) for n in self.objects if n != target]
+
     def intrinsics(self) -> np.ndarray:
         """3x3 pinhole intrinsics of the color camera."""
         return np.asarray(self.camera.default_color_render_camera().core().intrinsics()

@@ -142,7 +142,7 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
         "method": config.method, "seed": seed, "target": scene.target,
         "visible_fraction": scene.visible_fraction, "occluders": scene.occluders,
         "pick_success": bool(outcome["in_bin"] and status.mode == "DONE"),
-        "detection_success": detection_success(station, context, status, scene),
+        "detection_success": detection_success(station, status, scene),
         "occluder_disturbed": outcome["occluder_disturbed"],
         "occluder_lifted": outcome["occluder_lifted"],
         "retries": int(status.retries), "reason": status.reason,
@@ -160,7 +160,7 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
     return record
 
 
-def detection_success(station: Station, context, status, scene: SceneSpec) -> bool | None:
+def detection_success(station: Station, status, scene: SceneSpec) -> bool | None:
     """Cornell metric of the best perceived grasp vs the scene's visible ground truth."""
     from perception.metric import is_correct
     from station.catalog import get_object
@@ -170,10 +170,10 @@ def detection_success(station: Station, context, status, scene: SceneSpec) -> bo
     if not candidates:
         return False
     target_label = station.object_label(scene.target)
-    obstacles = [station.object_label(n) for n in station.objects if n != scene.target]
+    obstacles = station.obstacle_labels(scene.target)
     target_pose = next(o for o in scene.objects if o.name == scene.target).pose()
     gt = visible_ground_truth(get_object(scene.target), target_pose.GetAsMatrix4(),
-                              scene_label(station, scene), target_label, obstacles,
+                              scene_label(station), target_label, obstacles,
                               station.intrinsics(), station.camera_pose().GetAsMatrix4(),
                               seed=scene.seed)
     if not gt:
@@ -183,7 +183,7 @@ def detection_success(station: Station, context, status, scene: SceneSpec) -> bo
                                                  station.camera_pose().GetAsMatrix4()), gt))
 
 
-def scene_label(station: Station, scene: SceneSpec) -> np.ndarray:
+def scene_label(station: Station) -> np.ndarray:
     """The label image of the settled scene (the station's default context holds it)."""
     from station.camera_io import render_label
 

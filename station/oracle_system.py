@@ -28,7 +28,7 @@ class OracleGraspSource(LeafSystem):
         self._info = get_object(target)
         self._target_index = station.object_body(target).index()
         self._target_label = station.object_label(target)
-        self._obstacles = [station.object_label(n) for n in station.objects if n != target]
+        self._obstacles = station.obstacle_labels(target)
         self._K = station.intrinsics()
         self._X_WC = station.camera_pose().GetAsMatrix4()
         self._fingertip_below = fingertip_below

@@ -202,7 +202,7 @@ def cycle_scene(scenario):
     frame = capture(station, context)
     plant = station.plant
     X_WO = station.object_body(spec.target).EvalPoseInWorld(plant.GetMyContextFromRoot(context))
-    others = [station.object_label(n) for n in station.objects if n != spec.target]
+    others = station.obstacle_labels(spec.target)
     candidates = oracle_candidates(get_object(spec.target), X_WO, frame.label,
                                    station.object_label(spec.target), others, frame.K,
                                    frame.X_WC, fingertip_depth(plant, station.scene_graph))
