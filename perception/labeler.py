@@ -205,6 +205,14 @@ class AntipodalLabeler:
               n_positive: int = 8, n_negative: int = 4, seed: int = 0
               ) -> tuple[list[Grasp], list[Grasp]]:
         """(positives, negatives) as image rectangles, a diverse subset of ``n_samples``."""
+        pos, neg = self.sample(prim, X_WO, K, X_WC, image_size, n_samples, seed)
+        return diverse_subset(pos, n_positive), diverse_subset(neg, n_negative)
+
+    def sample(self, prim: Primitive, X_WO: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
+               image_size: tuple[int, int] = (640, 480), n_samples: int = 400,
+               seed: int = 0) -> tuple[list[Grasp], list[Grasp]]:
+        """Every labelled sample as (positives, negatives) image rectangles, in sampling
+        order and not thinned (``label`` thins them)."""
         rng = np.random.default_rng(seed)
         g = self.gripper
         X_WO = np.asarray(X_WO, dtype=float)
@@ -230,7 +238,7 @@ class AntipodalLabeler:
             if not (0 <= rect.x < image_size[0] and 0 <= rect.y < image_size[1]):
                 continue
             (pos if cand.positive else neg).append(rect)
-        return diverse_subset(pos, n_positive), diverse_subset(neg, n_negative)
+        return pos, neg
 
     def _to_image(self, c: _Candidate, z: float, K: np.ndarray, X_WC: np.ndarray) -> Grasp:
         g = self.gripper

@@ -16,7 +16,6 @@ same scene features (``match_views``); the transfer uses the view that matched b
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -25,9 +24,10 @@ import numpy as np
 
 from perception.features import SceneFeatures, TemplateFeatures, extract
 from perception.grasp import Grasp
+from perception.grasp_regions import flagged_fraction, region_points
 from perception.matching import make_matcher
 from perception.matching.base import Matcher, MatchResult
-from perception.matching.geometry import apply_h, local_jacobian, rotation_at
+from perception.matching.geometry import apply_h, local_jacobians, rotation_at
 
 
 @dataclass(frozen=True)
@@ -39,10 +39,12 @@ class SceneGrasp:
     network_score: float
     visibility: float = 1.0  # 1 - fraction of the rectangle on occluded windows
     support: float = 1.0  # (1 - blocked fraction of rectangle / finger footprints) ** power
+    clear: bool = True  # blocked fraction within the strict bound (else a tight fallback)
 
 
 def _ranked(items: list[SceneGrasp]) -> list[SceneGrasp]:
-    return sorted(items, key=lambda s: (-s.grasp.score, s.template_index))
+    """Clear grasps first, each group best score first (template order breaks ties)."""
+    return sorted(items, key=lambda s: (not s.clear, -s.grasp.score, s.template_index))
 
 
 def transfer_paper(grasps: Sequence[Grasp], result: MatchResult, template: TemplateFeatures,
@@ -64,31 +66,32 @@ def transfer_paper(grasps: Sequence[Grasp], result: MatchResult, template: Templ
     return _ranked(out)
 
 
+def map_grasps(grasps: Sequence[Grasp], M: np.ndarray) -> list[Grasp]:
+    """The rectangles mapped through ``M``: centres by M, axes by its local Jacobian."""
+    if not grasps:
+        return []
+    p = np.array([[g.x, g.y] for g in grasps], float)
+    th = np.array([g.theta for g in grasps], float)
+    c, J = apply_h(M, p), local_jacobians(M, p)
+    u = np.einsum("kij,kj->ki", J, np.c_[np.cos(th), np.sin(th)])
+    v = np.einsum("kij,kj->ki", J, np.c_[-np.sin(th), np.cos(th)])
+    nu, nv = np.linalg.norm(u, axis=1), np.linalg.norm(v, axis=1)
+    ang = np.arctan2(u[:, 1], u[:, 0])
+    return [Grasp(float(c[k, 0]), float(c[k, 1]), g.w * float(nu[k]), g.h * float(nv[k]),
+                  float(ang[k]), g.score) for k, g in enumerate(grasps)]
+
+
 def map_grasp(g: Grasp, M: np.ndarray) -> Grasp:
-    """The rectangle ``g`` mapped through ``M``: centre by M, axes by its local Jacobian."""
-    c = apply_h(M, g.center)[0]
-    J = local_jacobian(M, g.center)
-    u = J @ g.closing_axis
-    v = J @ np.array([-math.sin(g.theta), math.cos(g.theta)])
-    return Grasp(float(c[0]), float(c[1]), g.w * float(np.linalg.norm(u)),
-                 g.h * float(np.linalg.norm(v)), math.atan2(u[1], u[0]), g.score)
+    """The rectangle ``g`` mapped through ``M`` (``map_grasps`` of one)."""
+    return map_grasps([g], M)[0]
 
 
 def transfer_plain(grasps: Sequence[Grasp], result: MatchResult) -> list[SceneGrasp]:
     """Every rectangle mapped through M, no occlusion reasoning, ranked by score."""
     if not result.ok:
         return []
-    return _ranked([SceneGrasp(map_grasp(g, result.M), i, g.score) for i, g in enumerate(grasps)])
-
-
-def _polygon_mask(corners: np.ndarray, shape: tuple[int, int],
-                  origin: tuple[int, int] = (0, 0)) -> np.ndarray:
-    """Bool mask of the convex polygon ``corners`` in an image of ``shape`` whose pixel
-    (0, 0) is the full image's pixel ``origin`` (x, y): a window, to keep masks small."""
-    m = np.zeros(shape[:2], np.uint8)
-    local = np.asarray(corners, float) - np.asarray(origin, float)
-    cv2.fillConvexPoly(m, np.round(local * 16).astype(np.int32), 1, cv2.LINE_8, 4)
-    return m.astype(bool)
+    return _ranked([SceneGrasp(sg, i, g.score) for i, (g, sg)
+                    in enumerate(zip(grasps, map_grasps(grasps, result.M), strict=True))])
 
 
 def _window(corners: np.ndarray, shape: tuple[int, int],
@@ -98,17 +101,6 @@ def _window(corners: np.ndarray, shape: tuple[int, int],
     lo = np.clip(np.floor(corners.min(axis=0)).astype(int) - 1 - pad, 0, [shape[1], shape[0]])
     hi = np.clip(np.ceil(corners.max(axis=0)).astype(int) + 2 + pad, 0, [shape[1], shape[0]])
     return slice(lo[1], hi[1]), slice(lo[0], hi[0]), (int(lo[0]), int(lo[1]))
-
-
-def finger_footprints(g: Grasp, finger_width: float) -> list[np.ndarray]:
-    """Corner arrays (4x2) of the two jaw footprints: ``finger_width`` along the closing axis,
-    ``g.h`` across, centred on the rectangle's two short edges."""
-    u = g.closing_axis
-    out = []
-    for side in (-1.0, 1.0):
-        c = g.center + side * (g.w / 2.0) * u
-        out.append(Grasp(c[0], c[1], finger_width, g.h, g.theta).corners())
-    return out
 
 
 def target_surface_depth(depth: np.ndarray, pts: np.ndarray) -> float | None:
@@ -121,18 +113,12 @@ def target_surface_depth(depth: np.ndarray, pts: np.ndarray) -> float | None:
     return float(np.median(z)) if len(z) else None
 
 
-def _fraction(flags: np.ndarray, region: np.ndarray) -> float:
-    """Fraction of ``region``'s pixels where ``flags`` is set (0 for an empty region)."""
-    n = int(region.sum())
-    return float((flags & region).sum()) / n if n else 0.0
-
-
 def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeatures,
                   template_shape: tuple[int, int], template_mask: np.ndarray | None = None,
                   scene_depth: np.ndarray | None = None, target_depth: float | None = None,
                   max_occluded: float = 0.15, finger_width: float | None = None,
                   depth_margin: float = 0.01, max_blocked: float = 0.1,
-                  support_power: float = 4.0,
+                  max_blocked_tight: float = 0.35, support_power: float = 4.0,
                   depth_confirms_windows: bool = True,
                   confirm_radius: int = 12) -> list[SceneGrasp]:
     """Map whole rectangles through M, reject occluded or depth-blocked ones, rank the rest.
@@ -144,62 +130,62 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
     ``template_mask`` (template pixels) bounds the region where occluded windows count; without
     it the whole template image is used. ``target_depth`` (metres, camera z of the target's
     top surface) defaults to the median scene depth at the inlier features. A grasp is
-    blocked where more than ``max_blocked`` of the valid pixels of its rectangle or of a finger
-    footprint are nearer the camera than ``target_depth - depth_margin``; otherwise its
-    support is (1 - that largest fraction) ** ``support_power``, which ranks grasps that
-    graze an occluder below clear ones. With depth and ``depth_confirms_windows``, an
-    occluded window counts only within ``confirm_radius`` px of where the depth shows
-    something above the target (seen from above, an occluder is nearer the camera; the
-    radius covers an occluder's low edge), so textureless parts of the target that the window
-    test marks occluded do not reject its grasps.
+    clear when at most ``max_blocked`` of the valid pixels of its rectangle and of each finger
+    footprint are nearer the camera than ``target_depth - depth_margin``; its support is
+    (1 - that largest fraction) ** ``support_power``, which ranks grasps that graze an
+    occluder below clear ones. Grasps blocked up to ``max_blocked_tight`` are kept after all
+    clear ones ("tight": an occluder touches the outer part of a jaw's footprint, where a
+    narrower opening or a nudge may still fit; the planner's collision check decides),
+    so a target whose only free side is cramped still gets candidates; more is rejected.
+    With depth and ``depth_confirms_windows``, an occluded window counts only within
+    ``confirm_radius`` px of where the depth shows something above the target (seen from
+    above, an occluder is nearer the camera; the radius covers an occluder's low edge), so
+    textureless parts of the target that the window test marks occluded do not reject its
+    grasps. Region fractions come from grid samples (``perception.grasp_regions``).
     """
     if not result.ok or not grasps:
         return []
     shape = scene.image_shape[:2]
-    mapped = [map_grasp(g, result.M) for g in grasps]
-    feet = [finger_footprints(sg, finger_width if finger_width is not None
-                              else max(3.0, 0.15 * sg.w)) for sg in mapped]
-    boxes = [np.vstack([sg.corners(), *f]) for sg, f in zip(mapped, feet, strict=True)]
+    mapped = map_grasps(grasps, result.M)
+    widths = [finger_width if finger_width is not None else max(3.0, 0.15 * sg.w)
+              for sg in mapped]
+    regions = region_points(mapped, widths)  # rectangle, jaw, jaw: (G, n, 2) each
     # All image-wide work happens in one window around every grasp, grown by the dilation
     # radius so that the window's border cannot change any grasp pixel's result.
-    rows, cols, (x0, y0) = _window(np.vstack(boxes), shape, pad=confirm_radius + 1)
+    rows, cols, origin = _window(np.vstack([p.reshape(-1, 2) for p in regions]), shape,
+                                 pad=confirm_radius + 1)
+    x0, y0 = origin
     win = (rows.stop - rows.start, cols.stop - cols.start)
     src = (np.full(template_shape[:2], 255, np.uint8) if template_mask is None
            else (np.asarray(template_mask) > 0).astype(np.uint8) * 255)
     to_win = np.array([[1.0, 0, -x0], [0, 1, -y0], [0, 0, 1]]) @ result.M
     region = cv2.warpPerspective(src, to_win, (win[1], win[0]), flags=cv2.INTER_NEAREST) > 0
     occluded = result.occluded[rows, cols] & region
-    depth = None if scene_depth is None else np.asarray(scene_depth, dtype=float)
+    depth = None if scene_depth is None else np.asarray(scene_depth)
     if depth is not None and target_depth is None and len(result.pairs):
         target_depth = target_surface_depth(depth, scene.pts[result.pairs[:, 1]])
     use_depth = depth is not None and target_depth is not None
+    blocked = np.zeros(len(mapped))
     if use_depth:
-        d = depth[rows, cols]
+        d = depth[rows, cols].astype(float)
         valid = np.isfinite(d) & (d > 0)
         higher = (d < target_depth - depth_margin) & valid
         if depth_confirms_windows:
             k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * confirm_radius + 1,) * 2)
             occluded = occluded & (cv2.dilate(higher.astype(np.uint8), k) > 0)
+        blocked = np.max([flagged_fraction(higher, p, origin, valid)[0] for p in regions],
+                         axis=0)
+    occ = np.max([flagged_fraction(occluded, p, origin)[0] for p in regions], axis=0)
+    rect = regions[0]
+    in_image = np.any((rect[..., 0] >= 0) & (rect[..., 0] < shape[1]) & (rect[..., 1] >= 0)
+                      & (rect[..., 1] < shape[0]), axis=1)
+    keep = in_image & (occ <= max_occluded) & (blocked <= max_blocked_tight)
     out = []
-    for i, (g, sg, f, box) in enumerate(zip(grasps, mapped, feet, boxes, strict=True)):
-        r, c, origin = _window(box, shape)
-        r, c = slice(r.start - y0, r.stop - y0), slice(c.start - x0, c.stop - x0)
-        sub = (r.stop - r.start, c.stop - c.start)
-        rect = _polygon_mask(sg.corners(), sub, origin)
-        if not rect.any():
-            continue
-        masks = [rect, *(_polygon_mask(fp, sub, origin) for fp in f)]
-        occ = max(_fraction(occluded[r, c], m) for m in masks)
-        if occ > max_occluded:
-            continue
-        support = 1.0
-        if use_depth:
-            blocked = max(_fraction(higher[r, c], m & valid[r, c]) for m in masks)
-            if blocked > max_blocked:
-                continue
-            support = (1.0 - blocked) ** support_power
-        vis = 1.0 - occ
-        out.append(SceneGrasp(sg.with_score(g.score * vis * support), i, g.score, vis, support))
+    for i in np.flatnonzero(keep):
+        g, vis = grasps[i], 1.0 - float(occ[i])
+        support = (1.0 - float(blocked[i])) ** support_power
+        out.append(SceneGrasp(mapped[i].with_score(g.score * vis * support), int(i), g.score,
+                              vis, support, clear=bool(blocked[i] <= max_blocked)))
     return _ranked(out)
 
 

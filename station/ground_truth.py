@@ -50,14 +50,15 @@ def grasp_is_usable(g: Grasp, label: np.ndarray, target_label: int,
 
 def visible_ground_truth(info: ObjectInfo, X_WO: np.ndarray, label: np.ndarray,
                          target_label: int, obstacle_labels: list[int], K: np.ndarray,
-                         X_WC: np.ndarray, seed: int = 0) -> list[Grasp]:
-    """The target's analytic positives that are visible and unblocked in this scene."""
+                         X_WC: np.ndarray, seed: int = 0,
+                         n_samples: int = 800) -> list[Grasp]:
+    """The target's analytic positives (of ``n_samples`` sampled grasps) that are visible
+    and unblocked in this scene, near-duplicates thinned out after the check."""
     # Filter every sampled positive first, then thin out near-duplicates: thinning first
-    # would leave occluded scenes with only one or two ground-truth rectangles.
-    positives, _ = AntipodalLabeler().label(Primitive(info.shape, info.size), X_WO, K, X_WC,
-                                            image_size=(label.shape[1], label.shape[0]),
-                                            n_samples=800, n_positive=800, n_negative=0,
-                                            seed=seed)
+    # would drop a usable rectangle whenever its near-duplicate kept in its place is blocked.
+    positives, _ = AntipodalLabeler().sample(Primitive(info.shape, info.size), X_WO, K, X_WC,
+                                             image_size=(label.shape[1], label.shape[0]),
+                                             n_samples=n_samples, seed=seed)
     usable = [g for g in positives if grasp_is_usable(g, label, target_label, obstacle_labels)]
     return diverse_subset(usable, 40)
 

@@ -160,13 +160,35 @@ def test_vote_removes_planted_mismatches_on_rotated_pair(templates, template_fea
 
 def test_failure_reasons(template_features):
     ft = template_features["synthetic"]
-    other = extract(textured_image((480, 640), seed=99))
+    others = [extract(textured_image((480, 640), seed=s)) for s in (99, 100, 101, 102)]
     flat = extract(np.full((480, 640), 128, np.uint8))
     for name in ("sift", "paper", "ours"):
         m = make_matcher(name)
         assert m.match(ft, flat).reason == "no_features"
-        r = m.match(ft, other)
-        assert r.M is None and r.reason in ("too_few_matches", "target_absent"), r.diagnostics
+        for other in others:  # guided matching must not grow a match out of nothing
+            r = m.match(ft, other)
+            assert r.M is None and r.reason in ("too_few_matches", "target_absent"), \
+                r.diagnostics
+
+
+def test_guided_matching_recovers_matches_lost_to_a_duplicate(templates, template_features):
+    """A copy of the template's top-left quarter elsewhere in the scene makes the global
+    ratio test send those features to the copy; guided matching finds them on the target."""
+    tmpl, ft = templates["synthetic"], template_features["synthetic"]
+    M = similarity_homography((160, 120), (220, 240), 30.0, 0.8, (1e-4, 0.0))
+    scene, mask = warp_into_scene(tmpl, M)
+    assert not mask[300:420, 470:630].any()
+    scene[300:420, 470:630] = tmpl[0:120, 0:160]
+    fs = extract(scene)
+    quarter = (ft.pts[:, 0] < 160) & (ft.pts[:, 1] < 120)
+    counts = {}
+    for guided in (False, True):
+        r = make_matcher("ours", guided=guided).match(ft, fs)
+        assert r.ok and corner_error(r.M, M, tmpl.shape) < 2.0
+        err = np.linalg.norm(apply_h(M, ft.pts[r.pairs[:, 0]]) - fs.pts[r.pairs[:, 1]], axis=1)
+        assert err.max() < 4.0  # every inlier is a true correspondence on the target
+        counts[guided] = int(quarter[r.pairs[:, 0]].sum())
+    assert counts[True] >= 2 * counts[False] + 20, counts
 
 
 def test_implausibility_check():

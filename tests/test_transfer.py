@@ -10,6 +10,7 @@ import pytest
 
 from perception.features import Features, extract
 from perception.grasp import Grasp, angle_difference
+from perception.grasp_regions import finger_footprints, flagged_fraction, region_points
 from perception.matching import MatchResult, make_matcher
 from perception.matching.geometry import apply_h
 from perception.matching.synthetic import (
@@ -18,7 +19,7 @@ from perception.matching.synthetic import (
     textured_image,
     warp_into_scene,
 )
-from perception.transfer import finger_footprints, map_grasp, transfer_ours, transfer_paper
+from perception.transfer import map_grasp, transfer_ours, transfer_paper
 
 SHAPE = (480, 640)
 ANGLE = 35.0
@@ -94,6 +95,38 @@ def test_ours_rejects_grasps_blocked_in_depth():
     out = transfer_ours(GRASPS, res, sf, (240, 320), scene_depth=depth)
     assert 0 not in [s.template_index for s in out] and len(out) == 2
     assert all(s.support == 1.0 for s in out)
+
+
+def test_ours_keeps_tight_grasps_after_clear_ones():
+    """Something above the target over the outer quarter of one jaw's footprint: the grasp
+    stays, ranked after every clear one whatever its score; over all of it: rejected."""
+    t_pts = np.random.default_rng(0).uniform([0, 0], [320, 240], (50, 2))
+    tf, sf, res = _result(t_pts)
+    grasps = [g.with_score(s) for g, s in zip(GRASPS, (0.99, 0.5, 0.4), strict=True)]
+    depth = np.full(SHAPE, 0.70, np.float32)  # the target's top everywhere
+    mapped, fw = map_grasp(grasps[0], M), 20.0
+    outer = Grasp(*(mapped.center + (mapped.w / 2 + 0.375 * fw) * mapped.closing_axis),
+                  0.25 * fw, mapped.h, mapped.theta)  # outer quarter of the +side jaw
+    cv2.fillConvexPoly(depth, np.round(outer.corners()).astype(np.int32), 0.60)
+    out = transfer_ours(grasps, res, sf, (240, 320), scene_depth=depth, finger_width=fw)
+    assert [s.template_index for s in out] == [1, 2, 0]
+    assert [s.clear for s in out] == [True, True, False]
+    assert 0.15 < 1 - out[-1].support ** 0.25 < 0.35  # blocked fraction ~ 25 %
+    strict = transfer_ours(grasps, res, sf, (240, 320), scene_depth=depth, finger_width=fw,
+                           max_blocked_tight=0.1)
+    assert [s.template_index for s in strict] == [1, 2]
+
+
+def test_grasp_region_fractions_match_the_area():
+    g = Grasp(100.0, 80.0, 60.0, 20.0, 0.4)
+    flags = np.zeros((200, 200), bool)
+    flags[:, :100] = True  # the half-plane x < 100 through the centre
+    rect, left, right = region_points([g], [10.0])
+    assert flagged_fraction(flags, rect)[0][0] == pytest.approx(0.5, abs=0.05)
+    assert flagged_fraction(flags, left)[0][0] == 1.0
+    assert flagged_fraction(flags, right)[0][0] == 0.0
+    window = flags[50:150, 40:160]  # the same test in a window of the image
+    assert flagged_fraction(window, rect, (40, 50))[0][0] == pytest.approx(0.5, abs=0.05)
 
 
 def test_end_to_end_occluded_scene_keeps_visible_grasps():

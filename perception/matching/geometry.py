@@ -14,15 +14,19 @@ def apply_h(M: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return q[:, :2] / q[:, 2:3]
 
 
+def local_jacobians(M: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """(N,2,2) Jacobians of the homography ``M`` at the (N,2) template points ``pts``."""
+    H = np.asarray(M, dtype=float)
+    p = np.asarray(pts, dtype=float).reshape(-1, 2)
+    q = np.c_[p, np.ones(len(p))] @ H.T  # (u, v, den) per point
+    den = q[:, 2]
+    return ((H[None, :2, :2] * den[:, None, None] - q[:, :2, None] * H[None, 2:3, :2])
+            / (den ** 2)[:, None, None])
+
+
 def local_jacobian(M: np.ndarray, pt) -> np.ndarray:
     """2x2 Jacobian of the homography ``M`` at the template point ``pt``."""
-    H = np.asarray(M, dtype=float)
-    x, y = float(pt[0]), float(pt[1])
-    den = H[2, 0] * x + H[2, 1] * y + H[2, 2]
-    u = H[0, 0] * x + H[0, 1] * y + H[0, 2]
-    v = H[1, 0] * x + H[1, 1] * y + H[1, 2]
-    return np.array([[H[0, 0] * den - u * H[2, 0], H[0, 1] * den - u * H[2, 1]],
-                     [H[1, 0] * den - v * H[2, 0], H[1, 1] * den - v * H[2, 1]]]) / den**2
+    return local_jacobians(M, np.asarray(pt, dtype=float).reshape(1, 2))[0]
 
 
 def rotation_at(M: np.ndarray, pt) -> float:

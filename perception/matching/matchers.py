@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 from perception.features import SceneFeatures, TemplateFeatures, ratio_match
-from perception.matching import filters
+from perception.matching import filters, guided
 from perception.matching.base import IMPLAUSIBLE, TARGET_ABSENT, Matcher, MatchResult
 from perception.matching.geometry import apply_h, implausibility
 
@@ -99,20 +99,51 @@ class PaperMatcher(_WindowedMatcher):
 
 
 class OursMatcher(_WindowedMatcher):
-    """Crop, orientation/scale Hough vote, window test, MAGSAC++, plausibility check; the
-    occluded-window mask is recomputed from the final inliers."""
+    """Crop, orientation/scale Hough vote, window test, guided matching (``guided``: the
+    template features the global ratio test lost, looked up near where the seeds put them),
+    MAGSAC++, plausibility check; the occluded-window mask is recomputed from the final
+    inliers."""
 
     name = "ours"
 
     def __init__(self, angle_bin_deg: float = 20.0, scale_bin: float = 1.5,
                  max_iters: int = 2000, confidence: float = 0.999,
                  crop_quantile: float = 0.02, crop_margin: float = 48.0,
-                 rematch: bool = False, plausibility: dict | None = None, **kw) -> None:
+                 rematch: bool = False, plausibility: dict | None = None,
+                 guided: bool = True, guide_radii: tuple[float, float] = (12.0, 4.0),
+                 **kw) -> None:
         super().__init__(crop_quantile=crop_quantile, crop_margin=crop_margin,
                          rematch=rematch, **kw)
         self.angle_bin_deg, self.scale_bin = angle_bin_deg, scale_bin
         self.max_iters, self.confidence = max_iters, confidence
         self.plausibility = plausibility or {}
+        self.guided, self.guide_radii = guided, guide_radii
+
+    def _magsac(self, src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray | None,
+                                                                  np.ndarray | None]:
+        cv2.setRNGSeed(self.seed)
+        return cv2.findHomography(src, dst, cv2.USAC_MAGSAC, self.ransac_thresh,
+                                  maxIters=self.max_iters, confidence=self.confidence)
+
+    def _guide(self, template, scene, seeds: np.ndarray, diag: dict) -> np.ndarray:
+        """Seeds plus the guided matches: a coarse map from the seeds (a homography when
+        there are ``min_inliers`` of them, else a similarity), a wide lookup around it, a
+        homography on what it found, then a tight lookup around that."""
+        rot = guided.seed_rotation_deg(template, scene, seeds)
+        M = None
+        if len(seeds) >= self.min_inliers:
+            M, _ = self._magsac(template.pts[seeds[:, 0]], scene.pts[seeds[:, 1]])
+        if M is None:
+            M = guided.similarity_guide(template, scene, seeds, seed=self.seed)
+        found = np.zeros((0, 2), np.int64)
+        for radius in self.guide_radii:
+            if M is None:
+                break
+            found = guided.guided_matches(template, scene, M, rot, radius)
+            M = (self._magsac(template.pts[found[:, 0]], scene.pts[found[:, 1]])[0]
+                 if len(found) >= 4 else None)
+        diag["guided"] = len(found)
+        return guided.union_pairs(found, seeds)
 
     def _estimate(self, template, scene, pairs, diag) -> MatchResult:
         pairs, s_box = self._crop(template, scene, pairs, diag)
@@ -121,15 +152,18 @@ class OursMatcher(_WindowedMatcher):
             template.angles[t], scene.angles[s], template.sizes[t], scene.sizes[s],
             self.angle_bin_deg, float(np.log(self.scale_bin)))
         diag["after_vote"] = len(kept)
-        if len(kept) < max(4, self.min_inliers):  # no consistent group: skip the windows
+        # Guided matching needs only a few seeds; without it RANSAC needs min_inliers.
+        need = 4 if self.guided else max(4, self.min_inliers)
+        if len(kept) < need:  # no consistent group: skip the windows
             return self._fail(TARGET_ABSENT, diag, np.zeros(scene.image_shape[:2], bool))
-        pairs, occluded = self._windows(scene, pairs[kept], s_box, diag)
+        voted = pairs[kept]
+        pairs, occluded = self._windows(scene, voted, s_box, diag)
+        if self.guided:
+            pairs = self._guide(template, scene, pairs if len(pairs) >= 4 else voted, diag)
         if len(pairs) < max(4, self.min_inliers):
             return self._fail(TARGET_ABSENT, diag, occluded)
         src, dst = template.pts[pairs[:, 0]], scene.pts[pairs[:, 1]]
-        cv2.setRNGSeed(self.seed)
-        M, mask = cv2.findHomography(src, dst, cv2.USAC_MAGSAC, self.ransac_thresh,
-                                     maxIters=self.max_iters, confidence=self.confidence)
+        M, mask = self._magsac(src, dst)
         if M is None or mask is None:
             return self._fail(TARGET_ABSENT, diag, occluded)
         inl = mask.ravel().astype(bool)
