@@ -16,7 +16,7 @@ import numpy as np
 
 from perception.grasp import Grasp
 
-STEP = 2.0  # px between sample points along each axis
+STEP = 3.0  # px between sample points along each axis
 
 
 def _unit_grid(n_a: int, n_b: int) -> tuple[np.ndarray, np.ndarray]:

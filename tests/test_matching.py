@@ -183,7 +183,9 @@ def test_guided_matching_recovers_matches_lost_to_a_duplicate(templates, templat
     quarter = (ft.pts[:, 0] < 160) & (ft.pts[:, 1] < 120)
     counts = {}
     for guided in (False, True):
-        r = make_matcher("ours", guided=guided).match(ft, fs)
+        # guide_below: guided matching runs however many seeds there are (by default only
+        # below 40, where the ratio test's losses matter)
+        r = make_matcher("ours", guided=guided, guide_below=10**6).match(ft, fs)
         assert r.ok and corner_error(r.M, M, tmpl.shape) < 2.0
         err = np.linalg.norm(apply_h(M, ft.pts[r.pairs[:, 0]]) - fs.pts[r.pairs[:, 1]], axis=1)
         assert err.max() < 4.0  # every inlier is a true correspondence on the target

@@ -99,8 +99,9 @@ class PaperMatcher(_WindowedMatcher):
 
 
 class OursMatcher(_WindowedMatcher):
-    """Crop, orientation/scale Hough vote, window test, guided matching (``guided``: the
-    template features the global ratio test lost, looked up near where the seeds put them),
+    """Crop, orientation/scale Hough vote, window test, guided matching (``guided``, when
+    fewer than ``guide_below`` matches survive: the template features the global ratio test
+    lost, looked up near where the surviving matches put them; ``perception.matching.guided``),
     MAGSAC++, plausibility check; the occluded-window mask is recomputed from the final
     inliers."""
 
@@ -111,13 +112,13 @@ class OursMatcher(_WindowedMatcher):
                  crop_quantile: float = 0.02, crop_margin: float = 48.0,
                  rematch: bool = False, plausibility: dict | None = None,
                  guided: bool = True, guide_radii: tuple[float, float] = (12.0, 4.0),
-                 **kw) -> None:
+                 guide_below: int = 40, **kw) -> None:
         super().__init__(crop_quantile=crop_quantile, crop_margin=crop_margin,
                          rematch=rematch, **kw)
         self.angle_bin_deg, self.scale_bin = angle_bin_deg, scale_bin
         self.max_iters, self.confidence = max_iters, confidence
         self.plausibility = plausibility or {}
-        self.guided, self.guide_radii = guided, guide_radii
+        self.guided, self.guide_radii, self.guide_below = guided, guide_radii, guide_below
 
     def _magsac(self, src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray | None,
                                                                   np.ndarray | None]:
@@ -136,12 +137,13 @@ class OursMatcher(_WindowedMatcher):
         if M is None:
             M = guided.similarity_guide(template, scene, seeds, seed=self.seed)
         found = np.zeros((0, 2), np.int64)
-        for radius in self.guide_radii:
+        for k, radius in enumerate(self.guide_radii):
             if M is None:
                 break
             found = guided.guided_matches(template, scene, M, rot, radius)
-            M = (self._magsac(template.pts[found[:, 0]], scene.pts[found[:, 1]])[0]
-                 if len(found) >= 4 else None)
+            if k + 1 < len(self.guide_radii):  # the last lookup's map is the final estimate
+                M = (self._magsac(template.pts[found[:, 0]], scene.pts[found[:, 1]])[0]
+                     if len(found) >= 4 else None)
         diag["guided"] = len(found)
         return guided.union_pairs(found, seeds)
 
@@ -158,7 +160,7 @@ class OursMatcher(_WindowedMatcher):
             return self._fail(TARGET_ABSENT, diag, np.zeros(scene.image_shape[:2], bool))
         voted = pairs[kept]
         pairs, occluded = self._windows(scene, voted, s_box, diag)
-        if self.guided:
+        if self.guided and len(pairs) < self.guide_below:
             pairs = self._guide(template, scene, pairs if len(pairs) >= 4 else voted, diag)
         if len(pairs) < max(4, self.min_inliers):
             return self._fail(TARGET_ABSENT, diag, occluded)
