@@ -10,7 +10,7 @@ lines, followed exactly by ``planning.ik.cartesian_path`` waypoints. Then rest-t
 trajectories (``planning.trajectory.joint_trajectory``, ``path_trajectory`` through the
 straight-line waypoints) within the arm's velocity limits and a chosen acceleration limit,
 and a collision check of interpolated configurations; on the place segment the target is
-carried. Candidates are tried in score order until one is feasible
+carried. Candidates are tried in the source's rank order until one is feasible
 end to end; otherwise the result lists the reason for each candidate.
 """
 
@@ -286,16 +286,16 @@ def _solve_stage(scene: PlanningScene, stage: str, X: RigidTransform, seed: np.n
 
 def plan_pick(scene: PlanningScene, candidates: list[GraspCandidate], q_start: np.ndarray,
               config: PlannerConfig | None = None) -> PlanResult:
-    """Try ``candidates`` in score order (at most ``config.max_candidates``); first feasible wins.
-
-    Ranks in the result refer to the score order (stable for equal scores).
+    """Try ``candidates`` in the order given (at most ``config.max_candidates``): every grasp
+    source ranks its output best first, and that ranking is more than the score (the
+    detector puts partly blocked "tight" grasps after all clear ones). First feasible wins;
+    ranks in the result are indices into ``candidates``.
     """
     config = config or PlannerConfig()
     t0 = time.perf_counter()
-    order = sorted(range(len(candidates)), key=lambda i: -candidates[i].score)
     failures = []
-    for rank, i in enumerate(order[:config.max_candidates]):
-        outcome = plan_grasp(scene, candidates[i], q_start, config)
+    for rank, candidate in enumerate(candidates[:config.max_candidates]):
+        outcome = plan_grasp(scene, candidate, q_start, config)
         if isinstance(outcome, GraspPlan):
             return PlanResult(outcome, failures, rank, time.perf_counter() - t0)
         failures.append((rank, outcome))

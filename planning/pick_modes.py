@@ -64,7 +64,7 @@ class PickStatus:
     history: list[tuple[str, float]] = field(default_factory=list)  # (mode, sim s) entries
     plan_wall_s: float = 0.0  # wall seconds spent planning (all PLAN entries)
     misses: list[str] = field(default_factory=list)
-    candidate_rank: int | None = None  # rank (score order) of the candidate being executed
+    candidate_rank: int | None = None  # index (source rank order) of the candidate executed
     n_candidates: int = 0  # how many candidates PERCEIVE received
     perceive_wall_s: float = 0.0  # wall seconds spent evaluating the candidates input
     perceived: list[GraspCandidate] = field(default_factory=list)  # as received (world frame)

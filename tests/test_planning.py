@@ -136,20 +136,23 @@ def test_finger_through_occluder_is_rejected(bench):
     assert "wsg::" in hit[1]
 
 
-def test_plan_pick_tries_candidates_in_score_order_and_reports_reasons(bench):
+def test_plan_pick_tries_candidates_in_rank_order_and_reports_reasons(bench):
+    """The source's order, not the score: the detector ranks tight grasps after clear ones."""
     station, context = bench
     scene = _scene(station, context)
     q0 = scene.arm_positions()
     config = PlannerConfig(restarts=1)
     far = _top_down((2.0, 0.0), 0.3, score=0.9)
     blocked = dataclasses.replace(_target_grasp(), score=0.8)
-    none = plan_pick(scene, [blocked, far], q0, config)
+    none = plan_pick(scene, [far, blocked], q0, config)
     assert not none.success and [r for r, _ in none.failures] == [0, 1]
     assert "pregrasp" in none.failures[0][1] and "grasp" in none.failures[1][1]
     assert none.reason.startswith("no feasible grasp")
     free = _top_down(TARGET_XY, 0.25, score=0.1)
-    found = plan_pick(scene, [far, free, blocked], q0, config)
+    found = plan_pick(scene, [far, blocked, free], q0, config)
     assert found.success and found.chosen == 2 and len(found.failures) == 2
+    first = plan_pick(scene, [free, far], q0, config)  # listed first, tried first
+    assert first.success and first.chosen == 0 and not first.failures
 
 
 def test_trajectories_respect_joint_position_and_velocity_limits(bench):
