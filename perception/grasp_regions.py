@@ -17,6 +17,7 @@ import numpy as np
 from perception.grasp import Grasp
 
 STEP = 3.0  # px between sample points along each axis
+MAX_CELLS = 48  # samples per axis at most: a huge rectangle (a wild M) is sampled coarser
 
 
 def _unit_grid(n_a: int, n_b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -28,7 +29,7 @@ def _unit_grid(n_a: int, n_b: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _cells(extent: np.ndarray, step: float) -> int:
-    return max(2, int(math.ceil(float(np.max(extent)) / step)))
+    return min(MAX_CELLS, max(2, int(math.ceil(float(np.max(extent)) / step))))
 
 
 def _grid_points(centres: np.ndarray, u: np.ndarray, v: np.ndarray, half_a: np.ndarray,
