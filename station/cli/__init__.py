@@ -26,6 +26,14 @@ COMMAND_MODULES = (
 )
 
 
+def verb_group(subparsers: argparse._SubParsersAction, name: str,
+               help: str) -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]:
+    """(group parser, its verbs) for a command with verbs (``occgrasp NAME VERB ...``); the
+    chosen verb is ``args.<NAME>_command``."""
+    parser = subparsers.add_parser(name, help=help)
+    return parser, parser.add_subparsers(dest=f"{name}_command", metavar="VERB")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every available subcommand registered."""
     parser = argparse.ArgumentParser(

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from station.cli import verb_group
+
 
 def _floats(text: str) -> list[float]:
     from perception.errors import InputError
@@ -19,8 +21,7 @@ def _floats(text: str) -> list[float]:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``bench`` verb group."""
-    p = subparsers.add_parser("bench", help="benchmarks")
-    verbs = p.add_subparsers(dest="bench_command", metavar="VERB")
+    _, verbs = verb_group(subparsers, "bench", "benchmarks")
     o = verbs.add_parser(
         "occlusion", help="grasp success vs visible fraction for sift/paper/ours/network",
         description="Seeded station scenes at each visible fraction (cached under "

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 
+from station.cli import verb_group
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``dataset`` verb group."""
-    parser = subparsers.add_parser("dataset", help="grasp datasets (synthetic, Cornell layout)")
-    verbs = parser.add_subparsers(dest="dataset_command", metavar="VERB")
+    parser, verbs = verb_group(subparsers, "dataset", "grasp datasets (synthetic, Cornell layout)")
     synth = verbs.add_parser("synth", help="render single-object images with analytic labels")
     synth.add_argument("--out", required=True, help="output folder (Cornell layout)")
     synth.add_argument("--images", type=int, default=1000, help="number of images")

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import argparse
 
+from station.cli import verb_group
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``templates`` verb group."""
-    p = subparsers.add_parser("templates", help="manage the template library")
-    verbs = p.add_subparsers(dest="templates_command", metavar="VERB")
+    _, verbs = verb_group(subparsers, "templates", "manage the template library")
     b = verbs.add_parser(
         "build", help="render catalog objects with the station camera and store templates",
         description="For each object: render it alone in its resting pose, mask it from the "
