@@ -32,41 +32,42 @@ def _cells(extent: np.ndarray, step: float) -> int:
     return min(MAX_CELLS, max(2, int(math.ceil(float(np.max(extent)) / step))))
 
 
-def _grid_points(centres: np.ndarray, u: np.ndarray, v: np.ndarray, half_a: np.ndarray,
-                 half_b: np.ndarray, step: float) -> np.ndarray:
-    """(G, n, 2) points over the rectangles centred at ``centres`` with half extents
-    ``half_a`` along ``u`` and ``half_b`` along ``v``."""
+def _grid_points(rects: Sequence[Grasp], step: float) -> np.ndarray:
+    """(G, n, 2) sample points over the rectangles ``rects`` (one grid for all of them,
+    sized by the largest)."""
+    c = np.array([r.center for r in rects], float).reshape(-1, 2)
+    u = np.array([r.closing_axis for r in rects], float).reshape(-1, 2)
+    v = np.c_[-u[:, 1], u[:, 0]]
+    half_a = 0.5 * np.array([r.w for r in rects], float)
+    half_b = 0.5 * np.array([r.h for r in rects], float)
     A, B = _unit_grid(_cells(2 * half_a, step), _cells(2 * half_b, step))
-    return (centres[:, None, :] + (A[None, :] * half_a[:, None])[..., None] * u[:, None, :]
+    return (c[:, None, :] + (A[None, :] * half_a[:, None])[..., None] * u[:, None, :]
             + (B[None, :] * half_b[:, None])[..., None] * v[:, None, :])
+
+
+def jaw_footprints(g: Grasp, finger_width: float) -> tuple[Grasp, Grasp]:
+    """The two jaw footprints of ``g`` as rectangles (at -w/2, then +w/2): ``finger_width``
+    along the closing axis, ``g.h`` across, centred on the rectangle's two short edges."""
+    u = g.closing_axis
+    feet = []
+    for side in (-1.0, 1.0):
+        c = g.center + side * (g.w / 2.0) * u
+        feet.append(Grasp(float(c[0]), float(c[1]), finger_width, g.h, g.theta))
+    return feet[0], feet[1]
+
+
+def finger_footprints(g: Grasp, finger_width: float) -> list[np.ndarray]:
+    """Corner arrays (4x2) of the two jaw footprints (``jaw_footprints``)."""
+    return [f.corners() for f in jaw_footprints(g, finger_width)]
 
 
 def region_points(grasps: Sequence[Grasp], finger_widths: Sequence[float],
                   step: float = STEP) -> list[np.ndarray]:
     """[rectangle, jaw at -w/2, jaw at +w/2] sample points, each (G, n, 2): the grasp
-    rectangles, and the jaw footprints (``finger_widths[i]`` px along the closing axis,
-    ``h`` across, centred on the rectangle's short edges)."""
-    c = np.array([g.center for g in grasps], float).reshape(-1, 2)
-    u = np.array([g.closing_axis for g in grasps], float).reshape(-1, 2)
-    v = np.c_[-u[:, 1], u[:, 0]]
-    w = np.array([g.w for g in grasps], float)
-    hh = 0.5 * np.array([g.h for g in grasps], float)
-    fw = 0.5 * np.asarray(finger_widths, float)
-    out = [_grid_points(c, u, v, 0.5 * w, hh, step)]
-    for side in (-1.0, 1.0):
-        out.append(_grid_points(c + side * (0.5 * w)[:, None] * u, u, v, fw, hh, step))
-    return out
-
-
-def finger_footprints(g: Grasp, finger_width: float) -> list[np.ndarray]:
-    """Corner arrays (4x2) of the two jaw footprints: ``finger_width`` along the closing axis,
-    ``g.h`` across, centred on the rectangle's two short edges."""
-    u = g.closing_axis
-    out = []
-    for side in (-1.0, 1.0):
-        c = g.center + side * (g.w / 2.0) * u
-        out.append(Grasp(c[0], c[1], finger_width, g.h, g.theta).corners())
-    return out
+    rectangles and their ``jaw_footprints`` (``finger_widths[i]`` px wide)."""
+    feet = [jaw_footprints(g, fw) for g, fw in zip(grasps, finger_widths, strict=True)]
+    return [_grid_points(grasps, step), _grid_points([f[0] for f in feet], step),
+            _grid_points([f[1] for f in feet], step)]
 
 
 def flagged_fraction(flags: np.ndarray, pts: np.ndarray, origin: tuple[int, int] = (0, 0),
