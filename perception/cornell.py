@@ -22,11 +22,34 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from perception.atomic_io import atomic_write_text, write_image
 from perception.errors import InputError
 from perception.grasp import Grasp
 
 MAPPING_FILE = "z.txt"
 _RGB_RE = re.compile(r"^pcd(\d+)r\.png$")
+_SAMPLE_FILE_RE = re.compile(r"pcd(\d+)(r\.png|d\.tiff|cpos\.txt|cneg\.txt|\.txt)")
+
+
+def _hidden(path: Path, root: Path) -> bool:
+    return any(part.startswith(".") for part in path.relative_to(root).parts[:-1])
+
+
+def dataset_files(root: Path | str) -> list[Path]:
+    """The files of the Cornell-layout dataset in ``root``: every ``pcdXXXX*`` sample file
+    (in any non-hidden sub-folder) and the root's ``z.txt``; nothing else."""
+    root = Path(root)
+    if not root.is_dir():
+        return []
+    files = [p for p in root.rglob("pcd*") if p.is_file() and _SAMPLE_FILE_RE.fullmatch(p.name)
+             and not _hidden(p, root)]
+    return sorted(files) + ([root / MAPPING_FILE] if (root / MAPPING_FILE).is_file() else [])
+
+
+def next_image_id(root: Path | str) -> int:
+    """One past the largest image id among ``root``'s dataset files (0 when it has none)."""
+    ids = [int(m.group(1)) for p in dataset_files(root) if (m := _SAMPLE_FILE_RE.fullmatch(p.name))]
+    return max(ids) + 1 if ids else 0
 
 
 @dataclass
@@ -69,17 +92,18 @@ def read_rectangles(path: Path) -> list[Grasp]:
     if len(points) % 4:
         raise InputError(f"{path}: {len(points)} points is not a whole number of rectangles")
     grasps = []
-    for i in range(0, len(points), 4):
-        group = np.array(points[i:i + 4])
-        if np.all(np.isfinite(group)):
-            grasps.append(Grasp.from_corners(group))
+    with np.errstate(over="ignore"):  # absurd corners overflow to inf; callers check sizes
+        for i in range(0, len(points), 4):
+            group = np.array(points[i:i + 4])
+            if np.all(np.isfinite(group)):
+                grasps.append(Grasp.from_corners(group))
     return grasps
 
 
 def write_rectangles(path: Path, grasps: Iterable[Grasp]) -> None:
     """Write rectangles as Cornell does: 4 ``x y`` corner lines each (p0->p1 = closing axis)."""
     lines = [f"{x:.3f} {y:.3f}" for g in grasps for x, y in g.corners()]
-    Path(path).write_text("".join(line + "\n" for line in lines), encoding="ascii")
+    atomic_write_text(path, "".join(line + "\n" for line in lines), encoding="ascii")
 
 
 def depth_from_pointcloud(path: Path, shape: tuple[int, int] = (480, 640)) -> np.ndarray:
@@ -143,7 +167,7 @@ def read_mapping(path: Path) -> dict[int, str]:
 def write_mapping(path: Path, mapping: dict[int, str]) -> None:
     """Write a ``z.txt``-style mapping file (one ``image_id object_id`` line per image)."""
     lines = [f"{image_id:04d} {obj}\n" for image_id, obj in sorted(mapping.items())]
-    Path(path).write_text("".join(lines), encoding="utf-8")
+    atomic_write_text(path, "".join(lines))
 
 
 class CornellDataset:
@@ -156,7 +180,7 @@ class CornellDataset:
         self._stems: dict[int, Path] = {}
         for png in sorted(self.root.rglob("pcd*r.png")):
             m = _RGB_RE.match(png.name)
-            if m:
+            if m and not _hidden(png, self.root):  # skip staging folders of a writer
                 self._stems[int(m.group(1))] = png.with_name(f"pcd{m.group(1)}")
         if not self._stems:
             raise InputError(f"no pcdXXXXr.png images under {self.root}")
@@ -174,6 +198,11 @@ class CornellDataset:
         if image_id not in self.objects:
             raise InputError(f"image {image_id} has no object id in {self.root / MAPPING_FILE}")
         return self.objects[image_id]
+
+    def has_depth(self, image_id: int) -> bool:
+        """Whether image ``image_id`` has a depth file (TIFF or point cloud)."""
+        stem = self._stems[image_id]
+        return any(stem.with_name(stem.name + end).exists() for end in ("d.tiff", ".txt"))
 
     def load(self, image_id: int) -> CornellSample:
         """Read one sample (RGB, depth or None, positives, negatives)."""
@@ -196,17 +225,12 @@ class CornellDataset:
 
 def write_sample(root: Path | str, sample: CornellSample) -> Path:
     """Write one sample in Cornell layout (png, cpos, cneg, float32 depth TIFF); returns stem."""
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    stem = root / sample_stem(sample.image_id)
-    png = stem.with_name(stem.name + "r.png")
-    if not cv2.imwrite(str(png), cv2.cvtColor(np.ascontiguousarray(sample.rgb),
-                                              cv2.COLOR_RGB2BGR)):
-        raise InputError(f"cannot write {png}")
+    stem = Path(root) / sample_stem(sample.image_id)
+    write_image(stem.with_name(stem.name + "r.png"),
+                cv2.cvtColor(np.ascontiguousarray(sample.rgb), cv2.COLOR_RGB2BGR))
     if sample.depth is not None:
-        tiff = stem.with_name(stem.name + "d.tiff")
-        if not cv2.imwrite(str(tiff), np.ascontiguousarray(sample.depth, dtype=np.float32)):
-            raise InputError(f"cannot write {tiff}")
+        write_image(stem.with_name(stem.name + "d.tiff"),
+                    np.ascontiguousarray(sample.depth, dtype=np.float32))
     write_rectangles(stem.with_name(stem.name + "cpos.txt"), sample.positives)
     write_rectangles(stem.with_name(stem.name + "cneg.txt"), sample.negatives)
     return stem

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 
+import cv2
 import numpy as np
 
 from perception.features import SceneFeatures, extract
@@ -18,8 +19,9 @@ from perception.grasp import GraspDetections
 from perception.grasp3d import image_grasp_to_candidate
 from perception.matching import NO_FEATURES, make_matcher
 from perception.matching.base import Matcher
+from perception.matching.geometry import apply_h
 from perception.templates import Template
-from perception.transfer import Detection, detect
+from perception.transfer import Detection, detect, target_surface_depth
 
 DEPTH_INVALID = "depth_invalid"
 NO_TEMPLATE = "no_template"
@@ -31,6 +33,23 @@ def depth_is_valid(depth: np.ndarray | None) -> bool:
         return False
     d = np.asarray(depth)
     return bool(d.size and np.any(np.isfinite(d) & (d > 0)))
+
+
+def target_outline(det: Detection, template: Template) -> np.ndarray | None:
+    """The matched view's object outline (its mask's outer contour, else the image border)
+    mapped into the scene through the homography: (P, 2) scene pixels, or None."""
+    if det.match.M is None:
+        return None
+    views = getattr(template, "all_views", None) or [template]
+    view = views[det.view]
+    if view.mask is not None and np.any(view.mask):
+        contours, _ = cv2.findContours((np.asarray(view.mask) > 0).astype(np.uint8),
+                                       cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        pts = max(contours, key=cv2.contourArea).reshape(-1, 2).astype(float)
+    else:
+        h, w = view.image.shape[:2]
+        pts = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
+    return apply_h(np.asarray(det.match.M), pts)
 
 
 def _diagnostics(det: Detection | None, template: Template, matcher: str,
@@ -74,4 +93,10 @@ def detect_candidates(template: Template, color: np.ndarray, depth: np.ndarray |
             kept.append(sg.template_index)
     diag = _diagnostics(det, template, m.name, t0)
     diag["template_indices"] = kept
+    outline = target_outline(det, template)
+    diag["target_outline"] = None if outline is None else outline.round(1).tolist()
+    pairs = det.match.pairs
+    diag["target_depth"] = (target_surface_depth(np.asarray(depth), fs.pts[pairs[:, 1]])
+                            if len(pairs) else None)
+    diag["target_pixels"] = np.asarray(fs.pts[pairs[:, 1]], float).round(1).tolist()
     return GraspDetections(candidates, None if candidates else DEPTH_INVALID, diag)

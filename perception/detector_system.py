@@ -12,14 +12,13 @@ It never raises inside a simulation: any failure is an empty list with a reason.
 from __future__ import annotations
 
 import logging
-import math
 from pathlib import Path
 
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
-from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+from pydrake.systems.sensors import CameraConfig, ImageDepth32F, ImageRgba8U
 
 from perception.detection import NO_TEMPLATE, detect_candidates
 from perception.errors import InputError
@@ -29,20 +28,30 @@ from perception.templates import TemplateLibrary
 
 log = logging.getLogger(__name__)
 DETECTOR_ERROR = "detector_error"
-DEFAULT_FOV_Y_DEG = 40.0  # the station camera (docs/architecture.md)
+
+
+def camera_matrix(intrinsics) -> np.ndarray:
+    """3x3 K from a K-like array or a Drake ``CameraConfig`` (its color camera)."""
+    if intrinsics is None:
+        raise InputError("GraspDetector needs the camera intrinsics: a 3x3 K or the "
+                         "scenario's CameraConfig")
+    if isinstance(intrinsics, CameraConfig):
+        color, _ = intrinsics.MakeCameras()
+        return np.asarray(color.core().intrinsics().intrinsic_matrix())
+    K = np.asarray(intrinsics, float).reshape(3, 3)
+    if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise InputError(f"bad camera intrinsics {K.tolist()}: fx and fy must be positive")
+    return K
 
 
 class GraspDetector(LeafSystem):
     """Finds the target's template in the camera image and outputs its transferred grasps."""
 
     def __init__(self, library: TemplateLibrary | str | Path, matcher: str = "ours",
-                 target: str | None = None, intrinsics: np.ndarray | None = None,
-                 fov_y_deg: float = DEFAULT_FOV_Y_DEG, **matcher_params) -> None:
-        """``intrinsics``: the camera's 3x3 K; without it K is a centred pinhole with
-        ``fov_y_deg`` for the incoming image size (the station camera's model)."""
+                 target: str | None = None, intrinsics=None, **matcher_params) -> None:
+        """``intrinsics``: the camera's 3x3 K, or the ``CameraConfig`` it is made from (the
+        scenario's camera: ``Station.intrinsics()`` or ``scenario.camera``)."""
         super().__init__()
-        self._K = None if intrinsics is None else np.asarray(intrinsics, float).reshape(3, 3)
-        self._fov_y = math.radians(fov_y_deg)
         self._lib = library if isinstance(library, TemplateLibrary) else TemplateLibrary.load(
             library)
         if matcher not in MATCHERS:
@@ -51,6 +60,7 @@ class GraspDetector(LeafSystem):
         self._target = target or ""
         if self._target:
             self._lib.get(self._target)  # InputError now, not inside the simulation
+        self._K = camera_matrix(intrinsics)
         self._color = self.DeclareAbstractInputPort("color_image",
                                                     AbstractValue.Make(ImageRgba8U()))
         self._depth = self.DeclareAbstractInputPort("depth_image",
@@ -92,13 +102,9 @@ class GraspDetector(LeafSystem):
         return detect_candidates(self._lib.get(name), color, depth,
                                  self.intrinsics(color.shape), X_WC, self._matcher)
 
-    def intrinsics(self, shape: tuple[int, ...]) -> np.ndarray:
-        """K for an image of ``shape`` (the given one, else the fov_y pinhole)."""
-        if self._K is not None:
-            return self._K
-        h, w = shape[:2]
-        f = 0.5 * h / math.tan(0.5 * self._fov_y)
-        return np.array([[f, 0.0, 0.5 * w], [0.0, f, 0.5 * h], [0.0, 0.0, 1.0]])
+    def intrinsics(self, shape: tuple[int, ...] | None = None) -> np.ndarray:
+        """The camera's K (``shape`` is accepted for callers that pass the image's)."""
+        return self._K
 
     def _calc_candidates(self, context, output) -> None:
         try:

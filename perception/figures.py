@@ -7,17 +7,20 @@ occluded windows shaded, every transferred grasp (thin) and the best one (thick)
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from perception.atomic_io import write_image
 from perception.grasp import Grasp
 from perception.matching.geometry import apply_h
 
 JAW = (0, 0, 255)  # BGR: the jaw (h) edges red, the opening (w) edges blue, as Cornell plots
 OPEN = (255, 128, 0)
 BEST = (0, 255, 255)
+MAX_SCENE_PIXELS = 2_000_000  # larger scenes are shrunk for detection (peak memory ~0.6 GB)
 
 
 def _bgr(image: np.ndarray) -> np.ndarray:
@@ -80,21 +83,40 @@ def detection_figure(template_image: np.ndarray, template_grasps, scene_image: n
 
 
 def save_figure(path: str | Path, figure: np.ndarray) -> None:
-    """Write the BGR figure (creating the folder)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), figure):
-        raise OSError(f"could not write figure {path}")
+    """Write the BGR figure atomically (creating the folder; InputError for a path that
+    cannot hold an image)."""
+    write_image(path, figure)
 
 
-def detection_record(target: str, matcher: str, detection) -> dict:
-    """The ``occgrasp detect --json`` record (grasps best first)."""
+def downscale_scene(image: np.ndarray, depth: np.ndarray | None = None,
+                    max_pixels: int = MAX_SCENE_PIXELS
+                    ) -> tuple[np.ndarray, np.ndarray | None, float]:
+    """(image, depth, scale): a scene above ``max_pixels`` shrunk (area filter; depth by
+    nearest neighbour) so detection and its figure stay small; ``scale`` < 1 then."""
+    h, w = image.shape[:2]
+    if h * w <= max_pixels:
+        return image, depth, 1.0
+    scale = math.sqrt(max_pixels / (h * w))
+    size = (max(1, int(w * scale)), max(1, int(h * scale)))
+    small = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    if depth is not None:
+        depth = cv2.resize(depth, size, interpolation=cv2.INTER_NEAREST)
+    return small, depth, size[0] / w
+
+
+def detection_record(target: str, matcher: str, detection, scale: float = 1.0) -> dict:
+    """The ``occgrasp detect --json`` record (grasps best first); ``scale`` is the factor the
+    scene was shrunk by (``downscale_scene``): coordinates are given in the original image."""
     res = detection.match
+    inv = 1.0 / scale
+    M = None if res.M is None else np.diag([inv, inv, 1.0]) @ np.asarray(res.M)
+    grasps = [Grasp(g.x * inv, g.y * inv, g.w * inv, g.h * inv, g.theta, g.score)
+              for g in (sg.grasp for sg in detection.grasps)]
     return {"target": target, "matcher": matcher,
-            "homography": None if res.M is None else np.asarray(res.M).tolist(),
+            "homography": None if M is None else M.tolist(),
             "inliers": res.n_inliers,
-            "grasps": [dict(sg.grasp.as_dict(), template_index=sg.template_index)
-                       for sg in detection.grasps],
-            "reason": detection.reason,
+            "grasps": [dict(g.as_dict(), template_index=sg.template_index)
+                       for g, sg in zip(grasps, detection.grasps, strict=True)],
+            "reason": detection.reason, "scene_scale": scale,
             "diagnostics": {k: v for k, v in res.diagnostics.items()
                             if isinstance(v, int | float | str | list) or v is None}}

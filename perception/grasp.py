@@ -93,7 +93,8 @@ class GraspCandidate:
 
     ``X_WG`` is 4x4 (G.x = closing axis, G.y = approach direction, origin midway between the
     finger pads); ``width`` the object width across the jaws (m); ``image_grasp`` the image
-    rectangle it came from (None for the oracle); ``source`` names the method.
+    rectangle it came from (None for the oracle); ``source`` names the method; ``opening``
+    the finger opening to approach with (None: the gripper's full open width).
     """
 
     X_WG: np.ndarray
@@ -101,6 +102,7 @@ class GraspCandidate:
     width: float
     source: str = ""
     image_grasp: Grasp | None = None
+    opening: float | None = None
 
 
 @dataclass

@@ -14,8 +14,9 @@ import math
 import numpy as np
 
 from perception.grasp import Grasp, GraspCandidate
+from perception.gripper_model import default_gripper
 
-FINGERTIP_BELOW = 0.0175  # m, fingertips below the grasp point (the WSG's pads)
+FINGERTIP_BELOW = default_gripper().fingertip_below  # m, fingertips below the grasp point
 PAD_CLEARANCE = 0.008  # m per side between an open pad and the object (labeler rectangles)
 TALL_GRASP_DEPTH = 0.025  # m below the top surface for tall objects
 TABLE_MARGIN = 0.008  # fingertips stay this far above the table (the planner keeps 5 mm)

@@ -22,16 +22,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from perception.grasp import Grasp, angle_difference
+from perception.gripper_model import default_gripper
+
+_MODEL = default_gripper()
 
 
 @dataclass(frozen=True)
 class Gripper:
-    """Parallel-jaw gripper geometry (metres)."""
+    """Parallel-jaw gripper geometry (metres); defaults from the gripper model file."""
 
-    max_opening: float = 0.110
-    finger_width: float = 0.025      # pad extent across the closing axis (rectangle h)
-    finger_depth: float = 0.035      # pad extent along the approach (vertical)
-    finger_thickness: float = 0.010  # along the closing axis
+    max_opening: float = _MODEL.max_opening
+    finger_width: float = _MODEL.finger_width  # pad extent across the closing axis (rect. h)
+    finger_depth: float = _MODEL.pad_length  # pad extent along the approach (vertical)
+    finger_thickness: float = _MODEL.finger_thickness  # pad + finger, along the closing axis
     clearance: float = 0.008         # per side, between open pad and contact
     table_clearance: float = 0.008  # as perception.grasp3d.TABLE_MARGIN
 
@@ -286,9 +289,13 @@ def primitive_from_catalog(entry: dict) -> Primitive:
 def default_camera(height: float = 0.80, fov_y_deg: float = 40.0,
                    size: tuple[int, int] = (640, 480),
                    centre: tuple[float, float] = (0.60, 0.0)) -> tuple[np.ndarray, np.ndarray]:
-    """(K, X_WC) of the station's overhead camera (looking straight down at the workspace)."""
+    """(K, X_WC) of a straight-down pinhole camera (toy scenes and tests without Drake).
+
+    The principal point follows Drake's ``CameraInfo`` from a field of view: the centre of
+    the pixel grid, ((w - 1) / 2, (h - 1) / 2). The station's own camera comes from its
+    scenario's ``CameraConfig`` (``station.camera_io.camera_model``)."""
     f = size[1] / 2 / math.tan(math.radians(fov_y_deg) / 2)
-    K = np.array([[f, 0, size[0] / 2], [0, f, size[1] / 2], [0, 0, 1.0]])
+    K = np.array([[f, 0, (size[0] - 1) / 2], [0, f, (size[1] - 1) / 2], [0, 0, 1.0]])
     X_WC = np.eye(4)
     X_WC[:3, :3] = np.array([[0, -1, 0], [-1, 0, 0], [0, 0, -1.0]]).T
     X_WC[:3, 3] = [centre[0], centre[1], height]

@@ -16,25 +16,33 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from perception.cornell import read_rectangles
+from perception.atomic_io import STAGING_PREFIX, atomic_folder, atomic_write_json, output_folder
 from perception.errors import InputError
 from perception.features import Features, extract
 from perception.grasp import Grasp
+from perception.readers import (  # noqa: F401  (re-exported: the template API reads these)
+    ARCHIVE_ERRORS,
+    read_depth,
+    read_image,
+    read_intrinsics,
+    read_user_grasps,
+    validate_grasps,
+    validate_intrinsics,
+)
 
 SCHEMA = "occgrasp-template"
 VERSION = 2
 READABLE_VERSIONS = (1, 2)
 MANIFEST = "template.json"
 MIN_FEATURES = 20
-_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+_NAME_RE = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
 VIEWS_DIR = "views"
 
 
@@ -59,63 +67,13 @@ class Template:
         return [self, *self.views]
 
 
-def read_image(path: str | Path) -> np.ndarray:
-    """An RGB (or grey) uint8 image from disk; InputError when missing or unreadable."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"image file not found: {p}")
-    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-    if img is None or img.size == 0:
-        raise InputError(f"corrupt or unsupported image file: {p}")
-    if img.dtype != np.uint8:
-        img = cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
-    if img.ndim == 3:
-        code = cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB
-        img = cv2.cvtColor(img, code)
-    return img
-
-
-def read_depth(path: str | Path, scale: float = 1.0) -> np.ndarray:
-    """A depth image in metres (raw values x ``scale``; 0 becomes NaN); InputError when
-    missing, not single-channel, or without any valid pixel."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"depth file not found: {p}")
-    d = np.load(p) if p.suffix == ".npy" else cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-    if d is None or d.ndim != 2:
-        raise InputError(f"corrupt depth image (need one channel): {p}")
-    d = d.astype(np.float32) * float(scale)
-    d[d <= 0] = np.nan
-    if not np.isfinite(d).any():
-        raise InputError(f"depth image has no valid pixel (all NaN/0): {p}")
-    return d
-
-
-def read_intrinsics(path: str | Path) -> np.ndarray:
-    """3x3 K from JSON: ``{"K": [[..],[..],[..]]}`` or ``{"fx", "fy", "cx", "cy"}``."""
-    p = Path(path)
-    try:
-        data = json.loads(p.read_text())
-        if "K" in data:
-            K = np.asarray(data["K"], dtype=float).reshape(3, 3)
-        else:
-            K = np.array([[data["fx"], 0, data["cx"]], [0, data["fy"], data["cy"]], [0, 0, 1]],
-                         dtype=float)
-    except FileNotFoundError as err:
-        raise InputError(f"intrinsics file not found: {p}") from err
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        raise InputError(f"bad intrinsics file {p}: need K (3x3) or fx, fy, cx, cy") from err
-    return K
-
-
-def read_user_grasps(path: str | Path) -> list[Grasp]:
-    """Cornell-format rectangles ranked in file order: score 1 for the first, falling by
-    1/n per rank (so the first is best)."""
-    grasps = read_rectangles(Path(path))
-    if not grasps:
-        raise InputError(f"no valid grasp rectangle in {path}")
-    n = len(grasps)
-    return [g.with_score((n - i) / n) for i, g in enumerate(grasps)]
+def check_name(name: str, what: str = "template name") -> str:
+    """``name`` when it is a safe folder name (letters, digits, ``_ . -``, not starting with
+    a dot, no path separators or newlines); InputError otherwise."""
+    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
+        raise InputError(f"bad {what} {name!r} (letters, digits, _ . - only; not starting "
+                         "with '.')")
+    return name
 
 
 def _grasp_array(grasps: Sequence[Grasp]) -> np.ndarray:
@@ -124,12 +82,13 @@ def _grasp_array(grasps: Sequence[Grasp]) -> np.ndarray:
 
 
 class TemplateLibrary:
-    """A folder of templates, one sub-folder per object (loaded lazily, cached)."""
+    """A folder of templates, one sub-folder per object (loaded lazily, cached);
+    ``create=True`` accepts a folder that does not exist yet."""
 
     def __init__(self, root: str | Path, create: bool = False) -> None:
         self.root = Path(root)
-        if create:
-            self.root.mkdir(parents=True, exist_ok=True)
+        if create:  # checked now, made by the first add (so bad input leaves no folder)
+            output_folder(self.root, "template library", create=False)
         elif not self.root.is_dir():
             raise InputError(f"template library folder not found: {self.root}")
         self._cache: dict[str, Template] = {}
@@ -146,10 +105,11 @@ class TemplateLibrary:
 
     def names(self) -> list[str]:
         """Object names with a manifest, sorted."""
-        return sorted(p.parent.name for p in self.root.glob(f"*/{MANIFEST}"))
+        return sorted(p.parent.name for p in self.root.glob(f"*/{MANIFEST}")
+                      if not p.parent.name.startswith(STAGING_PREFIX))
 
     def __contains__(self, name: str) -> bool:
-        return (self.root / name / MANIFEST).is_file()
+        return bool(_NAME_RE.fullmatch(name)) and (self.root / name / MANIFEST).is_file()
 
     def __len__(self) -> int:
         return len(self.names())
@@ -171,24 +131,32 @@ class TemplateLibrary:
                      mask: np.ndarray | None = None, K: np.ndarray | None = None,
                      grasps: Sequence[Grasp] = (), grasp_source: str = "user",
                      overwrite: bool = True, meta: dict | None = None,
-                     depth_scale: float | None = None) -> Template:
+                     depth_scale: float | None = None,
+                     views: Mapping[str, Mapping] | None = None) -> Template:
         """Compute SIFT once (inside ``mask`` when given) and write the template folder
         (replacing an existing template and its extra views when ``overwrite``).
 
         ``depth_scale`` (metres per unit) stores depth as a 16-bit PNG instead of ``.npy``;
-        ``meta`` (JSON-able) is kept in the manifest.
+        ``meta`` (JSON-able) is kept in the manifest; ``views`` maps extra view ids to the
+        keyword arguments of :meth:`add_view` (image, depth, mask, ...).
 
-        Raises InputError for a bad name, empty grasps, mismatched shapes, or a textureless
-        image (fewer than ``MIN_FEATURES`` SIFT features: "no features").
+        The folder is written to a staging folder inside the library, loaded back, and only
+        then swapped in: on any error an existing template stays byte-identical. Raises
+        InputError for a bad name, empty or bad grasps, mismatched shapes, bad intrinsics or
+        a textureless image (fewer than ``MIN_FEATURES`` SIFT features: "no features").
         """
-        if not _NAME_RE.match(name):
-            raise InputError(f"bad template name {name!r} (letters, digits, _ . - only)")
+        check_name(name)
+        for view_id in views or {}:
+            check_name(view_id, "view id")
         if name in self and not overwrite:
             raise InputError(f"template {name!r} already exists in {self.root}")
-        folder = self.root / name
-        shutil.rmtree(folder / VIEWS_DIR, ignore_errors=True)
-        self._write(folder, name, image, depth, mask, K, grasps, grasp_source, meta,
-                    depth_scale)
+        view_dirs = [f"{VIEWS_DIR}/{v}" for v in views or {}]
+        with atomic_folder(self.root / name) as staging:
+            self._write(staging, name, image, depth, mask, K, grasps, grasp_source, meta,
+                        depth_scale, view_dirs)
+            for rel, kwargs in zip(view_dirs, (views or {}).values(), strict=True):
+                self._write(staging / rel, name, **kwargs)
+            self._load(staging)  # validate what was written before swapping it in
         self._cache.pop(name, None)
         return self.get(name)
 
@@ -197,28 +165,31 @@ class TemplateLibrary:
                  K: np.ndarray | None = None, grasps: Sequence[Grasp] = (),
                  grasp_source: str = "user", meta: dict | None = None,
                  depth_scale: float | None = None) -> Template:
-        """Add (or replace) the extra view ``view_id`` of the existing template ``name``
-        (same checks as :meth:`add_template`); returns the primary template."""
+        """Add (or replace, atomically) the extra view ``view_id`` of the existing template
+        ``name`` (same checks as :meth:`add_template`); returns the primary template."""
         if name not in self:
             raise InputError(f"no template {name!r} in {self.root}: add it before its views")
-        if not _NAME_RE.match(view_id) or view_id in (".", ".."):
-            raise InputError(f"bad view id {view_id!r} (letters, digits, _ . - only)")
+        check_name(view_id, "view id")
         rel = f"{VIEWS_DIR}/{view_id}"
-        self._write(self.root / name / rel, name, image, depth, mask, K, grasps,
-                    grasp_source, meta, depth_scale)
+        with atomic_folder(self.root / name / rel) as staging:
+            self._write(staging, name, image, depth, mask, K, grasps, grasp_source, meta,
+                        depth_scale)
+            self._load(staging, is_view=True)
         path = self.root / name / MANIFEST
         man = json.loads(path.read_text())
         man["version"] = VERSION
         man["views"] = [*[v for v in man.get("views", []) if v != rel], rel]
-        path.write_text(json.dumps(man, indent=1))
+        atomic_write_json(path, man)
         self._cache.pop(name, None)
         return self.get(name)
 
     @staticmethod
-    def _write(folder: Path, name: str, image: np.ndarray, depth: np.ndarray | None,
-               mask: np.ndarray | None, K: np.ndarray | None, grasps: Sequence[Grasp],
-               grasp_source: str, meta: dict | None, depth_scale: float | None) -> None:
-        """Validate one view, run SIFT and write its folder (manifest without views)."""
+    def _write(folder: Path, name: str, image: np.ndarray, depth: np.ndarray | None = None,
+               mask: np.ndarray | None = None, K: np.ndarray | None = None,
+               grasps: Sequence[Grasp] = (), grasp_source: str = "user",
+               meta: dict | None = None, depth_scale: float | None = None,
+               views: Sequence[str] = ()) -> None:
+        """Validate one view, run SIFT and write it into the new folder ``folder``."""
         image = np.ascontiguousarray(image)
         hw = image.shape[:2]
         for label, arr in (("depth", depth), ("mask", mask)):
@@ -226,6 +197,9 @@ class TemplateLibrary:
                 raise InputError(f"{label} shape {np.asarray(arr).shape[:2]} != image {hw}")
         if not grasps:
             raise InputError(f"template {name!r}: at least one grasp is required")
+        validate_grasps(grasps, hw, f"template {name!r}")
+        if K is not None:
+            K = validate_intrinsics(K, f"template {name!r}")
         if depth is not None and not np.isfinite(np.asarray(depth, float)).any():
             raise InputError(f"template {name!r}: depth has no valid pixel (all NaN)")
         feats = extract(image, mask)
@@ -234,19 +208,17 @@ class TemplateLibrary:
                              f"(need >= {MIN_FEATURES}); a textureless object cannot be matched")
         folder.mkdir(parents=True, exist_ok=True)
         bgr = image if image.ndim == 2 else cv2.cvtColor(image[:, :, :3], cv2.COLOR_RGB2BGR)
-        cv2.imwrite(str(folder / "image.png"), bgr)
         manifest = {"schema": SCHEMA, "version": VERSION, "name": name, "image": "image.png",
                     "depth": None, "mask": None, "features": "features.npz",
                     "image_size": [int(hw[1]), int(hw[0])],
-                    "K": None if K is None else np.asarray(K, float).reshape(3, 3).tolist(),
+                    "K": None if K is None else K.tolist(),
                     "grasp_source": grasp_source, "feature_count": len(feats),
                     "grasps": [{"x": g.x, "y": g.y, "w": g.w, "h": g.h, "theta": g.theta,
                                 "score": g.score} for g in grasps]}
-        for stale in ("depth.npy", "depth.png", "mask.png"):
-            (folder / stale).unlink(missing_ok=True)
+        _imwrite(folder / "image.png", bgr)
         if depth is not None and depth_scale:
             d = np.nan_to_num(np.asarray(depth, float) / depth_scale, nan=0, posinf=0)
-            cv2.imwrite(str(folder / "depth.png"), np.clip(np.round(d), 0, 65535).astype(np.uint16))
+            _imwrite(folder / "depth.png", np.clip(np.round(d), 0, 65535).astype(np.uint16))
             manifest["depth"], manifest["depth_scale"] = "depth.png", float(depth_scale)
         elif depth is not None:
             np.save(folder / "depth.npy", np.asarray(depth, np.float32))
@@ -254,11 +226,13 @@ class TemplateLibrary:
         if meta:
             manifest["meta"] = meta
         if mask is not None:
-            cv2.imwrite(str(folder / "mask.png"), (np.asarray(mask) > 0).astype(np.uint8) * 255)
+            _imwrite(folder / "mask.png", (np.asarray(mask) > 0).astype(np.uint8) * 255)
             manifest["mask"] = "mask.png"
+        if views:
+            manifest["views"] = list(views)
         np.savez_compressed(folder / "features.npz", grasps=_grasp_array(grasps),
                             **feats.to_arrays())
-        (folder / MANIFEST).write_text(json.dumps(manifest, indent=1))
+        atomic_write_json(folder / MANIFEST, manifest, allow_nan=False)
 
     def _load(self, folder: Path, is_view: bool = False) -> Template:
         path = folder / MANIFEST
@@ -284,11 +258,14 @@ class TemplateLibrary:
         except (KeyError, TypeError, ValueError) as err:
             raise InputError(f"{path}: missing or bad field ({err})") from err
         image = read_image(folder / files["image"])
+        validate_grasps(grasps, image.shape[:2], str(path))
+        if K is not None:
+            validate_intrinsics(K, str(path))
         npz = folder / files["features"]
         try:
             with np.load(npz) as arrays:
                 feats = Features.from_arrays(arrays)
-        except (OSError, KeyError, ValueError) as err:
+        except ARCHIVE_ERRORS as err:
             raise InputError(f"corrupt template features {npz}: {err}") from err
         if len(feats) != count or feats.image_shape != image.shape[:2]:
             raise InputError(f"{npz}: features do not match the manifest/image "
@@ -322,6 +299,12 @@ def _view_dirs(man: dict, is_view: bool) -> list[str]:
     for v in views:
         parts = str(v).split("/")
         if (len(parts) != 2 or parts[0] != VIEWS_DIR or parts[1] in (".", "..")
-                or not _NAME_RE.match(parts[1])):
+                or not _NAME_RE.fullmatch(parts[1])):
             raise ValueError(f"bad view folder {v!r} (need {VIEWS_DIR}/<id>)")
     return [str(v) for v in views]
+
+
+def _imwrite(path: Path, image: np.ndarray) -> None:
+    """Write a template image (into a fresh staging folder, so no temporary name)."""
+    if not cv2.imwrite(str(path), image):
+        raise OSError(f"could not write {path}")

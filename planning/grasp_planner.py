@@ -25,13 +25,12 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.trajectories import PiecewisePolynomial
 
 from perception.grasp import GraspCandidate
+from planning.cell_model import bin_box
 from planning.ik import IkResult, cartesian_path, refine_pose_ik, solve_pose_ik
 from planning.planning_scene import PlanningScene
 from planning.trajectory import joint_trajectory, path_trajectory, sample_configurations
 
 STAGES = ("pregrasp", "grasp", "lift", "place")
-BIN_MODEL = "bin"
-DEFAULT_BIN_XY = (0.10, -0.60)
 
 
 @dataclass
@@ -126,14 +125,13 @@ def arm_limits(plant, arm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             plant.GetVelocityUpperLimits()[v0:v0 + 7])
 
 
-def bin_position(plant, plant_context, bin_xy: tuple[float, float] | None = None) -> np.ndarray:
-    """xy of the bin: ``bin_xy`` if given, else the ``bin`` model's body, else the default."""
+def bin_position(plant, scene_graph, plant_context,
+                 bin_xy: tuple[float, float] | None = None) -> np.ndarray:
+    """xy of the bin's inside: ``bin_xy`` if given, else the ``bin`` model's (its pose and
+    walls in the plant, ``planning.cell_model.bin_box``)."""
     if bin_xy is not None:
         return np.asarray(bin_xy, dtype=float)
-    if plant.HasModelInstanceNamed(BIN_MODEL):
-        body = plant.get_body(plant.GetBodyIndices(plant.GetModelInstanceByName(BIN_MODEL))[0])
-        return body.EvalPoseInWorld(plant_context).translation()[:2].copy()
-    return np.asarray(DEFAULT_BIN_XY)
+    return bin_box(plant, scene_graph, plant_context).center
 
 
 def fingertip_depth(plant, scene_graph) -> float:
@@ -185,8 +183,12 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
     """Plan one candidate end to end: a ``GraspPlan``, or the reason it is infeasible."""
     config = config or PlannerConfig()
     t_all = time.perf_counter()
+    candidate, why = scene.grasp_check(candidate)
+    if candidate is None:
+        return f"grasp_check: {why}"
+    scene.set_opening(candidate.opening or scene.open_width)
     plant = scene.plant
-    bin_xy = bin_position(plant, scene.plant_context("free"), config.bin_xy)
+    bin_xy = bin_position(plant, scene.scene_graph, scene.plant_context("free"), config.bin_xy)
     timings: dict[str, float] = {}
     q = {"start": np.asarray(q_start, dtype=float)}
     paths: dict[str, list[np.ndarray]] = {}

@@ -1,17 +1,26 @@
 """``PickCycle``: the pick-and-place state machine as a Drake ``LeafSystem``.
 
 HOME -> PERCEIVE -> PLAN -> APPROACH -> CLOSE -> LIFT -> PLACE -> OPEN -> HOME -> DONE, or
-FAILED with a reason. A missed grasp (fingers closed on air after CLOSE, or the target not
-rising with the hand in LIFT) goes through RETREAT (open, back off) to PLAN with the next
-candidate, at most ``PickConfig.max_retries`` times. The mode, trajectories, candidates and
-status are one ``CycleState`` in the Context's abstract state, advanced by a periodic
-unrestricted update; the outputs only read it. Planning (IK + path check) runs inside the
-update that leaves PLAN, in a scratch ``PlanningScene`` rebuilt from the inputs each time.
+FAILED with a reason. A missed grasp (fingers closed on air after CLOSE, or closing further
+during LIFT: the object slid out) goes through RETREAT (open, back off) and RESET (home, out
+of the camera's view) to PERCEIVE again from a new image, at most ``PickConfig.max_retries``
+times; candidates that repeat a missed grasp are skipped. The mode, trajectories, candidates,
+sensed cloud and status are one ``CycleState`` in the Context's abstract state, advanced by a
+periodic unrestricted update; the outputs only read it.
+
+Two planning sources, one planner:
+
+* **sensed** (every perception method): the cycle sees what a real cell has -- the camera's
+  depth image and pose, the arm's and gripper's measured state and the static cell from the
+  model files. PLAN builds a ``SensedPlanningScene`` from the depth cloud of the last
+  PERCEIVE. There is no input that carries object poses.
+* **truth** (the oracle only): a ``body_poses`` input; PLAN builds the ground-truth
+  ``PlanningScene`` from the plant's body poses.
 
 Ports -- inputs: ``iiwa.position_measured`` (7), ``wsg.state_measured`` (opening, rate),
 ``candidates`` (abstract: ``list[GraspCandidate]``, see ``pick_modes.unpack_candidates``),
-``body_poses`` (the plant's body poses); outputs: ``iiwa.position`` (7), ``wsg.position``
-(1), ``status`` (abstract ``PickStatus``).
+sensed: ``depth_image`` (ImageDepth32F), ``X_WC`` (camera pose); truth: ``body_poses``.
+Outputs: ``iiwa.position`` (7), ``wsg.position`` (1), ``status`` (abstract ``PickStatus``).
 """
 
 from __future__ import annotations
@@ -21,46 +30,64 @@ import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageDepth32F
 
+from perception.scene_cloud import Workspace, sense_cloud
 from planning.grasp_planner import arm_limits, plan_pick
 from planning.pick_modes import (
     CycleState,
     Mode,
     PickConfig,
     PickStatus,
-    anchor,
     closed_on_air,
-    in_world,
-    lift_missed,
+    slipped,
     unpack_candidates,
+    untried,
 )
-from planning.planning_scene import ARM, GRIPPER, PlanningScene
+from planning.planning_scene import ARM, PlanningScene
+from planning.sensed_scene import SensedPlanningScene
 from planning.trajectory import joint_trajectory
+
+DEFAULT_WORKSPACE = Workspace((0.30, -0.30, 0.004), (0.90, 0.30, 0.60))
 
 
 class PickCycle(LeafSystem):
-    """Pick the target body with the best feasible candidate and drop it into the bin."""
+    """Pick the detected target with the best feasible candidate and drop it into the bin."""
 
-    def __init__(self, plant, scene_graph, planning_diagram, target_body_index: int,
-                 config: PickConfig | None = None):
+    def __init__(self, plant, scene_graph, planning_diagram, config: PickConfig | None = None,
+                 *, intrinsics: np.ndarray | None = None, workspace: Workspace | None = None,
+                 truth_target_index=None):
         """``planning_diagram`` is the (station) diagram holding ``plant`` and ``scene_graph``;
-        the cycle makes scratch contexts of it to plan. ``target_body_index``: the
-        ``BodyIndex`` of the object to pick. These handles are structure only."""
+        the cycle makes scratch contexts of it to plan. Sensed planning (the default) needs
+        the camera's ``intrinsics`` (3x3 K) and crops its cloud to ``workspace``; only the
+        oracle passes ``truth_target_index`` (the target's ``BodyIndex``), which replaces
+        the camera inputs by ``body_poses``. These handles are structure only."""
         super().__init__()
         self.set_name("pick_cycle")
         self._config = config or PickConfig()
         self._plant, self._scene_graph, self._diagram = plant, scene_graph, planning_diagram
-        self._target = plant.get_body(target_body_index)
         arm = plant.GetModelInstanceByName(ARM)
-        self._hand = plant.GetBodyByName("body", plant.GetModelInstanceByName(GRIPPER)).index()
         self._q_home = plant.GetDefaultPositions(arm)
         _, _, self._v_max = arm_limits(plant, arm)
         self._q_in = self.DeclareVectorInputPort("iiwa.position_measured", 7)
         self._wsg_in = self.DeclareVectorInputPort("wsg.state_measured", 2)
         self._cand_in = self.DeclareAbstractInputPort("candidates", AbstractValue.Make([]))
-        self._poses_in = self.DeclareAbstractInputPort(
-            "body_poses", plant.get_body_poses_output_port().Allocate())
+        self._truth = truth_target_index is not None
+        if self._truth:
+            self._target = plant.get_body(truth_target_index)
+            self._poses_in = self.DeclareAbstractInputPort(
+                "body_poses", plant.get_body_poses_output_port().Allocate())
+        else:
+            if intrinsics is None:
+                raise ValueError("a sensed PickCycle needs the camera intrinsics")
+            self._K = np.asarray(intrinsics, float).reshape(3, 3)
+            self._workspace = workspace or DEFAULT_WORKSPACE
+            self._depth_in = self.DeclareAbstractInputPort("depth_image",
+                                                           AbstractValue.Make(ImageDepth32F()))
+            self._camera_in = self.DeclareAbstractInputPort("X_WC",
+                                                            AbstractValue.Make(RigidTransform()))
         initial = CycleState(q_hold=self._q_home.copy(), gripper=self._config.open_width)
         self._state = self.DeclareAbstractState(AbstractValue.Make(initial))
         deps = {self.time_ticket(), self.abstract_state_ticket(self._state)}
@@ -77,11 +104,16 @@ class PickCycle(LeafSystem):
                           Mode.PLAN: self._plan, Mode.APPROACH: self._approach,
                           Mode.CLOSE: self._close, Mode.LIFT: self._lift,
                           Mode.PLACE: self._place, Mode.OPEN: self._open,
-                          Mode.RETREAT: self._retreat}
+                          Mode.RETREAT: self._retreat, Mode.RESET: self._reset}
 
     @property
     def config(self) -> PickConfig:
         return self._config
+
+    @property
+    def uses_truth(self) -> bool:
+        """True for the oracle's cycle (plans on the plant's body poses)."""
+        return self._truth
 
     def cycle_state(self, context) -> CycleState:
         """The ``CycleState`` in this system's ``context``."""
@@ -110,9 +142,6 @@ class PickCycle(LeafSystem):
         wsg = self._wsg_in.Eval(context)
         return np.asarray(self._q_in.Eval(context)), float(wsg[0]), float(wsg[1])
 
-    def _z(self, context, body_index) -> float:
-        return float(self._poses_in.Eval(context)[int(body_index)].translation()[2])
-
     def _home(self, s: CycleState, context, t: float) -> CycleState | None:
         if s.traj is None:  # the start of the cycle
             return s.to(Mode.PERCEIVE, t) if t >= self._config.start_delay else None
@@ -125,36 +154,62 @@ class PickCycle(LeafSystem):
         value = self._cand_in.Eval(context)
         candidates, reason = unpack_candidates(value)
         diagnostics = dict(getattr(value, "diagnostics", None) or {})
-        status = dataclasses.replace(s.status, n_candidates=len(candidates),
-                                     perceive_wall_s=float(diagnostics.get(
-                                         "wall_s", time.perf_counter() - start)),
-                                     perceived=list(candidates),
-                                     perceive_diagnostics=diagnostics)
+        wall = float(diagnostics.get("wall_s", time.perf_counter() - start))
+        first = s.status.perceptions == 0
+        status = dataclasses.replace(
+            s.status, n_candidates=len(candidates) if first else s.status.n_candidates,
+            perceive_wall_s=s.status.perceive_wall_s + wall,
+            perceived=list(candidates) if first else s.status.perceived,
+            perceive_diagnostics=diagnostics if first else s.status.perceive_diagnostics,
+            perceptions=s.status.perceptions + 1,
+            perceive_times=[*s.status.perceive_times, t])
+        ranks = untried(candidates, s.missed, self._config)
+        candidates = [candidates[r] for r in ranks]
         if not candidates:
             s = dataclasses.replace(s, status=status)
-            return self._fail(s, t, f"perception: {reason or 'no grasp candidates'}")
-        X_WO = self._poses_in.Eval(context)[int(self._target.index())]
-        return s.to(Mode.PLAN, t, candidates_O=anchor(candidates, X_WO), next_rank=0,
+            why = reason or ("no grasp candidates" if not s.missed else
+                             "every candidate repeats a grasp that missed")
+            return self._fail(s, t, f"perception: {why}")
+        cloud = None if self._truth else self._sense(context, diagnostics)
+        return s.to(Mode.PLAN, t, candidates=candidates, ranks=ranks, cloud=cloud, next_rank=0,
                     status=status)
+
+    def _sense(self, context, diagnostics: dict):
+        """The cloud of the current depth image, target points from the detection."""
+        depth = np.asarray(self._depth_in.Eval(context).data)[:, :, 0]
+        X_WC = self._camera_in.Eval(context).GetAsMatrix4()
+        outline, seeds = diagnostics.get("target_outline"), diagnostics.get("target_pixels")
+        return sense_cloud(depth, self._K, X_WC, self._workspace,
+                           None if outline is None else np.asarray(outline, float),
+                           diagnostics.get("target_depth"),
+                           seeds=None if seeds is None else np.asarray(seeds, float))
+
+    def planning_scene(self, context, cloud=None) -> PlanningScene:
+        """The scene PLAN uses in ``context``: sensed from ``cloud`` or, for the oracle,
+        the ground truth of the plant's body poses."""
+        q, _, _ = self._measured(context)
+        if self._truth:
+            return PlanningScene.from_measurements(
+                self._diagram, self._plant, self._scene_graph, q, self._poses_in.Eval(context),
+                self._target, self._config.open_width)
+        return SensedPlanningScene(self._diagram, self._plant, self._scene_graph, q, cloud,
+                                   self._config.open_width)
 
     def _plan(self, s: CycleState, context, t: float) -> CycleState:
         q, _, _ = self._measured(context)
-        poses = self._poses_in.Eval(context)
-        scene = PlanningScene.from_measurements(self._diagram, self._plant, self._scene_graph,
-                                                q, poses, self._target,
-                                                self._config.open_width)
-        remaining = in_world(s.candidates_O[s.next_rank:], poses[int(self._target.index())])
         try:
-            result = plan_pick(scene, remaining, q, self._config.planner)
+            scene = self.planning_scene(context, s.cloud)
+            result = plan_pick(scene, s.candidates[s.next_rank:], q, self._config.planner)
         except RuntimeError as err:  # a solver or query error is a failed plan, not a crash
             return self._fail(s, t, f"planning error: {err}")
         status = dataclasses.replace(s.status, plan_wall_s=s.status.plan_wall_s + result.wall_s)
         if not result.success:
             return self._fail(dataclasses.replace(s, status=status), t, result.reason)
         rank = s.next_rank + result.chosen
-        status = dataclasses.replace(status, candidate_rank=rank)
+        status = dataclasses.replace(status, candidate_rank=s.ranks[rank])
+        opening = result.plan.candidate.opening or self._config.open_width
         return s.to(Mode.APPROACH, t, plan=result.plan, traj=result.plan.approach, traj_t0=t,
-                    next_rank=rank + 1, status=status)
+                    next_rank=rank + 1, status=status, gripper=opening)
 
     def _approach(self, s: CycleState, context, t: float) -> CycleState | None:
         if s.traj_done(t, self._config.settle):
@@ -169,19 +224,17 @@ class PickCycle(LeafSystem):
         if closed_on_air(opening, s.plan.candidate.width, cfg):
             return self._miss(s, context, t, f"fingers closed on air (opening "
                                              f"{1000 * opening:.1f} mm after CLOSE)")
-        z0 = (self._z(context, self._target.index()), self._z(context, self._hand))
-        return s.to(Mode.LIFT, t, traj=s.plan.lift, traj_t0=t, lift_z0=z0)
+        return s.to(Mode.LIFT, t, traj=s.plan.lift, traj_t0=t, grip_opening=opening)
 
     def _lift(self, s: CycleState, context, t: float) -> CycleState | None:
         if not s.traj_done(t, self._config.settle):
             return None
         _, opening, _ = self._measured(context)
-        rise = self._z(context, self._target.index()) - s.lift_z0[0]
-        hand = self._z(context, self._hand) - s.lift_z0[1]
-        if lift_missed(rise, hand, self._config) or closed_on_air(
+        if slipped(opening, s.grip_opening, self._config) or closed_on_air(
                 opening, s.plan.candidate.width, self._config):
-            return self._miss(s, context, t, f"target rose {100 * rise:.1f} cm of the hand's "
-                                             f"{100 * hand:.1f} cm during LIFT")
+            return self._miss(s, context, t, f"the object slid out during LIFT (opening "
+                                             f"{1000 * s.grip_opening:.1f} -> "
+                                             f"{1000 * opening:.1f} mm)")
         return s.to(Mode.PLACE, t, traj=s.plan.place, traj_t0=t)
 
     def _place(self, s: CycleState, context, t: float) -> CycleState | None:
@@ -198,7 +251,14 @@ class PickCycle(LeafSystem):
     def _retreat(self, s: CycleState, context, t: float) -> CycleState | None:
         if t - s.mode_t0 < self._config.open_time or not s.traj_done(t, 0.0):
             return None
-        return s.to(Mode.PLAN, t)
+        home = self._move(s.command(t), self._q_home)
+        return s.to(Mode.RESET, t, traj=home, traj_t0=t)
+
+    def _reset(self, s: CycleState, context, t: float) -> CycleState | None:
+        """Home (out of the camera's view), then look again: a new image, a new detection."""
+        if not s.traj_done(t, self._config.settle):
+            return None
+        return s.to(Mode.PERCEIVE, t, candidates=[], cloud=None, plan=None)
 
     # -- helpers ---------------------------------------------------------------------------
     def _move(self, q_from: np.ndarray, q_to: np.ndarray, speed_scale: float | None = None):
@@ -208,13 +268,15 @@ class PickCycle(LeafSystem):
                                 np.full(7, cfg.accel_limit))
 
     def _miss(self, s: CycleState, context, t: float, why: str) -> CycleState:
-        """Record a missed grasp; RETREAT for a retry, or FAILED when the budget is spent."""
+        """Record a missed grasp; RETREAT for a retry (re-perceiving from a new image), or
+        FAILED when the budget is spent. The missed grasp's pose is remembered so that a
+        new detection that repeats it is skipped."""
         status = dataclasses.replace(s.status, misses=[*s.status.misses, why])
-        s = dataclasses.replace(s, status=status, gripper=self._config.open_width)
+        missed = [*s.missed, np.asarray(s.plan.candidate.X_WG, float)]
+        s = dataclasses.replace(s, status=status, gripper=self._config.open_width,
+                                missed=missed)
         if s.status.retries >= self._config.max_retries:
             return self._fail(s, t, f"missed grasp: {why}; {s.status.retries} retries used")
-        if s.next_rank >= len(s.candidates_O):
-            return self._fail(s, t, f"missed grasp: {why}; no candidates left")
         status = dataclasses.replace(status, retries=status.retries + 1)
         if s.mode == Mode.CLOSE:  # back off along the approach before planning again
             back = self._move(s.command(t), s.plan.q["pregrasp"],

@@ -11,10 +11,11 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
-from pydrake.math import RigidTransform
 from pydrake.trajectories import PiecewisePolynomial
 
 from perception.grasp import GraspCandidate
+from perception.gripper_model import default_gripper
+from perception.scene_cloud import SceneCloud
 from planning.grasp_planner import GraspPlan, PlannerConfig
 
 
@@ -29,7 +30,8 @@ class Mode(str, Enum):
     LIFT = "LIFT"
     PLACE = "PLACE"
     OPEN = "OPEN"
-    RETREAT = "RETREAT"  # after a missed grasp: open, back off, then PLAN the next candidate
+    RETREAT = "RETREAT"  # after a missed grasp: open, back off along the approach ...
+    RESET = "RESET"  # ... then home, out of the camera's view, and PERCEIVE again
     DONE = "DONE"
     FAILED = "FAILED"
 
@@ -45,11 +47,13 @@ class PickConfig:
     close_max: float = 1.5  # ... and at most this long
     close_rate: float = 0.005  # m/s: fingers count as stopped below this opening rate
     open_time: float = 0.3  # s for OPEN
-    open_width: float = 0.107  # m commanded when open
+    open_width: float = field(default_factory=lambda: default_gripper().open_width)  # m
     miss_opening: float = 0.004  # m: a closed opening below max(this, fraction * width) misses
     miss_width_fraction: float = 0.25
-    lift_follow: float = 0.5  # the target must rise at least this fraction of the hand's rise
+    slip_fraction: float = 0.5  # LIFT misses when the opening shrank below this of CLOSE's
     max_retries: int = 2
+    retry_distance: float = 0.015  # m: a new candidate this near a missed grasp is skipped ...
+    retry_angle: float = 0.35  # rad: ... unless turned at least this much from it
     planner: PlannerConfig = field(default_factory=PlannerConfig)
 
 
@@ -69,6 +73,8 @@ class PickStatus:
     perceive_wall_s: float = 0.0  # wall seconds spent evaluating the candidates input
     perceived: list[GraspCandidate] = field(default_factory=list)  # as received (world frame)
     perceive_diagnostics: dict = field(default_factory=dict)  # the source's own diagnostics
+    perceptions: int = 0  # PERCEIVE entries (1 + one per re-perception after a miss)
+    perceive_times: list[float] = field(default_factory=list)  # sim s of each PERCEIVE
 
     @property
     def done(self) -> bool:
@@ -92,11 +98,14 @@ class CycleState:
     q_hold: np.ndarray | None = None  # arm command when no trajectory runs
     traj: PiecewisePolynomial | None = None  # runs from sim time ``traj_t0``
     traj_t0: float = 0.0
-    gripper: float = 0.107  # commanded opening
-    candidates_O: list[GraspCandidate] = field(default_factory=list)  # X_WG given as X_OG
+    gripper: float = field(default_factory=lambda: default_gripper().open_width)  # command
+    candidates: list[GraspCandidate] = field(default_factory=list)  # world frame, as perceived
+    ranks: list[int] = field(default_factory=list)  # each one's rank in the source's output
+    cloud: SceneCloud | None = None  # the sensed scene of the last PERCEIVE (non-oracle)
     next_rank: int = 0  # first candidate not yet executed
     plan: GraspPlan | None = None
-    lift_z0: tuple[float, float] = (0.0, 0.0)  # (target z, hand z) when LIFT began
+    grip_opening: float = 0.0  # measured opening when CLOSE ended
+    missed: list[np.ndarray] = field(default_factory=list)  # X_WG of grasps that missed
     status: PickStatus = field(default_factory=lambda: PickStatus(Mode.HOME.value))
 
     def to(self, mode: Mode, t: float, **changes) -> CycleState:
@@ -133,17 +142,22 @@ def unpack_candidates(value) -> tuple[list[GraspCandidate], str | None]:
     return list(value), None
 
 
-def anchor(candidates: list[GraspCandidate], X_WO: RigidTransform) -> list[GraspCandidate]:
-    """Candidates sorted by score, their poses re-expressed in the target frame (X_OG)."""
-    X_OW = X_WO.inverse().GetAsMatrix4()
-    ranked = sorted(candidates, key=lambda c: -c.score)
-    return [dataclasses.replace(c, X_WG=X_OW @ np.asarray(c.X_WG)) for c in ranked]
-
-
-def in_world(candidates_O: list[GraspCandidate], X_WO: RigidTransform) -> list[GraspCandidate]:
-    """The inverse of ``anchor`` for the target's current pose (follows a moved target)."""
-    X = X_WO.GetAsMatrix4()
-    return [dataclasses.replace(c, X_WG=X @ np.asarray(c.X_WG)) for c in candidates_O]
+def untried(candidates: list[GraspCandidate], missed: list[np.ndarray],
+            config: PickConfig) -> list[int]:
+    """Ranks (indices into ``candidates``, in the source's order) of the candidates that do
+    not repeat a grasp that already missed (centre within ``retry_distance`` and closing
+    axis within ``retry_angle``)."""
+    out = []
+    for rank, c in enumerate(candidates):
+        X = np.asarray(c.X_WG)
+        repeat = False
+        for M in missed:
+            near = np.linalg.norm(X[:3, 3] - M[:3, 3]) < config.retry_distance
+            turn = np.arccos(min(1.0, abs(float(X[:3, 0] @ M[:3, 0]))))
+            repeat |= bool(near and turn < config.retry_angle)
+        if not repeat:
+            out.append(rank)
+    return out
 
 
 def closed_on_air(opening: float, width: float, config: PickConfig) -> bool:
@@ -151,6 +165,6 @@ def closed_on_air(opening: float, width: float, config: PickConfig) -> bool:
     return opening < max(config.miss_opening, config.miss_width_fraction * width)
 
 
-def lift_missed(target_rise: float, hand_rise: float, config: PickConfig) -> bool:
-    """True when the target did not follow the hand up."""
-    return hand_rise > 0.02 and target_rise < config.lift_follow * hand_rise
+def slipped(opening: float, grip_opening: float, config: PickConfig) -> bool:
+    """True when the fingers closed further during LIFT: the object slid out of the hand."""
+    return opening < config.slip_fraction * grip_opening

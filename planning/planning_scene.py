@@ -19,6 +19,9 @@ from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
 from pydrake.math import RigidTransform
 from pydrake.multibody.tree import BodyIndex
 
+from perception.grasp import GraspCandidate
+from perception.gripper_model import default_gripper
+
 ARM = "iiwa"
 GRIPPER = "wsg"
 GRASP_FRAME = "grasp_frame"
@@ -30,17 +33,18 @@ class PlanningScene:
     """Filtered planning copies of one scene state (see the module docstring)."""
 
     def __init__(self, diagram, plant, scene_graph, root_context, target_body,
-                 open_width: float = 0.107):
+                 open_width: float | None = None):
         """``root_context``: a context of ``diagram`` (which holds ``plant`` and
         ``scene_graph``) with the scene's current positions; it is cloned, never modified."""
         self.diagram, self.plant, self.scene_graph = diagram, plant, scene_graph
         self.target = target_body
+        self.open_width = open_width or default_gripper().open_width
         self.arm = plant.GetModelInstanceByName(ARM)
         self.gripper = plant.GetModelInstanceByName(GRIPPER)
         self.grasp_frame = plant.GetFrameByName(GRASP_FRAME, self.gripper)
         base = root_context.Clone()
         set_gripper_opening(plant, diagram.GetMutableSubsystemContext(plant, base),
-                            self.gripper, open_width)
+                            self.gripper, self.open_width)
         self.X_WO = self.target.EvalPoseInWorld(diagram.GetSubsystemContext(plant, base))
         gripper, objects, static = self._classify()
         target = plant.CollectRegisteredGeometries([self.target])
@@ -63,7 +67,7 @@ class PlanningScene:
 
     @classmethod
     def from_measurements(cls, diagram, plant, scene_graph, q_arm: np.ndarray, body_poses,
-                          target_body, open_width: float = 0.107) -> PlanningScene:
+                          target_body, open_width: float | None = None) -> PlanningScene:
         """A scene rebuilt from measured arm joints and the plant's body poses (a list of
         ``RigidTransform`` indexed by ``BodyIndex``) in a fresh context of ``diagram``."""
         root = diagram.CreateDefaultContext()
@@ -90,6 +94,16 @@ class PlanningScene:
             else:
                 static.append(body)
         return gripper, objects, static
+
+    def grasp_check(self, candidate: GraspCandidate) -> tuple[GraspCandidate | None, str]:
+        """(candidate, "") to plan, or (None, why not): the ground-truth scene leaves every
+        candidate to the IK and path checks (a sensed scene looks at the jaws first)."""
+        return candidate, ""
+
+    def set_opening(self, opening: float) -> None:
+        """Put the fingers at ``opening`` in every filtered copy."""
+        for kind in KINDS:
+            set_gripper_opening(self.plant, self.plant_context(kind), self.gripper, opening)
 
     def root(self, kind: str):
         """The filtered root context of ``kind`` (``free``, ``grasp`` or ``carry``)."""

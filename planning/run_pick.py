@@ -14,33 +14,59 @@ from __future__ import annotations
 
 from pydrake.systems.framework import DiagramBuilder
 
+from perception.scene_cloud import Workspace
 from planning.pick_cycle import PickCycle
 from planning.pick_modes import PickConfig
 
 CYCLE_TO_STATION = ("iiwa.position", "wsg.position")
-STATION_TO_CYCLE = ("iiwa.position_measured", "wsg.state_measured", "body_poses")
+MEASURED = ("iiwa.position_measured", "wsg.state_measured")
+CAMERA = {"camera.depth_image": "depth_image", "camera.X_WC": "X_WC"}
+WORKSPACE_MARGIN = 0.12  # m around the scene area: objects reach out of it
+TABLE_CUT = 0.004  # m: cloud points lower than this are the table (a static model)
 
 
-def add_pick_cycle(builder: DiagramBuilder, station, target_name: str, station_system=None,
-                   config: PickConfig | None = None) -> PickCycle:
-    """Add a ``PickCycle`` for ``station``'s object ``target_name`` and connect it.
+def station_workspace(station) -> Workspace:
+    """The sensed cloud's crop box: the scenario's scene area grown by a margin, from just
+    above the table to 0.6 m."""
+    scene = station.scenario.scene
+    c, h = scene.workspace_center, scene.workspace_half_extent
+    m = WORKSPACE_MARGIN
+    return Workspace((c[0] - h[0] - m, c[1] - h[1] - m, TABLE_CUT),
+                     (c[0] + h[0] + m, c[1] + h[1] + m, 0.60))
+
+
+def add_pick_cycle(builder: DiagramBuilder, station, target_name: str | None = None,
+                   station_system=None, config: PickConfig | None = None,
+                   truth: bool = False) -> PickCycle:
+    """Add a ``PickCycle`` to ``builder`` and connect it to ``station``'s ports.
 
     ``station`` is a ``station.builder.Station``; ``station_system`` the system its diagram
     was added as in ``builder`` (default: ``station.diagram`` itself, added here when it is
     not yet in ``builder``). Connects the cycle's arm/gripper commands to the station's
-    ``iiwa.position`` / ``wsg.position`` inputs and the station's ``iiwa.position_measured``,
-    ``wsg.state_measured`` and ``body_poses`` outputs to the cycle; leaves ``candidates`` to
-    the caller. ``wsg.force_limit`` stays unconnected (the controller's default applies).
+    ``iiwa.position`` / ``wsg.position`` inputs and the measured arm and gripper state to the
+    cycle. A sensed cycle (the default: every perception method) also gets the camera's
+    ``depth_image`` and ``X_WC``, and nothing that carries object poses; only ``truth`` (the
+    oracle) plans on the plant's ``body_poses`` of ``target_name``. ``candidates`` is left
+    to the caller; ``wsg.force_limit`` stays unconnected (the controller's default applies).
     """
     if station_system is None:
         station_system = station.diagram
         if station_system not in builder.GetSystems():
             builder.AddSystem(station_system)
-    target = station.object_body(target_name)
-    cycle = builder.AddSystem(PickCycle(station.plant, station.scene_graph, station.diagram,
-                                        target.index(), config))
+    if truth:
+        if target_name is None:
+            raise ValueError("a ground-truth pick cycle needs the target's name")
+        cycle = PickCycle(station.plant, station.scene_graph, station.diagram, config,
+                          truth_target_index=station.object_body(target_name).index())
+        inputs = {"body_poses": "body_poses"}
+    else:
+        cycle = PickCycle(station.plant, station.scene_graph, station.diagram, config,
+                          intrinsics=station.intrinsics(), workspace=station_workspace(station))
+        inputs = dict(CAMERA)
+    builder.AddSystem(cycle)
     for name in CYCLE_TO_STATION:
         builder.Connect(cycle.GetOutputPort(name), station_system.GetInputPort(name))
-    for name in STATION_TO_CYCLE:
-        builder.Connect(station_system.GetOutputPort(name), cycle.GetInputPort(name))
+    inputs.update({name: name for name in MEASURED})
+    for out, into in inputs.items():
+        builder.Connect(station_system.GetOutputPort(out), cycle.GetInputPort(into))
     return cycle

@@ -39,6 +39,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 from pydrake.systems.sensors import RgbdSensor
 
 from perception.errors import InputError
+from perception.gripper_model import default_gripper
 from station.paths import register_packages, resolve_package_url
 from station.scenario import Scenario
 from station.scene_spec import SceneSpec
@@ -199,7 +200,7 @@ def build_station(scenario: Scenario, scene: SceneSpec | None = None, meshcat=No
         q_home = plant.GetDefaultPositions(arm)
         src = builder.AddSystem(ConstantVectorSource(q_home))
         builder.Connect(src.get_output_port(), driver.GetInputPort("position"))
-        open_src = builder.AddSystem(ConstantVectorSource([0.107]))
+        open_src = builder.AddSystem(ConstantVectorSource([default_gripper().open_width]))
         builder.Connect(open_src.get_output_port(), wsg.get_desired_position_input_port())
     else:
         builder.ExportInput(driver.GetInputPort("position"), "iiwa.position")

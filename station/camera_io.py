@@ -45,20 +45,22 @@ def save_frame(frame: CameraFrame, out_dir, prefix: str = "camera") -> dict[str,
     import cv2
     import tifffile
 
+    from perception.atomic_io import atomic_output, write_image
+
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     paths = {k: str(out / f"{prefix}_{k}.png") for k in ("color", "depth", "label")}
-    cv2.imwrite(paths["color"], cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
+    write_image(paths["color"], cv2.cvtColor(frame.color, cv2.COLOR_RGB2BGR))
     depth = np.where(np.isfinite(frame.depth), frame.depth, np.nan)
     lo, hi = np.nanpercentile(depth, 1), np.nanpercentile(depth, 99)
     scaled = np.nan_to_num((depth - lo) / max(hi - lo, 1e-6), nan=1.0)
     depth_img = cv2.applyColorMap((255 * (1 - np.clip(scaled, 0, 1))).astype(np.uint8),
                                   cv2.COLORMAP_VIRIDIS)
-    cv2.imwrite(paths["depth"], depth_img)
+    write_image(paths["depth"], depth_img)
     paths["depth_tiff"] = str(out / f"{prefix}_depth.tiff")
-    tifffile.imwrite(paths["depth_tiff"], frame.depth.astype(np.float32))
+    with atomic_output(paths["depth_tiff"]) as tmp:
+        tifffile.imwrite(tmp, frame.depth.astype(np.float32))
     rng = np.random.default_rng(0)
     palette = rng.integers(40, 255, size=(65536, 3), dtype=np.uint8)
     palette[0] = 0
-    cv2.imwrite(paths["label"], palette[np.clip(frame.label, 0, 65535)])
+    write_image(paths["label"], palette[np.clip(frame.label, 0, 65535)])
     return paths

@@ -88,7 +88,8 @@ def build_episode_diagram(station: Station, method: str, target: str,
     builder = DiagramBuilder()
     station_system = builder.AddSystem(station.diagram)
     source = add_grasp_source(builder, station, station_system, method, target, library)
-    cycle = add_pick_cycle(builder, station, target, station_system=station_system)
+    cycle = add_pick_cycle(builder, station, target, station_system=station_system,
+                           truth=(method == "oracle"))
     builder.Connect(source.GetOutputPort("candidates"), cycle.GetInputPort("candidates"))
     diagram = builder.Build()
     diagram.set_name(f"episode_{method}")
@@ -141,7 +142,9 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
     record = {
         "method": config.method, "seed": seed, "target": scene.target,
         "visible_fraction": scene.visible_fraction, "occluders": scene.occluders,
-        "pick_success": bool(outcome["in_bin"] and status.mode == "DONE"),
+        "pick_success": bool(outcome["strict_success"] and status.mode == "DONE"),
+        "target_in_bin": bool(outcome["in_bin"]),
+        "collateral": outcome["collateral"],
         "detection_success": detection_success(station, status, scene),
         "occluder_disturbed": outcome["occluder_disturbed"],
         "occluder_lifted": outcome["occluder_lifted"],
@@ -155,7 +158,7 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
         "sim_seconds": float(context.get_time()),
         "wall_seconds": time.perf_counter() - wall0,
     }
-    if not record["pick_success"] and record["reason"] is None:
+    if not record["pick_success"] and (record["reason"] is None or status.mode == "DONE"):
         record["reason"] = outcome["reason"]
     return record
 
@@ -216,7 +219,7 @@ def save_camera_images(station: Station, out_dir: str | Path, method: str = "ora
 
 
 def save_record(record: dict, path: str | Path) -> None:
-    """Write a record as pretty JSON."""
-    import json
+    """Write a record as pretty JSON (atomically)."""
+    from perception.atomic_io import atomic_write_json
 
-    Path(path).write_text(json.dumps(record, indent=2, default=float))
+    atomic_write_json(path, record, indent=2, default=float)

@@ -17,13 +17,14 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from perception.grasp import GraspCandidate
 from perception.grasp3d import grasp_point_height
+from perception.gripper_model import default_gripper
 from perception.labeler import project
 from station.catalog import ObjectInfo
 
-MAX_OPENING = 0.110
+MAX_OPENING = default_gripper().max_opening
 FIT_MARGIN = 0.015  # the object must be this much narrower than the full opening
 APPROACH_CLEARANCE = 0.03  # pregrasp opening = object width + this (capped at MAX_OPENING)
-FINGER_THICKNESS = 0.018  # finger + pad, along the closing axis
+FINGER_THICKNESS = default_gripper().finger_thickness  # finger + pad, along the closing axis
 MAX_BLOCKED = 0.35  # drop grasps with a finger region covered more than this ...
 MAX_COVERED = 0.05  # ... or the object's span between the fingers covered more than this
 END_MARGIN = 0.005  # m: the fingers' edge stays this far inside the object's end

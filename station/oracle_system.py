@@ -16,6 +16,7 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageLabel16I
 
 from perception.grasp import GraspDetections
+from perception.grasp3d import FINGERTIP_BELOW
 from station.catalog import get_object
 from station.oracle import oracle_candidates
 
@@ -23,7 +24,7 @@ from station.oracle import oracle_candidates
 class OracleGraspSource(LeafSystem):
     """Inputs ``label_image`` and ``body_poses``; output ``candidates`` (GraspDetections)."""
 
-    def __init__(self, station, target: str, fingertip_below: float = 0.0175) -> None:
+    def __init__(self, station, target: str, fingertip_below: float = FINGERTIP_BELOW) -> None:
         super().__init__()
         self._info = get_object(target)
         self._target_index = station.object_body(target).index()

@@ -1,39 +1,44 @@
-"""Judging a pick from the final simulation state: target in the bin, occluders disturbed."""
+"""Judging a pick from the final simulation state (the judge may read the simulator's truth).
+
+Strict success: the target is inside the bin (the bin model's inner box) and no other object is
+in the bin or was lifted with it. ``collateral`` lists what else the pick did: objects moved,
+lifted, or carried into the bin.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
+from planning.cell_model import bin_box
 from station.scene_spec import SceneSpec
 
-BIN_CENTER = np.array([0.10, -0.60])
-BIN_HALF = np.array([0.175, 0.225])
-BIN_TOP = 0.13
-DISTURB_M = 0.02  # an occluder moved more than this counts as disturbed
-LIFT_M = 0.03  # ... and one raised more than this (or carried to the bin) as lifted
-
-
-def in_bin(position: np.ndarray) -> bool:
-    """Whether a point lies inside the bin's walls, below their top."""
-    return bool(np.all(np.abs(position[:2] - BIN_CENTER) < BIN_HALF) and position[2] < BIN_TOP)
+DISTURB_M = 0.02  # an object moved more than this counts as moved
+LIFT_M = 0.03  # ... and one raised more than this as lifted
 
 
 def pick_outcome(station, station_system, context, scene: SceneSpec) -> dict:
-    """Final target/occluder state in ``context`` (the episode diagram's root context)."""
+    """Final target / other objects' state in ``context`` (the episode diagram's root)."""
     plant = station.plant
     plant_ctx = plant.GetMyContextFromRoot(context)
+    box = bin_box(plant, station.scene_graph, plant_ctx)
     start = {o.name: np.asarray(o.position) for o in scene.objects}
     final = {n: plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(n)).translation()
              for n in station.objects}
     others = [n for n in station.objects if n != scene.target]
     moved = {n: float(np.linalg.norm(final[n] - start[n])) for n in others}
-    lifted = [n for n in others
-              if in_bin(final[n]) or final[n][2] - start[n][2] > LIFT_M]
-    target_in_bin = in_bin(final[scene.target])
+    in_bin = [n for n in others if box.contains(final[n])]
+    lifted = [n for n in others if n not in in_bin and final[n][2] - start[n][2] > LIFT_M]
+    collateral = {"moved": sorted(n for n, d in moved.items() if d > DISTURB_M),
+                  "lifted": sorted(lifted), "in_bin": sorted(in_bin)}
+    target_in_bin = box.contains(final[scene.target])
     reason = None
     if not target_in_bin:
         reason = "target_not_in_bin"
-    return {"in_bin": target_in_bin, "target_final": final[scene.target].tolist(),
-            "occluder_disturbed": any(d > DISTURB_M for d in moved.values()),
-            "occluder_lifted": bool(lifted), "lifted": lifted, "moved_m": moved,
-            "reason": reason}
+    elif in_bin or lifted:
+        reason = "collateral: " + ", ".join(
+            [f"{n} in the bin" for n in in_bin] + [f"{n} lifted" for n in lifted])
+    return {"in_bin": target_in_bin, "strict_success": target_in_bin and not (in_bin or lifted),
+            "target_final": final[scene.target].tolist(),
+            "occluder_disturbed": bool(collateral["moved"]),
+            "occluder_lifted": bool(in_bin or lifted), "lifted": sorted(in_bin + lifted),
+            "moved_m": moved, "collateral": collateral, "reason": reason}

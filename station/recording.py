@@ -6,6 +6,8 @@ from pathlib import Path
 
 from pydrake.geometry import Meshcat, MeshcatParams
 
+from perception.atomic_io import atomic_write_text
+
 
 def make_meshcat(headless: bool) -> Meshcat:
     """A Meshcat instance. Headless: bound to localhost on a free port and never announced —
@@ -44,10 +46,7 @@ def start_recording(diagram) -> object | None:
 
 def write_recording(meshcat: Meshcat, visualizer, path: str | Path) -> Path:
     """Publish the recorded animation and write Meshcat's static HTML to ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     if visualizer is not None:
         visualizer.StopRecording()
         visualizer.PublishRecording()
-    path.write_text(meshcat.StaticHtml())
-    return path
+    return atomic_write_text(path, meshcat.StaticHtml())

@@ -25,11 +25,10 @@ from planning.ik import forward_kinematics, pose_error, solve_pose_ik
 from planning.pick_modes import (
     Mode,
     PickConfig,
-    anchor,
     closed_on_air,
-    in_world,
-    lift_missed,
+    slipped,
     unpack_candidates,
+    untried,
 )
 from planning.planning_scene import PlanningScene
 from planning.run_pick import add_pick_cycle
@@ -214,16 +213,17 @@ def cycle_scene(scenario):
 
 
 def _run_cycle(scenario, spec, candidates, t_max: float = 30.0, add_station: bool = True):
-    """Simulate a fresh station + PickCycle (constant candidate source) until DONE/FAILED.
+    """Simulate a fresh station + ground-truth PickCycle (the oracle's, fed by a constant
+    candidate source) until DONE/FAILED.
 
     With ``add_station`` False, ``add_pick_cycle`` adds the station diagram itself."""
     station, target = build_station(scenario, spec), spec.target
     builder = DiagramBuilder()
     if add_station:
         station_sys = builder.AddSystem(station.diagram)
-        cycle = add_pick_cycle(builder, station, target, station_system=station_sys)
+        cycle = add_pick_cycle(builder, station, target, station_system=station_sys, truth=True)
     else:
-        cycle = add_pick_cycle(builder, station, target)
+        cycle = add_pick_cycle(builder, station, target, truth=True)
     source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(candidates)))
     builder.Connect(source.get_output_port(), cycle.GetInputPort("candidates"))
     simulator = Simulator(builder.Build())
@@ -274,8 +274,13 @@ def test_forced_miss_is_detected_and_retried(scenario, cycle_scene):
     status, positions = _run_cycle(scenario, spec, [missed, *candidates])
     assert status.retries == 1 and len(status.misses) == 1
     assert "closed on air" in status.misses[0]
-    assert [m for m, _ in status.history].count("RETREAT") == 1
-    assert status.candidate_rank == 1  # the next candidate after the missed one
+    modes = [m for m, _ in status.history]
+    assert modes.count("RETREAT") == 1 and modes.count("RESET") == 1
+    # the miss sends the arm home and the cycle looks again: a second PERCEIVE, later in time
+    assert modes.count("PERCEIVE") == 2 and status.perceptions == 2
+    assert status.perceive_times[1] > status.perceive_times[0] + 1.0
+    assert modes.index("RESET") < len(modes) - 1 - modes[::-1].index("PERCEIVE")
+    assert status.candidate_rank == 1  # the missed grasp is not repeated: the next one is
     assert status.mode == Mode.DONE.value, status.reason
     assert _in_bin(positions[spec.target])
     _assert_occluders_on_table(spec, positions)
@@ -292,17 +297,24 @@ def test_cycle_without_candidates_fails_with_the_reason(scenario, cycle_scene):
 def test_miss_predicates_and_candidate_input_forms():
     cfg = PickConfig()
     assert closed_on_air(0.001, 0.08, cfg) and not closed_on_air(0.078, 0.08, cfg)
-    assert lift_missed(0.01, 0.2, cfg) and not lift_missed(0.19, 0.2, cfg)
-    assert not lift_missed(0.0, 0.0, cfg)  # the hand did not move: nothing to judge
+    assert slipped(0.01, 0.07, cfg) and not slipped(0.068, 0.07, cfg)
     c = _top_down(TARGET_XY, 0.03)
     assert unpack_candidates([c]) == ([c], None)
     assert unpack_candidates(([], "occluded")) == ([], "occluded")
     assert unpack_candidates(None)[0] == []
-    X_WO = RigidTransform(RotationMatrix.MakeZRotation(0.3), [0.5, 0.1, 0.02])
-    low = dataclasses.replace(c, score=0.1)
-    back = in_world(anchor([low, c], X_WO), X_WO)
-    assert [b.score for b in back] == [1.0, 0.1]
-    np.testing.assert_allclose(back[0].X_WG, c.X_WG, atol=1e-12)
+
+
+def test_rank_order_is_kept_and_missed_grasps_are_not_repeated():
+    """A tight candidate with a higher score stays after the clear one the detector put
+    first; only a repeat of a grasp that missed is dropped."""
+    cfg = PickConfig()
+    clear = _top_down(TARGET_XY, 0.03, score=0.5)
+    tight = _top_down((0.65, 0.0), 0.03, score=0.9)
+    assert untried([clear, tight], [], cfg) == [0, 1]
+    missed = [np.asarray(clear.X_WG)]
+    assert untried([clear, tight], missed, cfg) == [1]
+    turned = _top_down(TARGET_XY, 0.03, closing=(1.0, 0.0))  # same spot, turned 90 degrees
+    assert untried([turned], missed, cfg) == [0]
 
 
 def test_slipping_grasp_is_caught_in_lift_and_retries_are_bounded(scenario, cycle_scene):

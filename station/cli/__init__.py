@@ -3,7 +3,10 @@
 Each module in ``COMMAND_MODULES`` exposes ``register(subparsers)`` which adds its verbs and
 sets ``func`` (a callable taking the parsed args and returning an exit code). Heavy imports
 (pydrake, torch) happen inside the verbs so ``occgrasp --help`` stays fast.
-Exit codes: 0 success, 1 ran but failed (reason printed), 2 bad input.
+Exit codes: 0 success, 1 ran but failed (reason printed), 2 bad input. ``main`` is the one
+place that maps the expected errors of bad input (``InputError``, file-system errors on the
+user's paths, broken YAML or archives) to exit 2 with a one-line message; any other exception
+is a bug and keeps its traceback (exit 1).
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import argparse
 import importlib
 import importlib.util
 import sys
+import zipfile
 
 from perception.errors import InputError
 
@@ -34,6 +38,38 @@ def verb_group(subparsers: argparse._SubParsersAction, name: str,
     return parser, parser.add_subparsers(dest=f"{name}_command", metavar="VERB")
 
 
+SEED_LIMIT = 2**63
+
+
+def seed_int(text: str) -> int:
+    """argparse type of a seed: an integer in [0, 2**63) (a bad one exits 2 naming the flag)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if not 0 <= value < SEED_LIMIT:
+        raise argparse.ArgumentTypeError(f"must be in [0, 2**63), got {value}")
+    return value
+
+
+def expected_errors() -> tuple[type[BaseException], ...]:
+    """The exception types that mean bad input (exit 2), not a bug."""
+    errors: tuple[type[BaseException], ...] = (InputError, OSError, zipfile.BadZipFile)
+    try:
+        import yaml
+    except ImportError:  # PyYAML is a dependency; be safe for a bare install
+        return errors
+    return (*errors, yaml.YAMLError)
+
+
+def describe_error(err: BaseException) -> str:
+    """One line for an expected error, naming the path of a file-system error."""
+    if isinstance(err, OSError) and err.filename:
+        paths = " -> ".join(str(f) for f in (err.filename, err.filename2) if f)
+        return f"{err.strerror or type(err).__name__}: {paths}"
+    return str(err) or type(err).__name__
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every available subcommand registered."""
     parser = argparse.ArgumentParser(
@@ -54,10 +90,12 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    verb = " ".join(v for v in (args.command, getattr(args, f"{args.command}_command", None))
+                    if v)
     try:
         code = int(args.func(args) or 0)
-    except InputError as err:
-        print(f"occgrasp {args.command}: error: {err}", file=sys.stderr)
+    except expected_errors() as err:
+        print(f"occgrasp {verb}: error: {describe_error(err)}", file=sys.stderr)
         code = 2
     except KeyboardInterrupt:
         code = 130

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 
+from station.cli import seed_int
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``demo`` verb."""
     p = subparsers.add_parser("demo", help="pick one partly occluded object (Meshcat + files)")
     p.add_argument("--method", default="ours", choices=["oracle", "sift", "paper", "ours"])
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seed", type=seed_int, default=1)
     p.add_argument("--visible", type=float, default=0.5,
                    help="requested visible fraction of the target (+-0.05)")
     p.add_argument("--target", default=None, help="catalog name of the target (default: seeded)")
@@ -22,21 +24,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    import json
     import logging
-    from pathlib import Path
 
-    from station.episode import EpisodeConfig, run_episode
+    from perception.atomic_io import atomic_write_json, output_folder
+    from station.episode import EpisodeConfig, run_episode, visible_range
     from station.recording import make_meshcat
+    from station.scenario import load_scenario
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(args.out, "--out", create=False)  # made when the first file is written
+    config = EpisodeConfig(method=args.method, visible_fraction=args.visible,
+                           scenario=args.scenario, target=args.target, library=args.library)
+    visible_range(config, load_scenario(args.scenario))  # bad input fails before any output
     meshcat = make_meshcat(headless=args.headless)
     if not args.headless:
         print(f"Meshcat (live): {meshcat.web_url()}", flush=True)
-    config = EpisodeConfig(method=args.method, visible_fraction=args.visible,
-                           scenario=args.scenario, target=args.target, library=args.library)
     print(f"demo: method={args.method} seed={args.seed} visible~{args.visible}", flush=True)
     record = run_episode(config, args.seed, meshcat=meshcat, out_dir=out)
     result = {"method": record["method"], "seed": record["seed"], "target": record["target"],
@@ -45,7 +47,7 @@ def _demo(args: argparse.Namespace) -> int:
               "retries": record["retries"], "detection_success": record["detection_success"],
               "stages": record["stages"], "sim_seconds": record["sim_seconds"],
               "wall_seconds": record["wall_seconds"]}
-    (out / "result.json").write_text(json.dumps(result, indent=2))
+    atomic_write_json(out / "result.json", result, indent=2)
     for stage, info in record["stages"].items():
         extra = "".join(f" {k}={v}" for k, v in info.items() if k != "wall_s")
         print(f"  {stage:9s} {info['wall_s']:7.2f} s{extra}")

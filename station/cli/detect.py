@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 _MATCHERS = ("sift", "paper", "ours")
 
@@ -30,32 +28,46 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run detection; returns the exit code."""
+    from perception.atomic_io import atomic_write_json, check_output_file
     from perception.errors import InputError
-    from perception.figures import detection_figure, detection_record, save_figure
+    from perception.figures import (
+        detection_figure,
+        detection_record,
+        downscale_scene,
+        save_figure,
+    )
     from perception.templates import TemplateLibrary, read_depth, read_image
     from perception.transfer import detect
 
+    for path, image in ((args.out, True), (args.json, False)):
+        if path:
+            check_output_file(path, image)
     template = TemplateLibrary(args.library).get(args.target)
     scene = read_image(args.scene)
     depth = None
     if args.depth:
-        depth = read_depth(args.depth, args.depth_scale)
+        depth = read_depth(args.depth, args.depth_scale, check_range=True)
         if depth.shape != scene.shape[:2]:
             raise InputError(f"depth {args.depth} is {depth.shape}, scene image is "
                              f"{scene.shape[:2]}")
+    full = scene.shape[:2]
+    scene, depth, scale = downscale_scene(scene, depth)
+    if scale < 1.0:
+        print(f"note: scene {args.scene} is {full[1]}x{full[0]} px; detecting on a copy "
+              f"shrunk to {scene.shape[1]}x{scene.shape[0]} (scale {scale:.3f}); the JSON "
+              "gives original pixels, the figure shows the shrunk scene")
     det = detect(template, scene, depth, args.matcher)
-    record = detection_record(args.target, args.matcher, det)
+    record = detection_record(args.target, args.matcher, det, scale)
     if args.out:
         view = template.all_views[det.view]  # the view that matched (a rolled can's side)
         save_figure(args.out, detection_figure(view.image, view.grasps, scene, det))
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(record, indent=1))
+        atomic_write_json(args.json, record)
     if det.grasps:
-        best = det.grasps[0].grasp
+        best = record["grasps"][0]
         print(f"{args.target}: {len(det.grasps)} grasps, {record['inliers']} inliers; best "
-              f"x={best.x:.1f} y={best.y:.1f} theta={record['grasps'][0]['theta_deg']:.1f} deg "
-              f"score={best.score:.3f}")
+              f"x={best['x']:.1f} y={best['y']:.1f} theta={best['theta_deg']:.1f} deg "
+              f"score={best['score']:.3f}")
         return 0
     print(f"{args.target}: no grasp found ({det.reason})")
     return 1

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from station.cli import verb_group
+from station.cli import seed_int, verb_group
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -15,17 +15,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "build", help="render catalog objects with the station camera and store templates",
         description="For each object: render it alone in its resting pose, mask it from the "
                     "label image, label grasps (analytic antipodal labeler or the grasp "
-                    "network) and store image, mask, depth, SIFT features, grasps and K. "
-                    "Swap the shipped library to network grasps with: occgrasp templates "
-                    "build --objects all --out models/templates --grasps network")
+                    "network, the default: its weights' name and sha256 go into the manifest) and "
+                    "store image, mask, depth, SIFT features, grasps and K. The shipped "
+                    "libraries: occgrasp templates build --objects all --out models/templates "
+                    "(network) and --grasps analytic --out models/templates_analytic")
     b.add_argument("--objects", default="all", help="'all' or comma-separated names")
     b.add_argument("--out", required=True, help="library folder (created if missing)")
-    b.add_argument("--grasps", choices=("analytic", "network"), default="analytic",
-                   help="grasp source (default analytic)")
+    b.add_argument("--grasps", choices=("network", "analytic"), default="network",
+                   help="grasp source: the grasp network (default) or the analytic "
+                        "antipodal labeler")
     b.add_argument("--weights", default=None,
                    help="grasp network weights for --grasps network (default: the shipped "
                         "models/weights file)")
-    b.add_argument("--seed", type=int, default=0, help="labeler seed (default 0)")
+    b.add_argument("--seed", type=seed_int, default=0, help="labeler seed (default 0)")
     b.add_argument("--rolls", type=int, default=None,
                    help="views of a lying cylinder, evenly spaced in roll about its axis "
                         "(default 8; 1 = the resting pose only)")
@@ -34,17 +36,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "add", help="add a template from an image (and optional depth, mask, intrinsics)",
         description="Compute SIFT once and store the template. Grasps come from --grasps "
                     "(Cornell rectangles: 4 'x y' lines each, ranked in file order, first = "
-                    "best) or from the grasp network (--weights).")
+                    "best) or, without --grasps, from the grasp network (the shipped "
+                    "weights or --weights; give --depth for its RG-D input).")
     a.add_argument("--library", required=True, help="library folder (created if missing)")
-    a.add_argument("--name", required=True, help="object name (letters, digits, _ . -)")
+    a.add_argument("--name", required=True,
+                   help="object name (letters, digits, _ . -; not starting with '.')")
     a.add_argument("--image", required=True, help="template image (one object)")
     a.add_argument("--depth", default=None, help="depth image (TIFF/PNG/NPY)")
     a.add_argument("--depth-scale", type=float, default=1.0, help="metres per depth unit")
     a.add_argument("--mask", default=None, help="object mask image (nonzero = object)")
     a.add_argument("--intrinsics", default=None, help="JSON with K or fx, fy, cx, cy")
     a.add_argument("--grasps", default=None, help="Cornell-format grasp rectangles")
-    a.add_argument("--weights", default=None, help="grasp network weights (when no --grasps)")
-    a.add_argument("--overwrite", action="store_true", help="replace an existing template")
+    a.add_argument("--weights", default=None,
+                   help="grasp network weights used when no --grasps (default: shipped)")
+    a.add_argument("--overwrite", action="store_true",
+                   help="replace an existing template (atomically: a rejected input leaves "
+                        "the old one as it was)")
     a.set_defaults(func=add)
 
 
@@ -69,39 +76,46 @@ def build(args: argparse.Namespace) -> int:
 
 def add(args: argparse.Namespace) -> int:
     """Add one template; returns the exit code."""
+    import numpy as np
+
     from perception.errors import InputError
     from perception.templates import (
         TemplateLibrary,
+        check_name,
         read_depth,
         read_image,
         read_intrinsics,
         read_user_grasps,
     )
 
+    check_name(args.name)
+    lib = TemplateLibrary(args.library, create=True)
+    if args.name in lib and not args.overwrite:
+        raise InputError(f"template {args.name!r} already exists in {lib.root} "
+                         "(pass --overwrite to replace it)")
     image = read_image(args.image)
-    depth = read_depth(args.depth, args.depth_scale) if args.depth else None
+    depth = read_depth(args.depth, args.depth_scale, check_range=True) if args.depth else None
     mask = None
     if args.mask:
         m = read_image(args.mask)
         mask = (m if m.ndim == 2 else m[:, :, 0]) > 0
     K = read_intrinsics(args.intrinsics) if args.intrinsics else None
+    meta = None
     if args.grasps:
-        grasps, source = read_user_grasps(args.grasps), "user"
-    elif args.weights:
-        from perception.network import GraspNet
+        grasps, source = read_user_grasps(args.grasps, image.shape[:2]), "user"
+    else:
+        from station.paths import DEFAULT_WEIGHTS
+        from station.template_builder import network_grasp_fn
 
+        predict = network_grasp_fn(args.weights or DEFAULT_WEIGHTS)
         rgb = image if image.ndim == 3 else image[:, :, None].repeat(3, axis=2)
-        grasps, source = GraspNet.load_weights(args.weights).predict(rgb, depth), "network"
+        grasps, source = predict(np.ascontiguousarray(rgb[..., :3]), depth), "network"
+        meta = {"grasp_weights": predict.weights_info}
         if not grasps:
             raise InputError(f"the grasp network found no grasp on {args.image}; "
                              "pass --grasps with hand-annotated rectangles")
-    else:
-        hint = "" if depth is not None else " (without --depth the network sees RGB only)"
-        raise InputError("no grasps: pass --grasps G.txt (Cornell rectangles) or --weights "
-                         f"W.pt to run the grasp network{hint}")
-    lib = TemplateLibrary(args.library, create=True)
     t = lib.add_template(args.name, image, depth=depth, mask=mask, K=K, grasps=grasps,
-                         grasp_source=source, overwrite=args.overwrite)
+                         grasp_source=source, overwrite=args.overwrite, meta=meta)
     print(f"added template {t.name!r} to {lib.root}: {len(t.features)} SIFT features, "
           f"{len(t.grasps)} grasps ({source})")
     return 0

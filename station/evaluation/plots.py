@@ -8,6 +8,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from perception.atomic_io import atomic_output
+
 SUCCESS_PLOT = "pick_success_vs_visible.png"
 STAGES_PLOT = "stage_times.png"
 
@@ -19,6 +21,13 @@ def _figure(width: float, height: float) -> Any:
     figure = Figure(figsize=(width, height), dpi=100)
     FigureCanvasAgg(figure)
     return figure
+
+
+def save_plot(figure: Any, path: str | os.PathLike) -> Path:
+    """Save a matplotlib figure atomically (format from the extension); returns the path."""
+    with atomic_output(path) as tmp:
+        figure.savefig(tmp)
+    return Path(path)
 
 
 def _bin_centre(label: str) -> float:
@@ -50,8 +59,7 @@ def plot_success_vs_visible(summary: Mapping[str, Any], path: str | os.PathLike)
     if methods:
         axes.legend(loc="lower right")
     figure.tight_layout()
-    figure.savefig(path)
-    return Path(path)
+    return save_plot(figure, path)
 
 
 def plot_stage_times(summary: Mapping[str, Any], path: str | os.PathLike) -> Path:
@@ -71,8 +79,7 @@ def plot_stage_times(summary: Mapping[str, Any], path: str | os.PathLike) -> Pat
     if stages:
         axes.legend()
     figure.tight_layout()
-    figure.savefig(path)
-    return Path(path)
+    return save_plot(figure, path)
 
 
 def write_plots(summary: Mapping[str, Any], out_dir: str | os.PathLike) -> list[Path]:

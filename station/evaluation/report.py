@@ -9,13 +9,13 @@ rate of the batch's worker count running that method alone.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from perception.atomic_io import atomic_write_json
 from perception.errors import InputError
 from station.evaluation.config import CONFIG_NAME, EPISODES_NAME, load_config
 from station.evaluation.records import STAGES, STATUSES, latest_by_key, read_records
@@ -136,28 +136,59 @@ def format_table(summary: Mapping[str, Any]) -> str:
     return "\n".join(line.rstrip() for line in lines)
 
 
+def stored_settings(out_dir: str | os.PathLike) -> dict[str, Any]:
+    """The ``settings`` of ``DIR/config.json`` ({} without one), checked: ``workers`` and
+    ``episodes`` positive integers, ``methods`` a list of names (InputError naming the file)."""
+    path = Path(out_dir) / CONFIG_NAME
+    if not path.is_file():
+        return {}
+    settings = load_config(out_dir).get("settings", {})
+    for key in ("workers", "episodes"):
+        value = settings.get(key, 1)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise InputError(f"{path}: settings.{key} must be a positive integer, got {value!r}")
+    methods = settings.get("methods", [])
+    if not isinstance(methods, list) or not all(isinstance(m, str) for m in methods):
+        raise InputError(f"{path}: settings.methods must be a list of names, got {methods!r}")
+    return settings
+
+
+def in_batch(records: Iterable[Mapping[str, Any]],
+             settings: Mapping[str, Any]) -> tuple[list[Mapping[str, Any]], int]:
+    """(records of the batch ``settings`` describe, number left out): a batch rerun with
+    fewer ``episodes`` or ``methods`` keeps the other records in the log but not in its
+    summary. Without settings every record counts."""
+    records = list(records)
+    if "episodes" not in settings or "methods" not in settings:
+        return records, 0
+    methods, episodes = set(settings["methods"]), settings["episodes"]
+    kept = [r for r in records if r.get("method") in methods and int(r["index"]) < episodes]
+    return kept, len(latest_by_key(records)) - len(latest_by_key(kept))
+
+
 def write_report(out_dir: str | os.PathLike, *, plots: bool = True,
                  echo: bool = True) -> dict[str, Any]:
-    """Read ``DIR/episodes.jsonl``, write ``summary.json`` (and plots), print the table."""
+    """Read ``DIR/episodes.jsonl``, write ``summary.json`` (and plots), print the table.
+
+    Only the episodes of the batch in ``config.json`` are summarised (``in_batch``)."""
     out = Path(out_dir)
     path = out / EPISODES_NAME
     if not path.is_file():
         raise InputError(f"{path} not found: not an evaluation directory")
-    records = read_records(path)
+    settings = stored_settings(out)
+    records, left_out = in_batch(read_records(path), settings)
     if not records:
         raise InputError(f"{path} holds no finished episodes")
-    settings: dict[str, Any] = {}
-    if (out / CONFIG_NAME).is_file():
-        settings = load_config(out).get("settings", {})
     summary = summarize(records, workers=int(settings.get("workers", 1)),
                         methods=settings.get("methods", ()))
-    tmp = out / (SUMMARY_NAME + ".tmp")
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    os.replace(tmp, out / SUMMARY_NAME)
+    atomic_write_json(out / SUMMARY_NAME, summary, indent=2)
     if plots:
         from station.evaluation.plots import write_plots
 
         write_plots(summary, out)
     if echo:
         print(format_table(summary), file=sys.stdout)
+        if left_out:
+            print(f"({left_out} episodes in {path} lie outside this batch's --episodes/--methods "
+                  f"({CONFIG_NAME}) and are not summarised; they are reused if it grows again)")
     return summary

@@ -1,0 +1,146 @@
+"""The camera's depth image as a world-frame point cloud, with the detected target's points.
+
+What a real cell knows about its clutter: ``sense_cloud`` back-projects the depth image
+(Drake's camera convention: +z forward, +x right, +y down), keeps the points inside the
+workspace box (the table itself cut off), voxel-downsamples them, and marks as the *target*
+the points inside the detection's mapped template outline that are not above the target's
+sensed surface (an occluder lying on the target is nearer the camera, so it stays foreign).
+No label image, no simulator pose: only the image, the camera model and the detection.
+
+With the matched features' pixels (``seeds``) the target is grown over the depth image instead:
+the smooth (discontinuity-free) pixels inside the outline that connect to the seeds, plus the
+edge pixels next to them that are not above them. That follows a tilted or leaning target,
+whose top is not one depth, and still stops at an occluder's edge.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+VOXEL = 0.005  # m
+SURFACE_MARGIN = 0.012  # m: nearer the camera than the target surface by more = foreign
+EDGE_STEP = 0.004  # m (+ EDGE_RELATIVE x depth): a larger jump between neighbours is an edge
+EDGE_RELATIVE = 0.005
+OUTLINE_GROW = 6  # px the outline is grown by (homography error at its border)
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Axis-aligned world box the cloud is cropped to (the table top cut at ``lo[2]``)."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+
+
+@dataclass
+class SceneCloud:
+    """World points (N, 3) and which of them belong to the detected target."""
+
+    points: np.ndarray
+    target: np.ndarray  # (N,) bool
+
+    @property
+    def target_points(self) -> np.ndarray:
+        return self.points[self.target]
+
+    @property
+    def foreign_points(self) -> np.ndarray:
+        return self.points[~self.target]
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+def depth_to_points(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
+                    stride: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(world points (M, 3), pixel columns, pixel rows) of the valid depth pixels."""
+    d = np.asarray(depth, dtype=np.float32)
+    if d.ndim == 3:
+        d = d[:, :, 0]
+    rows, cols = np.mgrid[0:d.shape[0]:stride, 0:d.shape[1]:stride]
+    z = d[rows, cols]
+    ok = np.isfinite(z) & (z > 0)
+    u, v, z = cols[ok].astype(float), rows[ok].astype(float), z[ok].astype(float)
+    K = np.asarray(K, float)
+    x = (u - K[0, 2]) / K[0, 0] * z
+    y = (v - K[1, 2]) / K[1, 1] * z
+    X = np.asarray(X_WC, float)
+    p_W = np.c_[x, y, z] @ X[:3, :3].T + X[:3, 3]
+    return p_W, cols[ok], rows[ok]
+
+
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """One point (the mean) per occupied ``voxel``-sized cube."""
+    if not len(points):
+        return points.reshape(0, 3)
+    keys = np.floor(points / voxel).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    sums = np.zeros((len(counts), 3))
+    np.add.at(sums, inverse.ravel(), points)
+    return sums / counts[:, None]
+
+
+def outline_mask(outline: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray:
+    """Boolean image of the filled polygon ``outline`` (P, 2 pixels); all False for None."""
+    mask = np.zeros(shape[:2], np.uint8)
+    if outline is not None and len(outline) >= 3:
+        cv2.fillPoly(mask, [np.round(np.asarray(outline)).astype(np.int32)], 1)
+    return mask.astype(bool)
+
+
+def grown_target(depth: np.ndarray, outline: np.ndarray | None,
+                 seeds: np.ndarray) -> np.ndarray:
+    """Boolean image of the target grown from the ``seeds`` pixels (see the module)."""
+    d = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
+    jump = np.zeros_like(d)
+    for axis in (0, 1):
+        step = np.abs(np.diff(d, axis=axis))
+        pad = [(0, 0), (0, 0)]
+        pad[axis] = (1, 0)
+        jump = np.maximum(jump, np.pad(step, pad))
+        pad[axis] = (0, 1)
+        jump = np.maximum(jump, np.pad(step, pad))
+    region = outline_mask(outline, d.shape)
+    if region.any():
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * OUTLINE_GROW + 1,) * 2)
+        region = cv2.dilate(region.astype(np.uint8), k) > 0
+    smooth = region & (d > 0) & (jump < EDGE_STEP + EDGE_RELATIVE * d)
+    _, labels = cv2.connectedComponents(smooth.astype(np.uint8), connectivity=4)
+    s = np.round(np.asarray(seeds, float).reshape(-1, 2)).astype(int)
+    s = s[(s[:, 0] >= 0) & (s[:, 0] < d.shape[1]) & (s[:, 1] >= 0) & (s[:, 1] < d.shape[0])]
+    hit = labels[s[:, 1], s[:, 0]]
+    ids, counts = np.unique(hit[hit > 0], return_counts=True)
+    keep = ids[counts >= max(2, 0.05 * len(s))]
+    target = np.isin(labels, keep)
+    # Edge pixels beside the grown region belong to it unless they are above it.
+    near = np.where(target, d, np.inf).astype(np.float32)
+    nearest = cv2.erode(near, np.ones((5, 5), np.uint8))
+    edge = region & ~smooth & (d > 0) & np.isfinite(nearest)
+    return target | (edge & (d >= nearest - EDGE_STEP))
+
+
+def sense_cloud(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray, workspace: Workspace,
+                target_outline: np.ndarray | None = None, target_depth: float | None = None,
+                voxel: float = VOXEL, surface_margin: float = SURFACE_MARGIN,
+                seeds: np.ndarray | None = None) -> SceneCloud:
+    """The cropped, voxelized cloud of the depth image, target points marked (see module)."""
+    d = np.asarray(depth, dtype=np.float32)
+    if d.ndim == 3:
+        d = d[:, :, 0]
+    p, cols, rows = depth_to_points(d, K, X_WC)
+    lo, hi = np.asarray(workspace.lo), np.asarray(workspace.hi)
+    inside = np.all((p >= lo) & (p <= hi), axis=1)
+    p, cols, rows = p[inside], cols[inside], rows[inside]
+    if seeds is not None and len(seeds):
+        is_target = grown_target(d, target_outline, seeds)[rows, cols]
+    else:
+        is_target = outline_mask(target_outline, d.shape)[rows, cols]
+        if target_depth is not None:
+            is_target &= d[rows, cols] >= target_depth - surface_margin
+    target = voxel_downsample(p[is_target], voxel)
+    foreign = voxel_downsample(p[~is_target], voxel)
+    return SceneCloud(np.vstack([target, foreign]),
+                      np.r_[np.ones(len(target), bool), np.zeros(len(foreign), bool)])

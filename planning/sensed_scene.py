@@ -1,0 +1,253 @@
+"""``SensedPlanningScene``: the planner's collision world from the camera, not the simulator.
+
+What a real cell has: the static cell from the model files (table, bin, robot) and the depth
+camera's point cloud (``perception.scene_cloud.SceneCloud``), with the target's points known
+only from the detection. Every free body of the plant is parked far away in the planning
+contexts, so Drake's queries see only the robot and the static cell; the cloud is checked with
+signed-distance queries of the robot's collision shapes at the points
+(``planning.cloud_collision``). Per copy (``PlanningScene`` kinds):
+
+* ``free``  -- robot vs every point (target included);
+* ``grasp`` -- arm vs every point, gripper vs the foreign points only;
+* ``carry`` -- robot vs the foreign points; the target's points (extruded down to the table,
+  the part the camera cannot see) travel with the hand and are checked against the static cell.
+
+``grasp_check`` looks at a candidate's jaws before any IK: the volume each finger sweeps from
+its open position to the object's edge must hold no foreign point (a jaw landing on or
+pinching an occluder), nothing foreign may lie between the jaws, and the palm must be clear.
+It chooses the opening (wide, else narrow) and raises the grasp over a low obstacle under a
+jaw while the pads still overlap the target.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.geometry import CollisionFilterDeclaration
+from pydrake.math import RigidTransform
+from pydrake.multibody.tree import BodyIndex
+
+from perception.grasp import GraspCandidate
+from perception.gripper_model import GripperGeometry, default_gripper
+from perception.scene_cloud import SceneCloud, voxel_downsample
+from planning.cloud_collision import HeightMap, ShapeSet, body_shapes, world_shapes
+from planning.planning_scene import ARM, GRASP_FRAME, GRIPPER, KINDS, PlanningScene
+
+CARRIED_VOXEL = 0.01  # m: the carried target's points, checked against the static cell
+
+
+@dataclass
+class SensedSceneConfig:
+    """Tolerances of the cloud checks."""
+
+    wide_clearance: float = 0.02  # m per side between an open pad and the object (first try)
+    narrow_clearance: float = 0.008  # m per side (second try)
+    jaw_margin: float = 0.004  # m grown around each jaw's swept volume
+    min_overlap: float = 0.012  # m of pad below the target's top when raised over an obstacle
+    raise_margin: float = 0.005  # m above the highest obstacle point under a jaw
+    min_points: int = 5  # fewer foreign points than this in a volume are sensor noise
+    extrude_step: float = 0.01  # m between the extruded copies of the target's points
+    table_z: float = 0.0
+
+
+class SensedPlanningScene(PlanningScene):
+    """Planning copies holding the robot and the static cell, plus the sensed cloud."""
+
+    def __init__(self, diagram, plant, scene_graph, q_arm: np.ndarray, cloud: SceneCloud,
+                 open_width: float | None = None, config: SensedSceneConfig | None = None,
+                 gripper: GripperGeometry | None = None):
+        self.diagram, self.plant, self.scene_graph = diagram, plant, scene_graph
+        self.config = config or SensedSceneConfig()
+        self.geometry = gripper or default_gripper()
+        self.open_width = open_width or self.geometry.open_width
+        self.target = None
+        self.arm = plant.GetModelInstanceByName(ARM)
+        self.gripper = plant.GetModelInstanceByName(GRIPPER)
+        self.grasp_frame = plant.GetFrameByName(GRASP_FRAME, self.gripper)
+        self.cloud = cloud
+        root = diagram.CreateDefaultContext()
+        ctx = diagram.GetMutableSubsystemContext(plant, root)
+        plant.SetPositions(ctx, self.arm, np.asarray(q_arm, float))
+        floating = [plant.get_body(i) for i in plant.GetFloatingBaseBodies()]
+        for k, body in enumerate(floating):  # unknown to a real cell: out of the way
+            plant.SetFreeBodyPose(ctx, body, RigidTransform([5.0 + k, -5.0, -3.0]))
+        robot = [plant.get_body(i) for i in (*plant.GetBodyIndices(self.arm),
+                                             *plant.GetBodyIndices(self.gripper))]
+        static = [plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies())
+                  if plant.get_body(BodyIndex(i)).model_instance() not in (self.arm,
+                                                                           self.gripper)
+                  and not plant.get_body(BodyIndex(i)).is_floating_base_body()]
+        if floating:
+            decl = CollisionFilterDeclaration()
+            decl.ExcludeWithin(plant.CollectRegisteredGeometries(floating + static))
+            scene_graph.collision_filter_manager(
+                diagram.GetMutableSubsystemContext(scene_graph, root)).Apply(decl)
+        self._roots = {kind: root for kind in KINDS}  # one copy: the cloud differs by kind
+        shapes = body_shapes(plant, scene_graph, robot, self.gripper)
+        self._arm_shapes = ShapeSet([s for s in shapes if not s.gripper])
+        self._gripper_shapes = ShapeSet([s for s in shapes if s.gripper])
+        self._pose_port = plant.get_body_poses_output_port()
+        self._sets = self._point_sets()
+        static_poses = {int(b.index()): b.EvalPoseInWorld(ctx).GetAsMatrix4() for b in static}
+        self._static_shapes = ShapeSet(world_shapes(body_shapes(plant, scene_graph, static),
+                                                    static_poses))
+        self.X_WO, self._carried_O = self._target_model()
+        self.set_opening(self.open_width)
+
+    # -- the target as perceived ------------------------------------------------------------
+    def _target_model(self) -> tuple[RigidTransform, np.ndarray]:
+        """(X_WO at the target points' centroid, the carried points in O): the visible points
+        extruded down to the table (the hidden part of a resting object)."""
+        pts = self.cloud.target_points
+        if not len(pts):
+            return RigidTransform(), np.zeros((0, 3))
+        cfg = self.config
+        copies = [pts]
+        depth = pts[:, 2] - cfg.table_z
+        for k in range(1, int(np.ceil(depth.max() / cfg.extrude_step))):
+            lower = pts[depth > k * cfg.extrude_step + 0.5 * cfg.extrude_step]
+            if len(lower):
+                copies.append(lower - [0.0, 0.0, k * cfg.extrude_step])
+        solid = voxel_downsample(np.vstack(copies), CARRIED_VOXEL)
+        centre = np.r_[solid[:, :2].mean(axis=0), 0.5 * (solid[:, 2].min() + pts[:, 2].max())]
+        return RigidTransform(centre), solid - centre
+
+    def park_target(self, kind: str) -> None:
+        """No target body is ever placed in a sensed scene."""
+
+    # -- PlanningScene queries --------------------------------------------------------------
+    def _points(self, kind: str) -> tuple[str, str]:
+        """(point set the arm is checked against, point set the gripper is checked against)."""
+        if kind == "free":
+            return "all", "all"
+        if kind == "grasp":
+            return "all", "foreign"
+        return "foreign", "foreign"
+
+    def _point_sets(self) -> dict[str, tuple[np.ndarray, tuple]]:
+        sets = {"all": self.cloud.points, "foreign": self.cloud.foreign_points}
+        return {k: (p, ((p.min(axis=0), p.max(axis=0)), HeightMap(p)) if len(p) else None)
+                for k, p in sets.items()}
+
+    def _cloud_closest(self, kind: str, max_distance: float):
+        poses_all = self._pose_port.Eval(self.plant_context(kind))
+        hits = []
+        for shapes, which in zip((self._arm_shapes, self._gripper_shapes), self._points(kind),
+                                 strict=True):
+            pts, index = self._sets[which]
+            if index is not None:
+                poses = np.array([poses_all[b].GetAsMatrix4() for b in shapes.bodies])
+                hits.append(shapes.closest(poses, pts, max_distance, *index))
+        hits = [h for h in hits if h is not None]
+        return min(hits, key=lambda h: h.distance) if hits else None
+
+    def _carried_closest(self, X_WG: RigidTransform, X_GO: RigidTransform, max_distance: float):
+        if not len(self._carried_O):
+            return None
+        X = (X_WG @ X_GO).GetAsMatrix4()
+        pts = self._carried_O @ X[:3, :3].T + X[:3, 3]
+        return self._static_shapes.closest(None, pts, max_distance)
+
+    def first_collision(self, kind: str, q_samples: np.ndarray,
+                        X_GO: RigidTransform | None = None,
+                        allowed_depth: float = 0.0) -> tuple[int, str] | None:
+        """As ``PlanningScene.first_collision`` (robot vs the static cell), plus the robot vs
+        the cloud and a carried target's points (``X_GO``: at the hand) vs the static cell."""
+        sg_ctx = self.diagram.GetSubsystemContext(self.scene_graph, self._roots[kind])
+        port = self.scene_graph.get_query_output_port()
+        for i, q in enumerate(q_samples):
+            X_WG = self.hand_pose(kind, q)
+            query = port.Eval(sg_ctx)
+            if query.HasCollisions():
+                deepest = max(query.ComputePointPairPenetration(), key=lambda p: p.depth,
+                              default=None)
+                if deepest is None or deepest.depth > allowed_depth:
+                    return i, self._describe(deepest, query)
+            near = self._cloud_closest(kind, 0.0)
+            if near is not None and -near.distance > allowed_depth:
+                return i, f"{near.shape.name} vs sensed points ({-1000 * near.distance:.1f} mm)"
+            if X_GO is not None:
+                carried = self._carried_closest(X_WG, X_GO, 0.0)
+                if carried is not None and -carried.distance > allowed_depth:
+                    return i, (f"carried target vs {carried.shape.name} "
+                               f"({-1000 * carried.distance:.1f} mm)")
+        return None
+
+    def closest(self, kind: str, q_arm: np.ndarray, max_distance: float):
+        """The closest pair within ``max_distance`` among Drake's pairs (robot vs the static
+        cell) and the robot vs the cloud: (signed distance, "A vs B", gripper?) or None."""
+        drake = super().closest(kind, q_arm, max_distance)
+        near = self._cloud_closest(kind, max_distance)
+        if near is None or (drake is not None and drake[0] <= near.distance):
+            return drake
+        return (near.distance, f"{near.shape.name} vs sensed points "
+                               f"({-1000 * near.distance:.1f} mm)", near.shape.gripper)
+
+    # -- the jaws ---------------------------------------------------------------------------
+    def grasp_check(self, candidate: GraspCandidate) -> tuple[GraspCandidate | None, str]:
+        """(the candidate with its opening and height chosen, "") or (None, why it fails)."""
+        cfg = self.config
+        X_WG = np.asarray(candidate.X_WG, float)
+        why = "no opening fits"
+        for clearance in (cfg.wide_clearance, cfg.narrow_clearance):
+            opening = min(self.open_width, candidate.width + 2.0 * clearance)
+            if opening < candidate.width:
+                return None, f"object {1000 * candidate.width:.0f} mm wider than the gripper"
+            lift, why = self._jaw_obstacles(X_WG, candidate.width, opening)
+            if lift is None:
+                continue
+            if lift > 0.0:
+                X_WG = X_WG.copy()
+                X_WG[2, 3] += lift
+            return dataclasses.replace(candidate, X_WG=X_WG, opening=float(opening)), ""
+        return None, why
+
+    def _jaw_obstacles(self, X_WG: np.ndarray, width: float,
+                       opening: float) -> tuple[float | None, str]:
+        """(how far to raise the grasp, "") for a clear or raisable grasp, else (None, why)."""
+        cfg, g = self.config, self.geometry
+        to_G = np.linalg.inv(X_WG)
+
+        def local(points: np.ndarray) -> np.ndarray:
+            return points @ to_G[:3, :3].T + to_G[:3, 3]
+
+        foreign, target = local(self.cloud.foreign_points), local(self.cloud.target_points)
+        across = np.abs(foreign[:, 2]) <= 0.5 * g.finger_width + cfg.jaw_margin
+        tip, root = g.fingertip_below, g.fingertip_below - g.finger_length
+        along = (foreign[:, 1] <= tip + cfg.jaw_margin) & (foreign[:, 1] >= root)
+        x = np.abs(foreign[:, 0])
+        swept = across & along & (x >= 0.5 * width) & (x <= 0.5 * opening + g.finger_thickness
+                                                       + cfg.jaw_margin)
+        between = (np.abs(foreign[:, 2]) <= 0.5 * g.finger_width) & along & (x < 0.5 * width)
+        palm_half = 0.5 * np.asarray(g.palm_size)
+        all_local = np.vstack([foreign, target])
+        palm = ((np.abs(all_local[:, 0]) <= palm_half[0])
+                & (np.abs(all_local[:, 2]) <= palm_half[2])
+                & (all_local[:, 1] <= -g.palm_depth + cfg.jaw_margin)
+                & (all_local[:, 1] >= -g.palm_depth - 2 * palm_half[1]))
+        if palm.sum() >= cfg.min_points:
+            return None, "the palm would hit sensed points"
+        if between.sum() >= cfg.min_points:
+            return None, "something foreign lies between the jaws"
+        if swept.sum() < cfg.min_points:
+            return 0.0, ""
+        # Raise the fingertips over the highest obstacle point in the swept volume (the
+        # smallest G.y is the highest), while the pads still overlap the target's top.
+        highest = float(np.sort(foreign[swept, 1])[cfg.min_points - 1])
+        lift = tip - highest + cfg.raise_margin
+        between_t = target[(np.abs(target[:, 0]) < 0.5 * width)
+                           & (np.abs(target[:, 2]) <= 0.5 * g.finger_width)]
+        top = float(between_t[:, 1].min()) if len(between_t) else 0.0
+        if tip - lift - top < cfg.min_overlap:
+            return None, (f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above "
+                          "its fingertip")
+        return lift, ""
+
+    def set_opening(self, opening: float) -> None:
+        """Put the fingers at ``opening`` in every copy."""
+        from planning.planning_scene import set_gripper_opening
+
+        set_gripper_opening(self.plant, self.plant_context("free"), self.gripper, opening)
+

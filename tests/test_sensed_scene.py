@@ -1,0 +1,145 @@
+"""Camera-only planning: the sensed planning scene and the pick cycle's inputs (real diagrams,
+real renders, the real detector)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+
+from perception.detection import detect_candidates
+from perception.grasp import GraspCandidate
+from perception.scene_cloud import sense_cloud
+from perception.templates import TemplateLibrary
+from planning.cell_model import bin_box
+from planning.grasp_planner import GraspPlan, plan_grasp
+from planning.ik import solve_pose_ik
+from planning.run_pick import station_workspace
+from planning.sensed_scene import SensedPlanningScene
+from station.builder import build_station
+from station.camera_io import capture
+from station.catalog import get_object
+from station.oracle import top_down_rotation
+from station.paths import DEFAULT_LIBRARY
+from station.scenario import load_scenario
+from station.scene_spec import PlacedObject, SceneSpec
+
+TARGET, OCCLUDER = "mustard_bottle", "jello_box"
+X0, Y0 = 0.6, 0.0
+
+
+@pytest.fixture(scope="module")
+def staged():
+    """The target lying along world x; a jello box leaning on its +y side near its +x end."""
+    scenario = load_scenario()
+    info = get_object(TARGET)
+    half_y = 0.5 * info.extents()[1]
+    target = PlacedObject.from_pose(TARGET, RigidTransform(
+        RotationMatrix(info.resting_rotation()), [X0, Y0, info.resting_height()]))
+    occ = get_object(OCCLUDER)
+    tilt = RotationMatrix(RollPitchYaw(math.radians(-35.0), 0.0, 0.0))
+    lean = PlacedObject.from_pose(OCCLUDER, RigidTransform(
+        tilt @ RotationMatrix(occ.resting_rotation()),
+        [X0 + 0.045, Y0 + half_y + 0.028, 0.045]))
+    station = build_station(scenario, SceneSpec(0, TARGET, [target, lean]))
+    context = station.diagram.CreateDefaultContext()
+    frame = capture(station, context)
+    det = detect_candidates(TemplateLibrary.load(DEFAULT_LIBRARY).get(TARGET), frame.color,
+                            frame.depth, frame.K, frame.X_WC, "ours")
+    assert det.diagnostics.get("target_outline"), det.reason
+    d = det.diagnostics
+    cloud = sense_cloud(frame.depth, frame.K, frame.X_WC, station_workspace(station),
+                        np.asarray(d["target_outline"]), d["target_depth"],
+                        seeds=np.asarray(d["target_pixels"]))
+    q0 = station.plant.GetDefaultPositions(station.arm)
+    scene = SensedPlanningScene(station.diagram, station.plant, station.scene_graph, q0, cloud)
+    return station, scene, q0
+
+
+def _across(x: float) -> GraspCandidate:
+    """A top-down grasp closing along world y (across the target) at ``x``."""
+    z = get_object(TARGET).resting_height()
+    X = RigidTransform(top_down_rotation(np.array([0.0, 1.0])), [x, Y0, z])
+    return GraspCandidate(X.GetAsMatrix4(), 1.0, get_object(TARGET).extents()[1], "test")
+
+
+def test_cloud_marks_the_target_from_the_detection_only(staged):
+    station, scene, _ = staged
+    cloud = scene.cloud
+    assert 200 < len(cloud) < 20000 and cloud.target.sum() > 50
+    extents = get_object(TARGET).extents()
+    t = cloud.target_points
+    inside = (np.abs(t[:, 0] - X0) < 0.5 * extents[0] + 0.01) & (
+        np.abs(t[:, 1] - Y0) < 0.5 * extents[1] + 0.01)
+    assert inside.mean() > 0.95  # the target's points lie on the target
+    f = cloud.foreign_points
+    on_occluder = (f[:, 1] > Y0 + 0.02) & (f[:, 2] > 0.02)
+    assert on_occluder.sum() > 30  # the leaning box is foreign
+    # nothing of the simulator's objects is in the planning copies: all parked far away
+    ctx = scene.plant_context("free")
+    for name in station.objects:
+        assert station.object_body(name).EvalPoseInWorld(ctx).translation()[2] < -2.0
+
+
+def test_jaw_on_the_leaning_occluder_is_rejected_and_the_clear_grasp_planned(staged):
+    station, scene, q0 = staged
+    blocked, why = scene.grasp_check(_across(X0 + 0.055))
+    assert blocked is None and ("jaw" in why or "between" in why), why
+    outcome = plan_grasp(scene, _across(X0 + 0.055), q0)
+    assert isinstance(outcome, str) and outcome.startswith("grasp_check"), outcome
+    checked, why = scene.grasp_check(_across(X0 - 0.05))
+    assert checked is not None, why
+    assert get_object(TARGET).extents()[1] < checked.opening <= scene.open_width
+    plan = plan_grasp(scene, _across(X0 - 0.05), q0)
+    assert isinstance(plan, GraspPlan), plan
+    # the place pose puts the perceived target's centre over the bin from the model
+    box = bin_box(station.plant, station.scene_graph)
+    carried = RigidTransform(plan.poses.place) @ RigidTransform(plan.X_GO)
+    assert np.linalg.norm(carried.translation()[:2] - box.center) < 0.03
+
+
+def test_cloud_collision_queries_see_a_finger_in_the_occluder(staged):
+    """Without the jaw check, the planner's own queries still find the finger in the cloud."""
+    station, scene, q0 = staged
+    plan = plan_grasp(scene, _across(X0 - 0.05), q0)
+    assert isinstance(plan, GraspPlan), plan
+    X_blocked = RigidTransform(_across(X0 + 0.055).X_WG)
+    ik = solve_pose_ik(station.plant, scene.plant_context("grasp"), scene.grasp_frame,
+                       X_blocked, station.arm, plan.q["grasp"], min_distance=None)
+    assert ik.success, ik.reason
+    scene.set_opening(scene.open_width)
+    hit = scene.first_collision("grasp", [plan.q["grasp"], ik.q])
+    assert hit is not None and hit[0] == 1 and "sensed points" in hit[1], hit
+    distance, pair, gripper = scene.closest("grasp", ik.q, 0.01)
+    assert distance < 0.0 and gripper and "wsg::" in pair
+
+
+def test_perception_cycles_have_no_pose_input_and_only_the_oracle_reads_poses():
+    """Structural: the diagram of a perception method gives its cycle camera images, the
+    camera pose and the robot's measured state -- no port that carries object poses."""
+    from station.episode import build_episode_diagram
+    from station.scene_generator import generate_scene
+
+    scenario = load_scenario()
+    spec = generate_scene(scenario, 3)
+    allowed = {"camera.depth_image", "camera.X_WC", "iiwa.position_measured",
+               "wsg.state_measured"}
+    for method in ("ours", "oracle"):
+        station = build_station(scenario, spec)
+        diagram, station_sys, source, cycle = build_episode_diagram(station, method,
+                                                                    spec.target)
+        sources = {}
+        for (sys_in, port_in), (sys_out, port_out) in diagram.connection_map().items():
+            if sys_in is cycle:
+                sources[cycle.get_input_port(port_in).get_name()] = (
+                    sys_out, sys_out.get_output_port(port_out).get_name())
+        assert sources["candidates"][0] is source
+        fed = {name for s, name in sources.values() if s is station_sys}
+        if method == "ours":
+            assert not cycle.uses_truth and not cycle.HasInputPort("body_poses")
+            assert fed == allowed
+            assert source.GetInputPort("X_WC") is not None  # the detector: images + pose
+        else:
+            assert cycle.uses_truth and "body_poses" in fed
