@@ -52,8 +52,8 @@ class PlannerConfig:
     blocked_depth: float = 0.01  # m: the gripper this deep in something = blocked
     seed: int = 0
     accel_limit: float = 4.0  # rad/s^2, every joint
-    speed_scale: float = 0.8  # fraction of the plant's velocity limits
-    approach_speed_scale: float = 0.5  # the straight descent to the grasp and the lift
+    speed_scale: float = 1.0  # fraction of the plant's (datasheet) velocity limits
+    approach_speed_scale: float = 0.6  # the straight descent to the grasp and the lift
     check_spacing: float = 0.02  # s between checked configurations
     allowed_penetration: float = 0.001  # m of grazing contact tolerated along the paths
     max_candidates: int = 8

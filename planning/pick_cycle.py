@@ -2,11 +2,12 @@
 
 HOME -> PERCEIVE -> PLAN -> APPROACH -> CLOSE -> LIFT -> PLACE -> OPEN -> HOME -> DONE, or
 FAILED with a reason. A missed grasp (fingers closed on air after CLOSE, or closing further
-during LIFT: the object slid out) goes through RETREAT (open, back off) and RESET (home, out
-of the camera's view) to PERCEIVE again from a new image, at most ``PickConfig.max_retries``
-times; candidates that repeat a missed grasp are skipped. The mode, trajectories, candidates,
-sensed cloud and status are one ``CycleState`` in the Context's abstract state, advanced by a
-periodic unrestricted update; the outputs only read it.
+during LIFT or PLACE: the object slid out) goes through RETREAT (open, back off) and RESET
+(home, out of the camera's view) to PERCEIVE again from a new image, at most
+``PickConfig.max_retries`` times; candidates that repeat a missed grasp are skipped. The
+mode, trajectories, candidates, sensed cloud and status are one ``CycleState`` in the
+Context's abstract state, advanced by a periodic unrestricted update; the outputs only read
+it.
 
 Two planning sources, one planner:
 
@@ -118,6 +119,16 @@ class PickCycle(LeafSystem):
     def cycle_state(self, context) -> CycleState:
         """The ``CycleState`` in this system's ``context``."""
         return context.get_abstract_state(self._state).get_value()
+
+    def reset(self, context) -> None:
+        """Start a new pick in ``context`` (this system's): a fresh ``CycleState`` that looks
+        again from HOME; an arm away from home (a failed cycle) first moves there (RESET)."""
+        t = context.get_time()
+        q = self.cycle_state(context).command(t)
+        fresh = CycleState(q_hold=self._q_home.copy(), gripper=self._config.open_width)
+        if q is not None and not np.allclose(q, self._q_home, atol=1e-3):
+            fresh = fresh.to(Mode.RESET, t, traj=self._move(q, self._q_home), traj_t0=t)
+        context.get_mutable_abstract_state(self._state).set_value(fresh)
 
     # -- outputs ---------------------------------------------------------------------------
     def _calc_arm(self, context, output) -> None:
@@ -238,9 +249,15 @@ class PickCycle(LeafSystem):
         return s.to(Mode.PLACE, t, traj=s.plan.place, traj_t0=t)
 
     def _place(self, s: CycleState, context, t: float) -> CycleState | None:
-        if s.traj_done(t, self._config.settle):
-            return s.to(Mode.OPEN, t, gripper=self._config.open_width)
-        return None
+        if not s.traj_done(t, self._config.settle):
+            return None
+        _, opening, _ = self._measured(context)
+        if slipped(opening, s.grip_opening, self._config) or closed_on_air(
+                opening, s.plan.candidate.width, self._config):
+            return self._miss(s, context, t, f"the object slid out during PLACE (opening "
+                                             f"{1000 * s.grip_opening:.1f} -> "
+                                             f"{1000 * opening:.1f} mm)")
+        return s.to(Mode.OPEN, t, gripper=self._config.open_width)
 
     def _open(self, s: CycleState, context, t: float) -> CycleState | None:
         if t - s.mode_t0 < self._config.open_time:

@@ -42,11 +42,11 @@ class PickConfig:
 
     period: float = 0.02  # s between mode updates
     start_delay: float = 0.05  # s in HOME before PERCEIVE
-    settle: float = 0.1  # s to wait after a trajectory ends
+    settle: float = 0.05  # s to wait after a trajectory ends
     close_min: float = 0.3  # s: CLOSE lasts at least this long ...
     close_max: float = 1.5  # ... and at most this long
     close_rate: float = 0.005  # m/s: fingers count as stopped below this opening rate
-    open_time: float = 0.3  # s for OPEN
+    open_time: float = 0.25  # s for OPEN
     open_width: float = field(default_factory=lambda: default_gripper().open_width)  # m
     miss_opening: float = 0.004  # m: a closed opening below max(this, fraction * width) misses
     miss_width_fraction: float = 0.25
@@ -55,6 +55,20 @@ class PickConfig:
     retry_distance: float = 0.015  # m: a new candidate this near a missed grasp is skipped ...
     retry_angle: float = 0.35  # rad: ... unless turned at least this much from it
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+
+
+def pick_config(overrides: dict | None = None) -> PickConfig:
+    """A ``PickConfig`` with ``overrides`` (field -> value; ``planner``: a dict of
+    ``PlannerConfig`` fields). Unknown fields are a ValueError naming them."""
+    overrides = dict(overrides or {})
+    planner = dict(overrides.pop("planner", None) or {})
+    fields = {f.name for f in dataclasses.fields(PickConfig)}
+    planner_fields = {f.name for f in dataclasses.fields(PlannerConfig)}
+    unknown = sorted(set(overrides) - fields) + sorted(f"planner.{k}" for k in
+                                                      set(planner) - planner_fields)
+    if unknown:
+        raise ValueError(f"unknown pick-cycle settings: {', '.join(unknown)}")
+    return PickConfig(**overrides, planner=PlannerConfig(**planner))
 
 
 @dataclass

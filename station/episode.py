@@ -38,6 +38,7 @@ class EpisodeConfig:
     library: str | None = None  # template library folder (default: the shipped one)
     max_sim_seconds: float = 45.0
     visible_tolerance: float = 0.05
+    pick: dict | None = None  # PickConfig field overrides ("planner": PlannerConfig fields)
 
 
 def visible_range(config: EpisodeConfig, scenario: Scenario) -> tuple[float, float]:
@@ -66,10 +67,9 @@ def add_grasp_source(builder: DiagramBuilder, station: Station, station_system, 
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     from perception.detector_system import GraspDetector
-    from perception.templates import TemplateLibrary
     from station.paths import DEFAULT_LIBRARY
 
-    lib = TemplateLibrary.load(library or DEFAULT_LIBRARY)
+    lib = worker_library(library or DEFAULT_LIBRARY)
     source = builder.AddSystem(GraspDetector(lib, matcher=method, target=target,
                                              intrinsics=station.intrinsics()))
     builder.Connect(station_system.GetOutputPort("camera.color_image"),
@@ -80,16 +80,36 @@ def add_grasp_source(builder: DiagramBuilder, station: Station, station_system, 
     return source
 
 
+_LIBRARIES: dict[tuple[str, tuple], object] = {}
+
+
+def worker_library(root: str | Path):
+    """The template library at ``root``, loaded once per process (a batch worker runs many
+    episodes): reloaded only when a template's manifest changed on disk."""
+    from perception.templates import MANIFEST, TemplateLibrary
+
+    root = Path(root).resolve()
+    stamp = tuple(sorted((p.parent.name, p.stat().st_mtime_ns)
+                         for p in root.glob(f"*/{MANIFEST}")))
+    key = (str(root), stamp)
+    if key not in _LIBRARIES:
+        _LIBRARIES.clear()
+        _LIBRARIES[key] = TemplateLibrary.load(root)
+    return _LIBRARIES[key]
+
+
 def build_episode_diagram(station: Station, method: str, target: str,
-                          library: str | None = None):
-    """(diagram, station subsystem, grasp source, pick cycle) for one episode."""
+                          library: str | None = None, pick: dict | None = None):
+    """(diagram, station subsystem, grasp source, pick cycle) for one episode; ``pick``
+    overrides fields of the cycle's ``PickConfig``."""
+    from planning.pick_modes import pick_config
     from planning.run_pick import add_pick_cycle
 
     builder = DiagramBuilder()
     station_system = builder.AddSystem(station.diagram)
     source = add_grasp_source(builder, station, station_system, method, target, library)
     cycle = add_pick_cycle(builder, station, target, station_system=station_system,
-                           truth=(method == "oracle"))
+                           config=pick_config(pick), truth=(method == "oracle"))
     builder.Connect(source.GetOutputPort("candidates"), cycle.GetInputPort("candidates"))
     diagram = builder.Build()
     diagram.set_name(f"episode_{method}")
@@ -128,7 +148,8 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
     scene_wall = time.perf_counter() - wall0
     station = build_station(scenario, scene, meshcat=meshcat)
     diagram, station_system, _, cycle = build_episode_diagram(station, config.method,
-                                                              scene.target, config.library)
+                                                              scene.target, config.library,
+                                                              config.pick)
     visualizer = start_recording(diagram) if (meshcat is not None and out_dir) else None
     if out_dir:
         save_camera_images(station, out_dir, config.method, scene.target, config.library)
@@ -205,11 +226,10 @@ def save_camera_images(station: Station, out_dir: str | Path, method: str = "ora
     paths = save_frame(frame, out_dir)
     if method != "oracle" and target:
         from perception.figures import detection_figure, save_figure
-        from perception.templates import TemplateLibrary
         from perception.transfer import detect
         from station.paths import DEFAULT_LIBRARY
 
-        template = TemplateLibrary.load(library or DEFAULT_LIBRARY).get(target)
+        template = worker_library(library or DEFAULT_LIBRARY).get(target)
         det = detect(template, frame.color, frame.depth, method)
         paths["perception"] = str(Path(out_dir) / "perception.png")
         view = template.all_views[det.view]  # the view that matched

@@ -104,7 +104,8 @@ def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
             for sign in (1.0, -1.0):
                 R = top_down_rotation(sign * closing)
                 candidates.append(GraspCandidate(RigidTransform(R, [*xy, z]).GetAsMatrix4(),
-                                                 score, width, "oracle"))
+                                                 score, width, "oracle",
+                                                 opening=pregrasp_opening(width)))
     candidates.sort(key=lambda c: -c.score)
     return candidates
 

@@ -49,7 +49,7 @@ def test_oracle_shares_height_rule():
 
 def test_image_grasp_to_candidate_top_down():
     depth = np.full((480, 640), 0.7, np.float32)  # top surface at z = 0.1
-    g = Grasp(320, 240, 100, 20, 0.0, 0.8)
+    g = Grasp(K[0, 2], K[1, 2], 100, 20, 0.0, 0.8)  # the principal point: (319.5, 239.5)
     c = image_grasp_to_candidate(g, depth, K, X_WC, source="t")
     X = c.X_WG
     np.testing.assert_allclose(X[:3, 3], [0.6, 0.0, grasp_point_height(0.1)], atol=1e-6)
@@ -59,7 +59,7 @@ def test_image_grasp_to_candidate_top_down():
     assert np.linalg.det(X[:3, :3]) == pytest.approx(1.0)
     assert c.width == pytest.approx(100 * 0.7 / K[0, 0] - 0.016)
     assert c.image_grasp is g and c.score == 0.8
-    turned = image_grasp_to_candidate(Grasp(320, 240, 100, 20, math.pi / 4), depth, K, X_WC)
+    turned = image_grasp_to_candidate(Grasp(K[0, 2], K[1, 2], 100, 20, math.pi / 4), depth, K, X_WC)
     assert abs(turned.X_WG[:3, 0] @ X[:3, 0]) == pytest.approx(math.cos(math.pi / 4))
     depth[228:253, :] = np.nan  # the centre strip has no valid depth
     assert image_grasp_to_candidate(g, depth, K, X_WC) is None

@@ -182,7 +182,8 @@ def test_descent_and_lift_follow_straight_vertical_lines(bench):
     assert isinstance(plan, GraspPlan), plan
     assert len(plan.paths["grasp"]) > 2 and len(plan.paths["lift"]) > 2
     xy = plan.poses.grasp.translation()[:2]
-    t_pre = plan.approach.get_segment_times()[1]  # start -> pregrasp ends here
+    t_pre = next(t for t in plan.approach.get_segment_times()  # start -> pregrasp ends here
+                 if np.allclose(plan.approach.value(t).ravel(), plan.q["pregrasp"], atol=1e-9))
     for traj, t0 in ((plan.approach, t_pre), (plan.lift, 0.0)):
         for t in np.linspace(t0, traj.end_time(), 25):
             X = scene.hand_pose("free", traj.value(t).ravel())
