@@ -3,16 +3,21 @@
 from __future__ import annotations
 
 import importlib
-import json
 import sys
 import warnings
 from pathlib import Path
+
+from perception.atomic_io import atomic_write_json
 
 BENCHMARKS = [
     ("station_bench", "bench_render"),
     ("station_bench", "bench_scene_generation"),
     ("episode_bench", "bench_pick_cycle"),
+    ("episode_bench", "bench_episode_throughput"),
+    ("planning_bench", "bench_planning_scenes"),
     ("perception_bench", "bench_matching"),
+    ("network_bench", "bench_network_inference"),
+    ("ray_bench", "bench_ray_backend"),
 ]
 
 
@@ -36,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
         results[fn_name] = figures
     out = Path("out/bench")
     out.mkdir(parents=True, exist_ok=True)
-    (out / "bench.json").write_text(json.dumps(results, indent=2))
+    atomic_write_json(out / "bench.json", results, indent=2)
     print(f"wrote {out / 'bench.json'}")
     return 0
 

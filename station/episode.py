@@ -39,6 +39,7 @@ class EpisodeConfig:
     max_sim_seconds: float = 45.0
     visible_tolerance: float = 0.05
     pick: dict | None = None  # PickConfig field overrides ("planner": PlannerConfig fields)
+    scene_family: str | None = None  # lean | pile | packed (None: the scenario's)
 
 
 def visible_range(config: EpisodeConfig, scenario: Scenario) -> tuple[float, float]:
@@ -144,15 +145,17 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
     if config.method not in METHODS:
         raise InputError(f"unknown method {config.method!r}; choose from {', '.join(METHODS)}")
     if scene is None:
-        scene = generate_scene(scenario, seed, visible_range(config, scenario), config.target)
+        scene = generate_scene(scenario, seed, visible_range(config, scenario), config.target,
+                               config.scene_family)
     scene_wall = time.perf_counter() - wall0
     station = build_station(scenario, scene, meshcat=meshcat)
+    library = config.library or scenario.templates or None
     diagram, station_system, _, cycle = build_episode_diagram(station, config.method,
-                                                              scene.target, config.library,
+                                                              scene.target, library,
                                                               config.pick)
     visualizer = start_recording(diagram) if (meshcat is not None and out_dir) else None
     if out_dir:
-        save_camera_images(station, out_dir, config.method, scene.target, config.library)
+        save_camera_images(station, out_dir, config.method, scene.target, library)
     context, status, sim_wall = simulate_until_done(diagram, cycle, config.max_sim_seconds,
                                                     simulator_config=scenario.simulator_config)
     if visualizer is not None:

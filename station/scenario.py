@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 from pydrake.common.schema import Transform
 from pydrake.common.yaml import yaml_load_typed
 from pydrake.geometry import Rgba
@@ -47,6 +48,7 @@ def _default_plant() -> MultibodyPlantConfig:
 class SceneConfig:
     """How the scene generator composes a cluttered scene."""
 
+    family: str = "lean"  # scene family: lean | pile | packed (station.scenes.FAMILIES)
     objects: list[str] = field(default_factory=list)  # allowed catalog names; empty = all
     min_objects: int = 3
     max_objects: int = 8
@@ -75,6 +77,7 @@ class Scenario:
     arm_kp: list[float] = field(default_factory=lambda: [800.0] * 7)
     gripper_force_limit: float = 80.0
     visualization_publish_period: float = 1.0 / 32.0
+    templates: str = ""  # template library folder for the perception methods ("": shipped)
 
 
 def load_scenario(path: str | Path | None = None, overrides: str | None = None) -> Scenario:
@@ -86,11 +89,21 @@ def load_scenario(path: str | Path | None = None, overrides: str | None = None) 
         scenario = yaml_load_typed(schema=Scenario, filename=str(path))
         if overrides:
             scenario = yaml_load_typed(schema=Scenario, data=overrides, defaults=scenario)
-    except RuntimeError as err:
-        raise InputError(f"invalid scenario {path}: {err}") from err
+    except (RuntimeError, ValueError, TypeError, AssertionError, yaml.YAMLError) as err:
+        # yaml_load_typed: YAMLError for broken YAML, ValueError/AssertionError/TypeError
+        # for a value of the wrong type (a number where a mapping belongs, ...)
+        detail = " ".join(str(err).split())[:300]
+        if isinstance(err, AssertionError):
+            detail = f"a value has the wrong type (expected a mapping or a list: {detail})"
+        raise InputError(f"invalid scenario {path}: {detail}") from err
     if scenario.robot not in ("bundled", "drake_models"):
         raise InputError(f"{path}: robot must be 'bundled' or 'drake_models', "
                          f"not {scenario.robot!r}")
+    from station.scenes import FAMILIES
+
+    if scenario.scene.family not in FAMILIES:
+        raise InputError(f"{path}: scene.family must be one of {', '.join(FAMILIES)}, "
+                         f"not {scenario.scene.family!r}")
     lo, hi = scenario.scene.visible_fraction
     if not 0.0 < lo <= hi <= 1.0:
         raise InputError(f"{path}: scene.visible_fraction must satisfy 0 < lo <= hi <= 1")

@@ -37,6 +37,12 @@ def slow(config: Any, seed: int) -> dict[str, Any]:
     return deterministic(config, seed)
 
 
+def paced(config: Any, seed: int) -> dict[str, Any]:
+    """``deterministic`` after sleeping 2 s (in flight when a Ray node is killed)."""
+    time.sleep(2.0)
+    return deterministic(config, seed)
+
+
 def raising(config: Any, seed: int) -> dict[str, Any]:
     """Raises inside the worker."""
     raise RuntimeError(f"boom at seed {seed}")

@@ -1,12 +1,14 @@
-"""The batch runner: spawned worker processes, per-episode timeouts, crash-safe resumable output.
+"""The batch runner: per-episode timeouts, crash-safe resumable output, pluggable backends.
 
 ``run_batch(config, out_dir)`` runs every (method, index) job not yet in ``DIR/episodes.jsonl``
-through ``episode_fn(episode_config, seed) -> dict`` in ``config.workers`` spawned processes, one
-job per worker at a time. An episode that raises is recorded with status ``error``; one that runs
-past ``timeout_s`` has its worker killed (``timeout``); one whose worker dies is ``crashed``. Dead
-and killed workers are replaced and the batch goes on. Only the parent writes the file, one
-fsync'd line per finished episode, so ``kill -9`` of the parent loses only the episodes in
-flight (workers notice the parent's death and exit).
+through ``episode_fn(episode_config, seed) -> dict``. The driver (resume, refusal of changed
+settings, fsync'd JSONL lines, progress bar) is shared by the backends, which only turn jobs into
+records: ``local`` (default: ``config.workers`` spawned processes, one job per worker at a time)
+and ``ray`` (``station.evaluation.ray_backend``: one Ray task per episode). An episode that
+raises is recorded with status ``error``; one that runs past ``timeout_s`` has its worker killed
+(``timeout``); one whose worker dies is ``crashed``. Dead and killed workers are replaced and the
+batch goes on. Only the driver writes the file, one fsync'd line per finished episode, so
+``kill -9`` of it loses only the episodes in flight (workers notice its death and exit).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import wait as wait_for
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from perception.errors import InputError
 from station.evaluation.config import (
@@ -48,6 +50,19 @@ STARTUP_TIMEOUT_S = 300.0  # spawning + importing the episode module (pydrake, t
 MAX_STARTUP_FAILURES = 3  # consecutive workers that die before becoming ready
 _KILL_GRACE_S = 2.0
 _THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+BACKENDS = ("local", "ray")
+
+
+class Backend(Protocol):
+    """Runs jobs somewhere and yields one record per job (in any order); the driver writes them."""
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[dict[str, Any]]:
+        """Yield the record of every job in ``jobs``."""
+        ...
+
+    def close(self) -> None:
+        """Stop whatever is still running."""
+        ...
 
 
 @dataclass
@@ -84,13 +99,23 @@ def resolve_episode_fn(spec: str) -> tuple[Callable[[Any, int], Any], type]:
     return fn, getattr(module, "EpisodeConfig", None) or EpisodeRequest
 
 
+def check_episode_fn(spec: str) -> None:
+    """InputError unless the episode function ``spec`` imports in this process."""
+    try:
+        resolve_episode_fn(spec)
+    except Exception as err:  # any failure to import the user's module is bad input
+        raise InputError(f"cannot load episode function {spec!r}: "
+                         f"{type(err).__name__}: {err}") from err
+
+
 def run_job(fn: Callable[[Any, int], Any], config_cls: type, job: dict[str, Any],
             scenario: str | None = None) -> dict[str, Any]:
     """Run one job in this process; returns its record (status ``ok`` or ``error``)."""
     start = time.perf_counter()
     try:
+        family = {"scene_family": job["scene_family"]} if job.get("scene_family") else {}
         config = config_cls(method=job["method"], visible_fraction=job["visible_target"],
-                            scenario=scenario)
+                            scenario=scenario, **family)
         result = fn(config, job["seed"])
         return episode_record(job, result, time.perf_counter() - start)
     except (Exception, SystemExit) as err:
@@ -99,12 +124,24 @@ def run_job(fn: Callable[[Any, int], Any], config_cls: type, job: dict[str, Any]
                               traceback.format_exc()[-4000:])
 
 
+def timeout_record(job: dict[str, Any], timeout_s: float, elapsed_s: float) -> dict[str, Any]:
+    """The record of an episode stopped for running past ``timeout_s``."""
+    return failure_record(job, "timeout", f"timeout: episode exceeded {timeout_s:g} s wall clock",
+                          elapsed_s)
+
+
+def limit_threads() -> None:
+    """One BLAS/OpenMP thread per worker unless the environment says otherwise (W workers
+    share W cores); call before the episode module imports numpy/torch."""
+    for name in _THREAD_ENV:
+        os.environ.setdefault(name, "1")
+
+
 def _worker_main(conn: Any, spec: str, sys_path: list[str], parent_pid: int,
                  scenario: str | None) -> None:
     """Worker process: load the episode function, then run jobs until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-    for name in _THREAD_ENV:  # W workers share W cores: one BLAS/OpenMP thread each by default
-        os.environ.setdefault(name, "1")
+    limit_threads()
     sys.path[:] = sys_path + [p for p in sys.path if p not in sys_path]
     _exit_with_parent(parent_pid)
     try:
@@ -254,8 +291,7 @@ class _Pool:
             elif not worker.ready:
                 self._startup_failed(reason)
         elif job is not None and now - worker.dispatched > self.config.timeout_s:
-            yield failure_record(job, "timeout", f"timeout: episode exceeded "
-                                 f"{self.config.timeout_s:g} s wall clock", now - worker.dispatched)
+            yield timeout_record(job, self.config.timeout_s, now - worker.dispatched)
         elif not worker.ready and now - worker.started > STARTUP_TIMEOUT_S:
             self._startup_failed(f"worker not ready after {STARTUP_TIMEOUT_S:g} s")
         else:
@@ -306,19 +342,45 @@ class _Progress:
         self.bar.close()
 
 
+def open_backend(name: str, config: EvaluationConfig, address: str | None = None,
+                 runtime_env: str | dict | None = None) -> Backend:
+    """The backend ``name`` (``local`` or ``ray``) for ``config``; starts nothing yet.
+
+    ``address`` and ``runtime_env`` are Ray's (see ``ray_backend.RayPool``). Raises
+    ``InputError`` for an unknown backend, Ray options given to ``local``, or Ray missing.
+    """
+    if name == "ray":
+        from station.evaluation.ray_backend import RayPool
+
+        return RayPool(config, address=address, runtime_env=runtime_env)
+    if name != "local":
+        raise InputError(f"unknown backend {name!r} (known: {', '.join(BACKENDS)})")
+    if address is not None or runtime_env is not None:
+        raise InputError("--address and --runtime-env need --backend ray")
+    return _Pool(config)
+
+
 def run_batch(config: EvaluationConfig, out_dir: str | os.PathLike, *,
-              command: Sequence[str] | None = None, progress: bool = True) -> BatchResult:
+              command: Sequence[str] | None = None, progress: bool = True,
+              backend: str = "local", address: str | None = None,
+              runtime_env: str | dict | None = None) -> BatchResult:
     """Run (or resume) the batch ``config`` into ``out_dir``; see the module docstring.
 
-    ``command`` is recorded in ``config.json`` (default ``sys.argv``). Raises ``InputError`` for a
-    directory holding a different batch or an episode function that cannot be loaded.
+    ``command`` is recorded in ``config.json`` (default ``sys.argv``); ``backend``, ``address``
+    and ``runtime_env`` go to ``open_backend``. Raises ``InputError`` for a directory holding a
+    different batch, a bad backend or an episode function that cannot be loaded.
     """
     out = Path(out_dir)
-    jobs = job_list(config.seed, config.episodes, config.methods, config.visible)
+    jobs = job_list(config.seed, config.episodes, config.methods, config.visible, config.split,
+                    config.scenes)
     log_path = out / EPISODES_NAME
     check_directory(config, out)
-    _check_seeds(read_records(log_path), config.seed, log_path)
-    prepare_directory(config, out, seed_table(config.seed, config.episodes, config.visible),
+    _check_seeds(read_records(log_path), config.seed, log_path, config.split)
+    pool = open_backend(backend, config, address, runtime_env)
+    if backend == "local":  # a typo is refused before config.json is written
+        check_episode_fn(config.episode_fn)
+    prepare_directory(config, out, seed_table(config.seed, config.episodes, config.visible,
+                                             config.split),
                       command)
     existing = read_records(log_path, repair=True)  # cuts a line torn by kill -9
     finished = latest_by_key(existing)
@@ -326,7 +388,6 @@ def run_batch(config: EvaluationConfig, out_dir: str | os.PathLike, *,
              if (j.method, j.index) in finished}
     todo = [j for j in jobs if (j.method, j.index) not in batch]
     bar = _Progress(len(jobs), list(batch.values()), progress)
-    pool = _Pool(config)
     start = time.monotonic()
     try:
         with EpisodeLog(log_path) as log:
@@ -342,9 +403,10 @@ def run_batch(config: EvaluationConfig, out_dir: str | os.PathLike, *,
                        sorted(batch.values(), key=lambda r: order[record_key(r)]))
 
 
-def _check_seeds(records: list[dict[str, Any]], batch_seed: int, path: Path) -> None:
+def _check_seeds(records: list[dict[str, Any]], batch_seed: int, path: Path,
+                 split: str | None = "test") -> None:
     for record in records:
-        expected = episode_seed(batch_seed, int(record["index"]))
+        expected = episode_seed(batch_seed, int(record["index"]), split)
         if record.get("seed") != expected:
             raise InputError(f"{path}: episode {record_key(record)} has seed {record.get('seed')}"
                              f", batch seed {batch_seed} gives {expected}; use a new --out")

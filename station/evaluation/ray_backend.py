@@ -1,0 +1,300 @@
+"""The ``ray`` backend of batch evaluation: one Ray task (``num_cpus=1``) per episode.
+
+``RayPool(config, address)`` joins a Ray cluster (``address="auto"`` or ``"HOST:PORT"`` for a
+cluster started with ``ray start --head``, ``"ray://HOST:10001"`` through Ray Client) or, with no
+address, starts a local instance of ``config.workers`` CPUs. It keeps the cluster's CPU count
+plus ``LOOKAHEAD`` tasks in flight. A task tells a small tracker actor when its episode starts,
+and the per-episode timeout runs from then (waiting for a CPU or a worker's start never counts):
+past it the task is cancelled with ``force=True`` and recorded as ``timeout``. A task whose
+worker or node dies is submitted once more; a second death is recorded as ``crashed``. Tasks
+return records; the driver (``runner.run_batch``) is their only writer.
+
+Workers import ``station`` from their node's Python environment (the project installed from its
+source tree), or from the copy a ``runtime_env`` such as ``{"working_dir": "."}`` ships to them.
+Without Ray installed, ``RayPool`` raises ``InputError`` naming the extra to install.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import os
+import socket
+import sys
+import time
+from collections import deque
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from itertools import count
+from pathlib import Path
+from typing import Any
+
+from perception.errors import InputError
+from station.evaluation.config import EvaluationConfig
+from station.evaluation.records import failure_record, record_key
+from station.evaluation.runner import (
+    STARTUP_TIMEOUT_S,
+    limit_threads,
+    resolve_episode_fn,
+    run_job,
+    timeout_record,
+)
+from station.evaluation.seeds import Job
+
+INSTALL_HINT = "pip install 'occgrasp[ray]'"
+POLL_S = 0.25  # how often the driver looks for started tasks while some have not started
+CAPACITY_REFRESH_S = 2.0  # how often the cluster's CPU count is re-read (nodes come and go)
+LOOKAHEAD = 2  # tasks queued beyond the CPUs, so a freed CPU gets its next one without a round trip
+ATTEMPTS = 2  # a task whose worker or node dies runs once more
+# Ray errors that mean the task's worker or node died (the episode itself may be fine).
+_CRASH_ERRORS = ("WorkerCrashedError", "NodeDiedError", "OutOfMemoryError", "ObjectLostError")
+
+
+def import_ray() -> Any:
+    """The ``ray`` module, or ``InputError`` saying how to install it."""
+    try:
+        import ray
+    except ImportError as err:
+        raise InputError(f"--backend ray needs Ray, which is not installed ({err}); "
+                         f"install it with: {INSTALL_HINT}") from None
+    return ray
+
+
+def parse_runtime_env(value: str | dict | None) -> dict | None:
+    """A runtime_env from a dict, JSON text or a ``.json`` file path (``None`` stays ``None``)."""
+    if value is None or isinstance(value, dict):
+        return value
+    text = Path(value).read_text() if value.endswith(".json") else value
+    try:
+        env = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise InputError(f"--runtime-env must be JSON or a .json file: {err}") from None
+    if not isinstance(env, dict):
+        raise InputError(f"--runtime-env must be a JSON object, got {type(env).__name__}")
+    return env
+
+
+@functools.lru_cache(maxsize=8)
+def _episode_fn(spec: str) -> tuple[Any, type]:
+    return resolve_episode_fn(spec)  # once per worker process (Ray reuses workers)
+
+
+def episode_task(spec: str, scenario: str | None, job: dict[str, Any], sys_path: list[str],
+                 tracker: Any, token: int) -> tuple[str, Any]:
+    """Body of one Ray task: ``("record", record)`` or ``("init_error", message)``."""
+    limit_threads()
+    sys.path.extend(p for p in sys_path if p not in sys.path and os.path.isdir(p))
+    try:
+        fn, config_cls = _episode_fn(spec)
+    except BaseException as err:  # reported to the driver, which stops the batch
+        return "init_error", f"{type(err).__name__}: {err}"
+    host = socket.gethostname()
+    tracker.started.remote(token, host)
+    record = run_job(fn, config_cls, job, scenario)
+    record["host"] = host
+    return "record", record
+
+
+class StartTracker:
+    """Actor (``num_cpus=0``) that collects ``(token, host)`` of tasks whose episode started."""
+
+    def __init__(self) -> None:
+        self._started: list[tuple[int, str]] = []
+
+    def started(self, token: int, host: str) -> None:
+        """Called by a task as its episode starts."""
+        self._started.append((token, host))
+
+    def drain(self) -> list[tuple[int, str]]:
+        """The starts reported since the last call."""
+        out, self._started = self._started, []
+        return out
+
+
+@dataclass
+class _Task:
+    job: dict[str, Any]
+    attempt: int
+    token: int
+    retried: str | None = None  # why the previous attempt failed
+    started: float | None = None  # driver's clock when the start was seen
+    host: str | None = None
+    submitted: float = field(default_factory=time.monotonic)
+
+
+class RayPool:
+    """Backend that runs each episode as a Ray task; see the module docstring."""
+
+    def __init__(self, config: EvaluationConfig, address: str | None = None,
+                 runtime_env: str | dict | None = None) -> None:
+        self.ray = import_ray()
+        self.config, self.address = config, address
+        self.runtime_env = parse_runtime_env(runtime_env)
+        self.tracker: Any = None
+        self.tasks: dict[Any, _Task] = {}
+        self._sys_path = [os.path.abspath(p) for p in sys.path]  # '' is the driver's cwd
+        self._owns_session = False
+        self._tokens = count()
+        self._capacity, self._capacity_at, self._no_cpu_since = 0, -1e9, None
+
+    def _connect(self) -> None:
+        ray = self.ray
+        if not ray.is_initialized():  # else: reuse this process's session (tests, notebooks)
+            local = {"num_cpus": self.config.workers, "include_dashboard": False}
+            ray.init(address=self.address or "local", runtime_env=self.runtime_env,
+                     logging_level=logging.WARNING, **({} if self.address else local))
+            self._owns_session = True
+        self._remote = ray.remote(num_cpus=1, max_retries=0)(episode_task)
+        self._crash_types = tuple(getattr(ray.exceptions, name) for name in _CRASH_ERRORS)
+        self._new_tracker()
+
+    def _new_tracker(self) -> None:
+        """The tracker actor, on the driver's node where Ray can say which that is."""
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        try:
+            here = NodeAffinitySchedulingStrategy(self.ray.get_runtime_context().get_node_id(),
+                                                  soft=True)
+        except Exception:  # e.g. through Ray Client
+            here = "DEFAULT"
+        self.tracker = self.ray.remote(num_cpus=0, scheduling_strategy=here)(
+            StartTracker).remote()
+
+    def run(self, jobs: Sequence[Job]) -> Iterator[dict[str, Any]]:
+        """Yield one record per job as its task finishes (or times out, or dies twice)."""
+        if not jobs:
+            return  # nothing to do: no Ray session needed
+        if self.tracker is None:
+            self._connect()
+        pending = deque((job.as_dict(), 1, None) for job in jobs)
+        while pending or self.tasks:
+            while pending and len(self.tasks) < self._slots():
+                self._submit(*pending.popleft())
+            for ref in self._wait():
+                yield from self._finish(ref, self.tasks.pop(ref), pending)
+            self._note_starts()
+            yield from self._expire()
+
+    def _submit(self, job: dict[str, Any], attempt: int, retried: str | None) -> None:
+        task = _Task(job, attempt, next(self._tokens), retried)
+        ref = self._remote.remote(self.config.episode_fn, self.config.scenario, job,
+                                  self._sys_path, self.tracker, task.token)
+        self.tasks[ref] = task
+
+    def _slots(self) -> int:
+        """Tasks to keep in flight: the cluster's CPUs (re-read every few seconds) + LOOKAHEAD."""
+        now = time.monotonic()
+        if now - self._capacity_at > CAPACITY_REFRESH_S:
+            self._capacity = int(self.ray.cluster_resources().get("CPU", 0))
+            self._capacity_at = now
+            if self._capacity > 0:
+                self._no_cpu_since = None
+            elif self._no_cpu_since is None:
+                self._no_cpu_since = now
+            elif now - self._no_cpu_since > STARTUP_TIMEOUT_S:
+                raise RuntimeError(f"the Ray cluster has had no CPU for {STARTUP_TIMEOUT_S:g} s")
+        return self._capacity + LOOKAHEAD if self._capacity else 0
+
+    def _wait(self) -> list[Any]:
+        """Refs of finished tasks, after waiting up to the next poll or deadline."""
+        if not self.tasks:
+            time.sleep(POLL_S)  # no CPU in the cluster right now
+            return []
+        now, wait_s = time.monotonic(), 1.0
+        for task in self.tasks.values():
+            if task.started is None:
+                wait_s = min(wait_s, POLL_S)
+            else:
+                wait_s = min(wait_s, task.started + self.config.timeout_s - now)
+        refs = list(self.tasks)
+        ready, _ = self.ray.wait(refs, num_returns=1, timeout=max(0.0, wait_s))
+        if ready:
+            ready, _ = self.ray.wait(refs, num_returns=len(refs), timeout=0)
+        return ready
+
+    def _note_starts(self) -> None:
+        """Start the clock of tasks whose episode began (reported to the tracker)."""
+        waiting = {t.token: t for t in self.tasks.values() if t.started is None}
+        if not waiting:
+            return
+        now = time.monotonic()
+        try:
+            started = self.ray.get(self.tracker.drain.remote(), timeout=30)
+        except self.ray.exceptions.RayError:  # tracker lost: count the waiting ones from now
+            started = [(token, None) for token in waiting]
+            self._new_tracker()
+        for token, host in started:
+            if token in waiting:
+                waiting[token].started, waiting[token].host = now, host
+
+    def _expire(self) -> Iterator[dict[str, Any]]:
+        """Cancel and record the tasks that ran past the timeout."""
+        now = time.monotonic()
+        for ref, task in list(self.tasks.items()):
+            if task.started is not None and now - task.started > self.config.timeout_s:
+                self._cancel(ref)
+                del self.tasks[ref]
+                yield self._finalize(timeout_record(task.job, self.config.timeout_s,
+                                                    now - task.started), task)
+
+    def _finish(self, ref: Any, task: _Task, pending: deque) -> Iterator[dict[str, Any]]:
+        """The record of a finished task; a task whose worker died goes back to ``pending``."""
+        ray = self.ray
+        elapsed = time.monotonic() - (task.started or task.submitted)
+        try:
+            kind, payload = ray.get(ref)
+        except ray.exceptions.RayTaskError as err:  # raised outside run_job's own handler
+            yield self._finalize(failure_record(task.job, "error", f"error: {err}"[:500],
+                                                elapsed, str(err)[-4000:]), task)
+            return
+        except self._crash_types as err:
+            reason = f"crashed: {type(err).__name__}: {_summary(err)}"[:500]
+            if task.attempt < ATTEMPTS:
+                pending.appendleft((task.job, task.attempt + 1, reason))
+            else:
+                yield self._finalize(failure_record(
+                    task.job, "crashed", f"{reason} (after {task.attempt} attempts)",
+                    elapsed), task)
+            return
+        except ray.exceptions.RayError as err:  # e.g. runtime_env setup failed: stop the batch
+            raise RuntimeError(f"Ray failed episode {record_key(task.job)}: "
+                               f"{type(err).__name__}: {err}") from err
+        if kind == "init_error":
+            raise InputError(f"cannot load episode function {self.config.episode_fn!r} on a "
+                             f"Ray worker: {payload}")
+        yield self._finalize(payload, task)
+
+    @staticmethod
+    def _finalize(record: dict[str, Any], task: _Task) -> dict[str, Any]:
+        record.setdefault("host", task.host)
+        if task.retried:
+            record["retried_after"] = task.retried
+        return record
+
+    def _cancel(self, ref: Any) -> None:
+        try:
+            self.ray.cancel(ref, force=True)
+        except Exception as err:  # already finished or its node is gone
+            print(f"warning: cancelling a Ray task failed: {err}", file=sys.stderr)
+
+    def close(self) -> None:
+        """Cancel the tasks in flight and leave the Ray session this pool opened."""
+        if self.tracker is None:
+            return
+        for ref in self.tasks:
+            self._cancel(ref)
+        self.tasks.clear()
+        try:
+            self.ray.kill(self.tracker)
+        except Exception:  # the session may already be gone
+            pass
+        self.tracker = None
+        if self._owns_session:
+            self.ray.shutdown()
+
+
+def _summary(err: BaseException) -> str:
+    """The first three non-empty lines of an error message, on one line."""
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    return " ".join(lines[:3])
