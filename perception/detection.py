@@ -83,15 +83,23 @@ def detect_candidates(template: Template, color: np.ndarray, depth: np.ndarray |
     if len(fs) < 4:
         return GraspDetections([], NO_FEATURES, _diagnostics(None, template, m.name, t0))
     det = detect(template, color, depth, m, scene_features=fs)
+    return lift_detection(det, template, depth, K, X_WC, m.name, t0)
+
+
+def lift_detection(det: Detection, template: Template, depth: np.ndarray, K: np.ndarray,
+                   X_WC: np.ndarray, matcher: str, t0: float) -> GraspDetections:
+    """``det`` (a ``transfer.detect`` result of ``template``) as ranked 3D grasps with the
+    diagnostics of ``detect_candidates``; ``t0`` is when the detection began."""
+    fs = det.scene_features
     if det.reason is not None:
-        return GraspDetections([], det.reason, _diagnostics(det, template, m.name, t0))
+        return GraspDetections([], det.reason, _diagnostics(det, template, matcher, t0))
     candidates, kept = [], []
     for sg in det.grasps:
-        c = image_grasp_to_candidate(sg.grasp, depth, K, X_WC, source=m.name)
+        c = image_grasp_to_candidate(sg.grasp, depth, K, X_WC, source=matcher)
         if c is not None:
             candidates.append(c)
             kept.append(sg.template_index)
-    diag = _diagnostics(det, template, m.name, t0)
+    diag = _diagnostics(det, template, matcher, t0)
     diag["template_indices"] = kept
     outline = target_outline(det, template)
     diag["target_outline"] = None if outline is None else outline.round(1).tolist()

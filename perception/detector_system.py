@@ -3,8 +3,12 @@
 The only perception module that imports pydrake. Inputs: ``color_image`` (ImageRgba8U),
 ``depth_image`` (ImageDepth32F, metres), ``X_WC`` (abstract RigidTransform, the camera pose)
 and the optional abstract ``target`` (object name; when unconnected the constructor's target
-is used). Outputs: ``candidates`` (GraspDetections, best first) and ``best_X_WG`` (abstract
-RigidTransform; identity when there is no candidate — the reason is in ``candidates``).
+is used). With ``any_target=True`` and no name given, every template of the library is
+matched against one shared scene SIFT pass and the best-supported detection is output
+(``perception.detect_any``; ``diagnostics["target"]`` names the template), leaving out the
+templates named in the optional abstract ``exclude`` input (a list of names). Outputs:
+``candidates`` (GraspDetections, best first) and ``best_X_WG`` (abstract RigidTransform;
+identity when there is no candidate — the reason is in ``candidates``).
 The detection is cached on the inputs only, so the scene's SIFT runs once per new image.
 It never raises inside a simulation: any failure is an empty list with a reason.
 """
@@ -20,6 +24,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import CameraConfig, ImageDepth32F, ImageRgba8U
 
+from perception.detect_any import detect_any
 from perception.detection import NO_TEMPLATE, detect_candidates
 from perception.errors import InputError
 from perception.grasp import GraspDetections
@@ -48,9 +53,11 @@ class GraspDetector(LeafSystem):
     """Finds the target's template in the camera image and outputs its transferred grasps."""
 
     def __init__(self, library: TemplateLibrary | str | Path, matcher: str = "ours",
-                 target: str | None = None, intrinsics=None, **matcher_params) -> None:
+                 target: str | None = None, intrinsics=None, any_target: bool = False,
+                 **matcher_params) -> None:
         """``intrinsics``: the camera's 3x3 K, or the ``CameraConfig`` it is made from (the
-        scenario's camera: ``Station.intrinsics()`` or ``scenario.camera``)."""
+        scenario's camera: ``Station.intrinsics()`` or ``scenario.camera``). ``any_target``:
+        with no target named, detect the best-supported template of the library."""
         super().__init__()
         self._lib = library if isinstance(library, TemplateLibrary) else TemplateLibrary.load(
             library)
@@ -58,6 +65,7 @@ class GraspDetector(LeafSystem):
             raise InputError(f"unknown matcher {matcher!r}; choose from {sorted(MATCHERS)}")
         self._matcher = make_matcher(matcher, **matcher_params)
         self._target = target or ""
+        self._any_target = bool(any_target)
         if self._target:
             self._lib.get(self._target)  # InputError now, not inside the simulation
         self._K = camera_matrix(intrinsics)
@@ -67,6 +75,7 @@ class GraspDetector(LeafSystem):
                                                     AbstractValue.Make(ImageDepth32F()))
         self._pose = self.DeclareAbstractInputPort("X_WC", AbstractValue.Make(RigidTransform()))
         self._target_port = self.DeclareAbstractInputPort("target", AbstractValue.Make(""))
+        self._exclude_port = self.DeclareAbstractInputPort("exclude", AbstractValue.Make([]))
         inputs = {self.all_input_ports_ticket()}
         self._candidates = self.DeclareAbstractOutputPort(
             "candidates", lambda: AbstractValue.Make(GraspDetections([])),
@@ -93,14 +102,24 @@ class GraspDetector(LeafSystem):
 
     def _detect(self, context) -> GraspDetections:
         name = self.target(context)
+        if not name and self._any_target:
+            skip = set(self._exclude_port.Eval(context)) if self._exclude_port.HasValue(
+                context) else set()
+            color, depth, X_WC = self._images(context)
+            return detect_any(self._lib, color, depth, self._K, X_WC, self._matcher,
+                              [n for n in self._lib.names() if n not in skip])
         if not name or name not in self._lib:
             return GraspDetections([], NO_TEMPLATE, {"target": name, "library": str(
                 self._lib.root)})
-        color = np.asarray(self._color.Eval(context).data)[:, :, :3]
-        depth = np.asarray(self._depth.Eval(context).data)[:, :, 0]
-        X_WC = self._pose.Eval(context).GetAsMatrix4()
+        color, depth, X_WC = self._images(context)
         return detect_candidates(self._lib.get(name), color, depth,
                                  self.intrinsics(color.shape), X_WC, self._matcher)
+
+    def _images(self, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(RGB image, depth in metres, X_WC 4x4) from the inputs."""
+        color = np.asarray(self._color.Eval(context).data)[:, :, :3]
+        depth = np.asarray(self._depth.Eval(context).data)[:, :, 0]
+        return color, depth, self._pose.Eval(context).GetAsMatrix4()
 
     def intrinsics(self, shape: tuple[int, ...] | None = None) -> np.ndarray:
         """The camera's K (``shape`` is accepted for callers that pass the image's)."""

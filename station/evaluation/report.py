@@ -4,7 +4,8 @@ Every record counts: an episode that raised, timed out or crashed is a failed pi
 success is averaged over the records that report it (failed episodes do not). Records are binned
 by the measured ``visible_fraction``, or by the requested ``visible_target`` when the episode did
 not measure one. ``episodes_per_min`` is ``60 * workers / mean wall_seconds``: the steady-state
-rate of the batch's worker count running that method alone.
+rate of the batch's worker count running that method alone. Clear-the-table batches
+(``station.clear_task``) get ``station.evaluation.clear_summary``'s summary, table and plot.
 """
 
 from __future__ import annotations
@@ -179,15 +180,24 @@ def write_report(out_dir: str | os.PathLike, *, plots: bool = True,
     records, left_out = in_batch(read_records(path), settings)
     if not records:
         raise InputError(f"{path} holds no finished episodes")
-    summary = summarize(records, workers=int(settings.get("workers", 1)),
-                        methods=settings.get("methods", ()))
+    from station.evaluation import clear_summary
+
+    clear = clear_summary.is_clear(records, settings.get("episode_fn"))
+    if clear:
+        summary = clear_summary.summarize_clear(records, settings.get("methods", ()))
+    else:
+        summary = summarize(records, workers=int(settings.get("workers", 1)),
+                            methods=settings.get("methods", ()))
     atomic_write_json(out / SUMMARY_NAME, summary, indent=2)
-    if plots:
+    if plots and clear:
+        clear_summary.plot_clear(summary, out / clear_summary.CLEAR_PLOT)
+    elif plots:
         from station.evaluation.plots import write_plots
 
         write_plots(summary, out)
     if echo:
-        print(format_table(summary), file=sys.stdout)
+        table = clear_summary.format_clear_table if clear else format_table
+        print(table(summary), file=sys.stdout)
         if left_out:
             print(f"({left_out} episodes in {path} lie outside this batch's --episodes/--methods "
                   f"({CONFIG_NAME}) and are not summarised; they are reused if it grows again)")

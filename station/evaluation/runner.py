@@ -36,6 +36,7 @@ from station.evaluation.config import (
     check_directory,
     prepare_directory,
 )
+from station.evaluation.progress import Progress
 from station.evaluation.records import (
     EpisodeLog,
     episode_record,
@@ -313,35 +314,6 @@ class _Pool:
         self.workers.clear()
 
 
-class _Progress:
-    """tqdm bar: episodes done, pick success so far, failures, ETA."""
-
-    def __init__(self, total: int, records: list[dict[str, Any]], enabled: bool) -> None:
-        from tqdm import tqdm
-
-        self.done = len(records)
-        self.picked = sum(bool(r.get("pick_success")) for r in records)
-        self.failed = sum(r.get("status") != "ok" for r in records)
-        self.bar = tqdm(total=total, initial=self.done, desc="evaluate", unit="ep",
-                        file=sys.stderr, disable=not enabled, dynamic_ncols=True)
-        self._postfix()
-
-    def add(self, record: dict[str, Any]) -> None:
-        self.done += 1
-        self.picked += bool(record.get("pick_success"))
-        self.failed += record.get("status") != "ok"
-        self._postfix()
-        self.bar.update(1)
-
-    def _postfix(self) -> None:
-        rate = f"{100.0 * self.picked / self.done:.0f}%" if self.done else "-"
-        self.bar.set_postfix_str(f"pick {self.picked}/{self.done} ({rate}), failed {self.failed}",
-                                 refresh=False)
-
-    def close(self) -> None:
-        self.bar.close()
-
-
 def open_backend(name: str, config: EvaluationConfig, address: str | None = None,
                  runtime_env: str | dict | None = None) -> Backend:
     """The backend ``name`` (``local`` or ``ray``) for ``config``; starts nothing yet.
@@ -387,7 +359,7 @@ def run_batch(config: EvaluationConfig, out_dir: str | os.PathLike, *,
     batch = {(j.method, j.index): finished[(j.method, j.index)] for j in jobs
              if (j.method, j.index) in finished}
     todo = [j for j in jobs if (j.method, j.index) not in batch]
-    bar = _Progress(len(jobs), list(batch.values()), progress)
+    bar = Progress(len(jobs), list(batch.values()), progress)
     start = time.monotonic()
     try:
         with EpisodeLog(log_path) as log:

@@ -1,0 +1,102 @@
+"""Detection with no named target: every template against one shared scene SIFT pass.
+
+For clear-the-table picking nobody names the object: ``detect_any`` extracts the scene's SIFT
+features once, matches every template of the library against them (``transfer.detect`` with
+``scene_features``), scores each template's detection and lifts the best one to 3D grasps.
+
+The score of a template's detection (0 when it failed or transferred no grasp)::
+
+    score = inliers * quality * (1 + min(clear, CLEAR_CAP)) / (1 + CLEAR_CAP)
+
+* ``inliers``: RANSAC inliers of its homography (how well-supported the match is);
+* ``quality``: the best transferred grasp's ``visibility * support`` (1 = the rectangle lies
+  on the visible target and nothing is above its jaws); a tight fallback (not ``clear``)
+  counts ``TIGHT_WEIGHT`` of it;
+* ``clear``: how many transferred grasps are clear (more choices for the planner), capped.
+
+Templates are tried best score first; the first whose grasps lift to 3D (valid depth) wins.
+Its ``GraspDetections`` is that of ``detect_candidates`` with ``diagnostics["target"]`` the
+chosen template, ``score`` and ``ranking`` (the best few: name, score, inliers, clear).
+Plain perception code: no pydrake.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from perception.detection import DEPTH_INVALID, depth_is_valid, lift_detection
+from perception.features import extract
+from perception.grasp import GraspDetections
+from perception.matching import NO_FEATURES, make_matcher
+from perception.matching.base import Matcher
+from perception.templates import TemplateLibrary
+from perception.transfer import Detection, detect
+
+NOTHING_DETECTED = "nothing_detected"
+TIGHT_WEIGHT = 0.5
+CLEAR_CAP = 3
+RANKING_SHOWN = 5
+
+
+@dataclass(frozen=True)
+class Scored:
+    """One template's detection summary (``reason`` None when it was detected)."""
+
+    name: str
+    score: float
+    inliers: int
+    clear: int
+    reason: str | None
+
+
+def detection_score(det: Detection) -> float:
+    """The score above for one template's ``Detection`` (0 for a failed one)."""
+    if det.reason is not None or not det.grasps:
+        return 0.0
+    quality = max(g.visibility * g.support * (1.0 if g.clear else TIGHT_WEIGHT)
+                  for g in det.grasps)
+    clear = sum(bool(g.clear) for g in det.grasps)
+    return float(det.match.n_inliers * quality * (1 + min(clear, CLEAR_CAP)) / (1 + CLEAR_CAP))
+
+
+def score_detection(name: str, det: Detection) -> Scored:
+    """``det`` of template ``name`` as a ``Scored`` row."""
+    return Scored(name, round(detection_score(det), 3), det.match.n_inliers,
+                  sum(bool(g.clear) for g in det.grasps), det.reason)
+
+
+def detect_any(library: TemplateLibrary, color: np.ndarray, depth: np.ndarray | None,
+               K: np.ndarray, X_WC: np.ndarray, matcher: str | Matcher = "ours",
+               names: Sequence[str] | None = None) -> GraspDetections:
+    """The best-supported detection among the templates ``names`` (default: all of
+    ``library``) in one scene, as ranked 3D grasps; an empty result with a reason
+    (``depth_invalid``, ``no_features``, ``nothing_detected``) otherwise."""
+    t0 = time.perf_counter()
+    m = make_matcher(matcher) if isinstance(matcher, str) else matcher
+    names = list(names if names is not None else library.names())
+    base = {"target": "", "matcher": m.name, "templates": len(names)}
+    if not depth_is_valid(depth):
+        return GraspDetections([], DEPTH_INVALID, {**base, "wall_s": time.perf_counter() - t0})
+    scene = extract(color)
+    if len(scene) < 4:
+        return GraspDetections([], NO_FEATURES, {**base, "wall_s": time.perf_counter() - t0})
+    detections = {n: detect(library.get(n), color, depth, m, scene_features=scene)
+                  for n in names}
+    ranking = sorted((score_detection(n, d) for n, d in detections.items()),
+                     key=lambda s: (-s.score, s.name))
+    shown = [asdict(s) for s in ranking[:RANKING_SHOWN]]
+    for row in ranking:
+        if row.score <= 0.0:
+            break
+        out = lift_detection(detections[row.name], library.get(row.name), np.asarray(depth),
+                             K, X_WC, m.name, t0)
+        if out.candidates:
+            out.diagnostics.update(target=row.name, score=row.score, ranking=shown,
+                                   templates=len(names), wall_s=time.perf_counter() - t0)
+            return out
+    return GraspDetections([], NOTHING_DETECTED,
+                           {**base, "ranking": shown, "wall_s": time.perf_counter() - t0})

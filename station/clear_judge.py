@@ -1,0 +1,64 @@
+"""Judging clear-the-table attempts from the simulator (the judge may read the truth).
+
+An attempt succeeds when exactly one object that was not in the bin before is in it after,
+and no other object was lifted. ``collateral`` lists what else the attempt did: objects
+moved, lifted, or carried into the bin beside the one picked. An object is off the table
+once it is in the bin or has fallen below the table top; the table is clear when every
+object is off it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from planning.cell_model import BinBox
+from station.outcome import DISTURB_M, LIFT_M
+
+FALLEN_Z = -0.05  # m: an object below this (the table top is z = 0) fell off the table
+
+
+def object_positions(station, plant_context) -> dict[str, np.ndarray]:
+    """World positions of the station's scene objects in ``plant_context``."""
+    plant = station.plant
+    return {n: np.asarray(plant.EvalBodyPoseInWorld(plant_context, station.object_body(n))
+                          .translation()) for n in station.objects}
+
+
+def in_bin(positions: Mapping[str, np.ndarray], box: BinBox) -> list[str]:
+    """The objects (sorted) whose positions lie in the bin."""
+    return sorted(n for n, p in positions.items() if box.contains(p))
+
+
+def on_table(positions: Mapping[str, np.ndarray], box: BinBox) -> list[str]:
+    """The objects (sorted) neither in the bin nor fallen off the table."""
+    binned = set(in_bin(positions, box))
+    return sorted(n for n, p in positions.items() if n not in binned and p[2] > FALLEN_Z)
+
+
+def judge_attempt(start: Mapping[str, np.ndarray], final: Mapping[str, np.ndarray],
+                  box: BinBox) -> dict:
+    """``{success, picked, collateral, reason}`` of one attempt from the object positions
+    before (``start``) and after (``final``) it; ``picked`` is the one new object in the bin
+    (None unless exactly one went in)."""
+    before = set(in_bin(start, box))
+    new = [n for n in in_bin(final, box) if n not in before]
+    rest = [n for n in final if n not in before and n not in new]
+    lifted = sorted(n for n in rest if final[n][2] - start[n][2] > LIFT_M)
+    moved = sorted(n for n in rest
+                   if float(np.linalg.norm(final[n] - start[n])) > DISTURB_M)
+    fallen = sorted(n for n in rest if final[n][2] <= FALLEN_Z < start[n][2])
+    picked = new[0] if len(new) == 1 else None
+    success = picked is not None and not lifted
+    reason = None
+    if not new:
+        reason = "nothing went into the bin"
+    elif len(new) > 1:
+        reason = "collateral: " + ", ".join(new) + " went into the bin together"
+    elif lifted:
+        reason = "collateral: " + ", ".join(f"{n} lifted" for n in lifted)
+    extra = [n for n in new if n != picked]
+    return {"success": success, "picked": picked, "reason": reason,
+            "collateral": {"moved": moved, "lifted": lifted, "in_bin": sorted(extra),
+                           "fallen": fallen}}

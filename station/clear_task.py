@@ -1,0 +1,351 @@
+"""Clear-the-table rounds (VGN / GIGA clutter removal) as an episode function of the runner.
+
+One round: a seeded scene of ``objects`` objects (family ``pile`` or ``packed``), picked
+until the table is clear, after ``max_failures`` consecutive failed attempts, or when nothing
+is detected. No target is named:
+
+* perception methods (``sift``, ``paper``, ``ours``): one station diagram and one simulator
+  for the whole round; a ``GraspDetector(any_target=True)`` picks the best-supported
+  template in each new image and the sensed ``PickCycle`` picks it; between attempts the
+  cycle is reset to HOME (``PickCycle.reset``) and the camera looks again;
+* ``oracle``: before each attempt it chooses the most graspable object by ground truth (its
+  best analytic grasp's score; objects it already failed on last) and runs the truth cycle
+  on it in a station rebuilt from the current object poses (its cycle takes a target body).
+
+An attempt whose plan fails executes no grasp: it is no failed grasp, and its object is
+skipped by the next looks until a pick succeeds. After each attempt the judge
+(``station.clear_judge``) reads the simulator. The record has ``task: "clear"``, ``family``,
+``objects`` (names), ``attempts`` (one dict each: object, success, reason, collateral,
+executed, wall_s, sim_s, ...), ``cleared`` (fraction of the objects in the bin at the end),
+``grasp_success_rate`` (picks / executed grasps) and ``picks``; ``pick_success`` (the
+runner's required flag) is True when the table was cleared. ``--task clear --objects N``
+runs ``clear_round_N`` of this module (``episode_fn_spec``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from perception.errors import InputError
+from planning.cell_model import bin_box
+from station.builder import Station, build_station
+from station.clear_judge import in_bin, judge_attempt, object_positions, on_table
+from station.episode import METHODS, build_episode_diagram, worker_library
+from station.scenario import Scenario, load_scenario, replace_scene
+from station.scene_generator import generate_scene
+from station.scene_spec import PlacedObject, SceneSpec
+
+FAMILIES = ("pile", "packed")
+VISIBLE = (0.05, 1.0)  # no target is named: any visibility of the generator's anchor object
+PILE_MIN = 5  # the families put at least 4 others around their anchor object
+MAX_OBJECTS = 9  # ... and at most 8
+CHUNK_S = 0.25  # sim seconds per AdvanceTo between status checks
+_ROUND_FN = re.compile(r"clear_round_([1-9]\d*)")
+
+
+@dataclass
+class EpisodeConfig:
+    """What a round runs (the runner fills ``method``, ``visible_fraction`` -- unused: no
+    target -- ``scenario`` and ``scene_family``)."""
+
+    method: str = "ours"
+    visible_fraction: float | None = None
+    scenario: str | None = None
+    scene_family: str | None = None  # None: pile
+    objects: int = 5
+    library: str | None = None
+    max_sim_seconds: float = 45.0  # per attempt
+    max_failures: int = 2  # consecutive failed attempts that end a round
+    max_attempts: int | None = None  # None: 3 x objects
+    pick: dict | None = None  # PickConfig overrides
+
+
+def episode_fn_spec(objects: int) -> str:
+    """The ``--episode-fn`` of a round of ``objects`` objects (InputError outside 1..9)."""
+    check_objects(objects)
+    return f"{__name__}:clear_round_{int(objects)}"
+
+
+def check_objects(objects: int) -> int:
+    """``objects`` if a round can hold that many; InputError otherwise."""
+    if isinstance(objects, bool) or not isinstance(objects, int) or \
+            not 1 <= objects <= MAX_OBJECTS:
+        raise InputError(f"a clear-the-table round takes 1..{MAX_OBJECTS} objects, got "
+                         f"{objects!r}")
+    return objects
+
+
+def __getattr__(name: str) -> Callable[[EpisodeConfig, int], dict]:
+    """``clear_round_N``: ``run_round`` with ``objects=N`` (the runner's episode function)."""
+    match = _ROUND_FN.fullmatch(name)
+    if match is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    n = int(match.group(1))
+
+    def round_of_n(config: EpisodeConfig, seed: int) -> dict:
+        return run_round(dataclasses.replace(config, objects=n), seed)
+
+    round_of_n.__name__ = name
+    return round_of_n
+
+
+def clear_scenario(scenario: Scenario, objects: int, seed: int) -> Scenario:
+    """``scenario`` made to compose scenes of exactly ``objects`` objects: the families'
+    count range for 5..9; below 5 a seeded pool of ``objects`` names (the families take at
+    least 4 others, clipped to what the pool holds)."""
+    if check_objects(objects) >= PILE_MIN:
+        return replace_scene(scenario, min_objects=objects, max_objects=objects)
+    from station.catalog import load_catalog
+
+    pool = sorted(scenario.scene.objects or load_catalog())
+    if len(pool) < objects:
+        raise InputError(f"the scenario allows {len(pool)} objects, the round needs {objects}")
+    rng = np.random.default_rng([int(seed), 13])
+    chosen = [str(n) for n in rng.choice(pool, size=objects, replace=False)]
+    return replace_scene(scenario, objects=sorted(chosen))
+
+
+def round_scene(config: EpisodeConfig, scenario: Scenario, seed: int) -> SceneSpec:
+    """The round's settled scene (deterministic for ``seed``)."""
+    family = config.scene_family or "pile"
+    if family not in FAMILIES:
+        raise InputError(f"clear-the-table scenes are {' or '.join(FAMILIES)}, got {family!r}")
+    return generate_scene(clear_scenario(scenario, config.objects, seed), seed, VISIBLE,
+                          None, family)
+
+
+def _advance(simulator: Simulator, cycle, until: float):
+    """Advance ``simulator`` until ``cycle`` is DONE/FAILED or sim time ``until``; returns
+    the cycle's status."""
+    context = simulator.get_mutable_context()
+    cycle_ctx = cycle.GetMyContextFromRoot(context)
+    status = cycle.GetOutputPort("status").Eval(cycle_ctx)
+    while not status.done and context.get_time() < until:
+        simulator.AdvanceTo(min(until, context.get_time() + CHUNK_S))
+        status = cycle.GetOutputPort("status").Eval(cycle_ctx)
+    return status
+
+
+def _attempt(judged: dict, status, target: str | None, wall: float, sim: float) -> dict:
+    """One attempt's entry of the record."""
+    reason = judged["reason"]
+    if not judged["success"] and status.reason:
+        reason = status.reason if reason == "nothing went into the bin" else \
+            f"{status.reason}; {reason}"
+    if not status.done:
+        reason = f"sim time limit in {status.mode}" + (f"; {reason}" if reason else "")
+    executed = any(mode == "APPROACH" for mode, _ in status.history)
+    return {"object": judged["picked"] or target, "target": target, "executed": executed,
+            "success": bool(judged["success"]), "reason": None if judged["success"] else reason,
+            "collateral": judged["collateral"], "final_mode": status.mode,
+            "retries": int(status.retries), "candidates": int(status.n_candidates),
+            "perceive_wall_s": float(status.perceive_wall_s),
+            "plan_wall_s": float(status.plan_wall_s), "wall_s": wall, "sim_s": sim}
+
+
+def _nothing_detected(status) -> bool:
+    """The cycle stopped because the first look found nothing to pick."""
+    return status.mode == "FAILED" and status.n_candidates == 0 and status.retries == 0 \
+        and (status.reason or "").startswith("perception:")
+
+
+class _Round:
+    """Bookkeeping of one round: attempts, the stop rule, the end reason. An attempt that
+    executed no grasp (its plan failed) is no failed grasp: its object is skipped by the
+    next looks until a pick succeeds (``skip``)."""
+
+    def __init__(self, config: EpisodeConfig) -> None:
+        self.config = config
+        self.attempts: list[dict] = []
+        self.failures = 0
+        self.end: str | None = None
+        self.limit = config.max_attempts or 3 * config.objects
+        self.final: dict[str, np.ndarray] = {}  # object positions after the last attempt
+        self.skip: list[str] = []
+
+    def add(self, attempt: dict) -> None:
+        self.attempts.append(attempt)
+        if attempt["success"]:
+            self.failures, self.skip = 0, []
+        elif attempt["executed"]:
+            self.failures += 1
+        elif attempt["target"] and attempt["target"] not in self.skip:
+            self.skip.append(attempt["target"])
+
+    def go_on(self, left: list[str]) -> bool:
+        """Whether to attempt again (sets ``end`` when not)."""
+        if not left:
+            self.end = "table clear"
+        elif self.failures >= self.config.max_failures:
+            self.end = f"{self.failures} consecutive failed attempts"
+        elif len(self.attempts) >= self.limit:
+            self.end = f"attempt limit ({self.limit})"
+        return self.end is None
+
+
+def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
+                      book: _Round) -> Station:
+    """Every attempt in one simulator: reset the cycle, look, pick, judge."""
+    from perception.detector_system import GraspDetector
+    from planning.pick_modes import pick_config
+    from planning.run_pick import add_pick_cycle
+    from station.paths import DEFAULT_LIBRARY
+
+    station = build_station(scenario, scene)
+    builder = DiagramBuilder()
+    station_system = builder.AddSystem(station.diagram)
+    detector = builder.AddSystem(GraspDetector(
+        worker_library(config.library or DEFAULT_LIBRARY), matcher=config.method,
+        intrinsics=station.intrinsics(), any_target=True))
+    for port in ("color_image", "depth_image", "X_WC"):
+        builder.Connect(station_system.GetOutputPort(f"camera.{port}"),
+                        detector.GetInputPort(port))
+    cycle = add_pick_cycle(builder, station, station_system=station_system,
+                           config=pick_config(config.pick))
+    builder.Connect(detector.GetOutputPort("candidates"), cycle.GetInputPort("candidates"))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    ApplySimulatorConfig(scenario.simulator_config, simulator)
+    simulator.Initialize()
+    context = simulator.get_mutable_context()
+    plant_ctx = station.plant.GetMyContextFromRoot(context)
+    box = bin_box(station.plant, station.scene_graph, plant_ctx)
+    book.final = object_positions(station, plant_ctx)
+    while book.go_on(on_table(book.final, box)):
+        if book.attempts:
+            cycle.reset(cycle.GetMyContextFromRoot(context))
+        detector.GetInputPort("exclude").FixValue(detector.GetMyContextFromRoot(context),
+                                                  list(book.skip))
+        wall0, t0 = time.perf_counter(), context.get_time()
+        start = object_positions(station, plant_ctx)
+        status = _advance(simulator, cycle, t0 + config.max_sim_seconds)
+        if _nothing_detected(status):
+            book.end = f"nothing detected ({status.reason})"
+            break
+        book.final = object_positions(station, plant_ctx)
+        judged = judge_attempt(start, book.final, box)
+        target = (status.perceive_diagnostics or {}).get("target") or None
+        book.add(_attempt(judged, status, target, time.perf_counter() - wall0,
+                          context.get_time() - t0))
+    return station
+
+
+def oracle_choice(station: Station, context, failures: dict[str, int],
+                  skip: Sequence[str] = ()) -> tuple[str, float] | None:
+    """(object, best grasp score) the oracle picks next in the station's root ``context``:
+    of the objects on the table but ``skip``, the one with the best analytic grasp (label
+    image + true pose), those it failed on more often last; None when none has a grasp."""
+    from perception.grasp3d import FINGERTIP_BELOW
+    from station.camera_io import render_label
+    from station.catalog import get_object
+    from station.oracle import oracle_candidates
+
+    plant = station.plant
+    plant_ctx = plant.GetMyContextFromRoot(context)
+    box = bin_box(plant, station.scene_graph, plant_ctx)
+    label = render_label(station, context)
+    K, X_WC = station.intrinsics(), station.camera_pose().GetAsMatrix4()
+    options = []
+    for name in on_table(object_positions(station, plant_ctx), box):
+        if name in skip:
+            continue
+        mine = station.object_label(name)
+        if not np.any(label == mine):
+            continue
+        X_WO = plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(name))
+        grasps = oracle_candidates(get_object(name), X_WO, label, mine,
+                                   station.obstacle_labels(name), K, X_WC,
+                                   fingertip_below=FINGERTIP_BELOW)
+        if grasps:
+            options.append((failures.get(name, 0), -grasps[0].score, name))
+    if not options:
+        return None
+    _, score, name = min(options)
+    return name, -score
+
+
+def _oracle_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
+                  book: _Round) -> Station:
+    """Per attempt: a station from the current poses, the oracle's choice, the truth cycle."""
+    station = build_station(scenario, scene)
+    box = bin_box(station.plant, station.scene_graph)
+    book.final = object_positions(station, station.plant.CreateDefaultContext())
+    failed: dict[str, int] = {}
+    placed = list(scene.objects)
+    while book.go_on(on_table(book.final, box)):
+        wall0 = time.perf_counter()
+        if book.attempts:  # the objects where the last attempt left them
+            station = build_station(scenario, dataclasses.replace(scene, objects=placed))
+        default = station.diagram.CreateDefaultContext()
+        start = object_positions(station, station.plant.GetMyContextFromRoot(default))
+        choice = oracle_choice(station, default, failed, book.skip)
+        if choice is None:
+            book.end = "nothing detected (no object has a ground-truth grasp)"
+            break
+        target = choice[0]
+        diagram, _, _, cycle = build_episode_diagram(station, "oracle", target, config.library,
+                                                     config.pick)
+        simulator = Simulator(diagram)
+        ApplySimulatorConfig(scenario.simulator_config, simulator)
+        simulator.Initialize()
+        status = _advance(simulator, cycle, config.max_sim_seconds)
+        context = simulator.get_context()
+        plant_ctx = station.plant.GetMyContextFromRoot(context)
+        book.final = object_positions(station, plant_ctx)
+        placed = [PlacedObject.from_pose(n, station.plant.EvalBodyPoseInWorld(
+            plant_ctx, station.object_body(n))) for n in station.objects]
+        judged = judge_attempt(start, book.final, box)
+        if not judged["success"]:
+            failed[target] = failed.get(target, 0) + 1
+        book.add(_attempt(judged, status, target, time.perf_counter() - wall0,
+                          context.get_time()))
+    return station
+
+
+def run_round(config: EpisodeConfig, seed: int) -> dict:
+    """Run one seeded clear-the-table round and return its record (module docstring)."""
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    if config.method not in METHODS:
+        raise InputError(f"unknown method {config.method!r}; choose from {', '.join(METHODS)}")
+    scenario = load_scenario(config.scenario)
+    scene = round_scene(config, scenario, seed)
+    scene_wall = time.perf_counter() - wall0
+    book = _Round(config)
+    run = _oracle_round if config.method == "oracle" else _perception_round
+    station = run(config, scenario, scene, book)
+    box = bin_box(station.plant, station.scene_graph)
+    binned = in_bin(book.final, box)
+    attempts = book.attempts
+    picks = sum(a["success"] for a in attempts)
+    executed = sum(a["executed"] for a in attempts)
+    perceive = sum(a["perceive_wall_s"] for a in attempts)
+    plan = sum(a["plan_wall_s"] for a in attempts)
+    sim_wall = sum(a["wall_s"] for a in attempts)
+    cleared = not on_table(book.final, box)
+    return {
+        "task": "clear", "method": config.method, "seed": seed, "family": scene.family,
+        "objects": [o.name for o in scene.objects], "n_objects": len(scene.objects),
+        "attempts": attempts, "picks": picks, "in_bin": binned,
+        "cleared": len(binned) / len(scene.objects),
+        "grasp_success_rate": picks / executed if executed else None,
+        "executed": executed, "skipped": len(attempts) - executed,
+        "pick_success": cleared, "table_clear": cleared, "end_reason": book.end,
+        "reason": None if cleared else book.end, "target": None, "visible_fraction": None,
+        "retries": sum(a["retries"] for a in attempts),
+        "scene": {"subseed": scene.subseed, "graspable": scene.graspable,
+                  "touching": scene.touching, "anchor": scene.target},
+        "stages": {"scene": {"wall_s": scene_wall}, "perceive": {"wall_s": perceive},
+                   "plan": {"wall_s": plan},
+                   "execute": {"wall_s": max(0.0, sim_wall - perceive - plan)}},
+        "sim_seconds": sum(a["sim_s"] for a in attempts),
+        "wall_seconds": time.perf_counter() - wall0,
+        "cpu_seconds": time.process_time() - cpu0,  # this process's CPU: wall when uncontended
+    }

@@ -1,0 +1,237 @@
+"""Clear-the-table: the no-target detector, the attempt judge, the summary and a full round."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from perception.errors import InputError
+
+
+def _box():
+    from planning.cell_model import BinBox
+
+    return BinBox(center=np.array([0.1, -0.6]), half=np.array([0.15, 0.1]), floor_z=0.02,
+                  top_z=0.2)
+
+
+def test_judge_attempt():
+    from station.clear_judge import judge_attempt, on_table
+
+    box = _box()
+    start = {"a": np.array([0.6, 0.0, 0.03]), "b": np.array([0.6, 0.1, 0.03]),
+             "c": np.array([0.1, -0.6, 0.05])}  # c already in the bin
+    ok = judge_attempt(start, {**start, "a": np.array([0.12, -0.62, 0.05])}, box)
+    assert ok["success"] and ok["picked"] == "a" and ok["reason"] is None
+    assert on_table({**start, "a": np.array([0.12, -0.62, 0.05])}, box) == ["b"]
+    both = judge_attempt(start, {"a": np.array([0.12, -0.62, 0.05]),
+                                 "b": np.array([0.08, -0.58, 0.08]), "c": start["c"]}, box)
+    assert not both["success"] and both["picked"] is None
+    assert both["collateral"]["in_bin"] == ["a", "b"] and "together" in both["reason"]
+    lifted = judge_attempt(start, {**start, "a": np.array([0.12, -0.62, 0.05]),
+                                   "b": np.array([0.6, 0.1, 0.2])}, box)
+    assert not lifted["success"] and lifted["collateral"]["lifted"] == ["b"]
+    miss = judge_attempt(start, {**start, "b": np.array([0.65, 0.1, 0.03]),
+                                 "a": np.array([0.6, 0.0, -0.4])}, box)
+    assert not miss["success"] and miss["reason"] == "nothing went into the bin"
+    assert miss["collateral"]["moved"] == ["a", "b"] and miss["collateral"]["fallen"] == ["a"]
+    assert on_table({**start, "a": np.array([0.6, 0.0, -0.4])}, box) == ["b"]
+
+
+def test_round_settings(scenario):
+    from station.clear_task import EpisodeConfig, clear_scenario, episode_fn_spec
+    from station.evaluation.runner import resolve_episode_fn
+
+    two = clear_scenario(scenario, 2, seed=5)
+    assert len(two.scene.objects) == 2 and two.scene.objects == clear_scenario(
+        scenario, 2, seed=5).scene.objects
+    five = clear_scenario(scenario, 5, seed=5).scene
+    assert (five.min_objects, five.max_objects) == (5, 5)
+    for bad in (0, 10):
+        with pytest.raises(InputError, match="1..9 objects"):
+            episode_fn_spec(bad)
+    fn, config_cls = resolve_episode_fn(episode_fn_spec(3))
+    assert callable(fn) and fn.__name__ == "clear_round_3" and config_cls is EpisodeConfig
+    with pytest.raises(AttributeError):
+        resolve_episode_fn("station.clear_task:clear_round_x")
+
+
+def test_round_stop_rule():
+    """Two executed misses in a row end a round; a failed plan skips its object instead."""
+    from station.clear_task import EpisodeConfig, _Round
+
+    book = _Round(EpisodeConfig(objects=2))
+    miss = {"success": False, "executed": True, "target": "a"}
+    book.add(miss)
+    book.add({"success": False, "executed": False, "target": "b"})  # plan failed
+    assert book.skip == ["b"] and book.go_on(["a", "b"])
+    book.add({"success": True, "executed": True, "target": "a"})
+    assert book.skip == [] and book.failures == 0
+    book.add(miss)
+    book.add(miss)
+    assert not book.go_on(["b"]) and book.end == "2 consecutive failed attempts"
+    assert not _Round(EpisodeConfig(objects=2)).go_on([])
+
+
+def _rendered(scenario, objects):
+    """A station of ``objects`` (name, xy, yaw) resting on the table, and its camera frame."""
+    from station.builder import build_station
+    from station.camera_io import capture
+    from station.catalog import get_object
+    from station.scene_spec import SceneSpec
+    from station.scenes.geometry import resting
+
+    placed = [resting(get_object(n), xy, yaw) for n, xy, yaw in objects]
+    station = build_station(scenario, SceneSpec(seed=0, target=objects[0][0], objects=placed))
+    return station, capture(station, station.diagram.CreateDefaultContext())
+
+
+@pytest.fixture(scope="module")
+def library():
+    from perception.templates import TemplateLibrary
+    from station.paths import DEFAULT_LIBRARY
+
+    return TemplateLibrary.load(DEFAULT_LIBRARY)
+
+
+@pytest.mark.parametrize("box", ["tea_box_mint", "tea_box"])
+def test_detect_any_picks_the_right_lookalike(scenario, library, box):
+    """A box and a can, the box's look-alike template in the library: the detector names
+    the box that is there and its best grasp lies on it."""
+    from perception.detect_any import detect_any
+    from station.catalog import lookalikes
+
+    twin = lookalikes(box, library.names())
+    assert twin, f"{box} has no look-alike template"
+    station, frame = _rendered(scenario, [(box, (0.6, -0.06), 0.4),
+                                          ("soda_can", (0.62, 0.1), 0.0)])
+    out = detect_any(library, frame.color, frame.depth, frame.K, frame.X_WC, "ours")
+    assert out.reason is None and out.candidates
+    diag = out.diagnostics
+    assert diag["target"] == box and diag["templates"] == len(library.names())
+    scores = {row["name"]: row["score"] for row in diag["ranking"]}
+    assert scores[box] == diag["score"] > scores.get(twin[0], 0.0)
+    g = out.candidates[0].image_grasp
+    assert frame.label[int(round(g.y)), int(round(g.x))] == station.object_label(box)
+
+
+def test_grasp_detector_any_target(scenario, library):
+    from pydrake.systems.framework import DiagramBuilder
+
+    from perception.detector_system import GraspDetector
+
+    station, _ = _rendered(scenario, [("tea_box_mint", (0.6, -0.06), 0.4),
+                                      ("soda_can", (0.62, 0.1), 0.0)])
+    builder = DiagramBuilder()
+    st = builder.AddSystem(station.diagram)
+    detectors = [builder.AddSystem(GraspDetector(library, intrinsics=station.intrinsics(),
+                                                 any_target=flag)) for flag in (True, False)]
+    for det in detectors:
+        for port in ("color_image", "depth_image", "X_WC"):
+            builder.Connect(st.GetOutputPort(f"camera.{port}"), det.GetInputPort(port))
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    any_out, none_out = (d.GetOutputPort("candidates").Eval(d.GetMyContextFromRoot(context))
+                         for d in detectors)
+    assert any_out.candidates and any_out.diagnostics["target"] == "tea_box_mint"
+    assert none_out.candidates == [] and none_out.reason == "no_template"  # unchanged
+    any_ctx = detectors[0].GetMyContextFromRoot(context)
+    detectors[0].GetInputPort("exclude").FixValue(any_ctx, ["tea_box_mint"])
+    other = detectors[0].GetOutputPort("candidates").Eval(any_ctx)
+    assert other.diagnostics["target"] == "soda_can"
+    assert other.diagnostics["templates"] == len(library.names()) - 1
+    named = detectors[0]
+    named.GetInputPort("target").FixValue(named.GetMyContextFromRoot(context), "soda_can")
+    out = named.GetOutputPort("candidates").Eval(named.GetMyContextFromRoot(context))
+    assert out.candidates and out.diagnostics["target"] == "soda_can"
+
+
+def _round(method: str, family: str, picks: list[bool], n: int = 5, status: str = "ok",
+           wall: float = 60.0, index: int = 0) -> dict:
+    attempts = [{"object": f"o{i}", "success": s, "reason": None if s else "missed",
+                 "collateral": {}, "wall_s": 10.0, "sim_s": 5.0} for i, s in enumerate(picks)]
+    return {"method": method, "index": index, "status": status, "task": "clear",
+            "family": family, "n_objects": n, "attempts": attempts,
+            "in_bin": [a["object"] for a in attempts if a["success"]],
+            "table_clear": sum(picks) == n, "wall_seconds": wall}
+
+
+def test_clear_summary(tmp_path):
+    from station.evaluation.clear_summary import format_clear_table, plot_clear, summarize_clear
+
+    skipped = _round("ours", "pile", [True] * 5, index=0)
+    skipped["attempts"].append({"object": "o9", "success": False, "executed": False})
+    records = [skipped,
+               _round("ours", "packed", [True, False, True, False, False], index=1),
+               _round("oracle", "pile", [True] * 4 + [False, True], index=0),
+               {"method": "oracle", "index": 1, "status": "timeout", "wall_seconds": 900.0}]
+    summary = summarize_clear(records, methods=("oracle", "ours"))
+    ours, oracle = summary["methods"]["ours"], summary["methods"]["oracle"]
+    assert list(summary["methods"]) == ["oracle", "ours"]
+    assert ours["attempts"] == 10 and ours["grasp_success_rate"] == 0.7
+    assert ours["skipped"] == 1
+    assert ours["percent_cleared"] == 70.0 and ours["rounds_cleared"] == 1
+    assert ours["picks_per_min"] == pytest.approx(60.0 * 7 / 120.0)
+    assert ours["by_family"]["packed"]["percent_cleared"] == 40.0
+    assert oracle["failed"] == 1 and oracle["percent_cleared"] == 50.0  # timeout: 0 of 5
+    assert list(oracle["by_family"]) == ["pile"]
+    table = format_clear_table(summary)
+    assert "grasp SR" in table and "packed" in table
+    assert plot_clear(summary, tmp_path / "c.png").stat().st_size > 0
+
+
+def test_oracle_round_runs_to_the_end_and_resumes(tmp_path):
+    """A 2-object round with the oracle through the runner; a torn last line (kill -9 in a
+    write) is repaired and the finished round is not run again; the report summarises it."""
+    from station.clear_task import episode_fn_spec
+    from station.evaluation.config import EvaluationConfig
+    from station.evaluation.report import write_report
+    from station.evaluation.runner import run_batch
+
+    scenario = tmp_path / "two.yaml"
+    scenario.write_text("scene:\n  family: pile\n  objects: [soda_can, toothpaste_box]\n")
+    config = EvaluationConfig(episodes=1, methods=("oracle",), episode_fn=episode_fn_spec(2),
+                              scenario=str(scenario), scenes="pile", timeout_s=900.0)
+    out = tmp_path / "eval"
+    first = run_batch(config, out, progress=False)
+    (record,) = first.records
+    assert record["status"] == "ok", record.get("traceback")
+    assert record["task"] == "clear" and record["family"] == "pile"
+    assert sorted(record["objects"]) == ["soda_can", "toothpaste_box"]
+    assert record["end_reason"] and 1 <= len(record["attempts"]) <= 6
+    for attempt in record["attempts"]:
+        assert {"object", "success", "reason", "collateral", "wall_s", "sim_s"} <= set(attempt)
+    assert record["cleared"] == len(record["in_bin"]) / 2
+    assert record["grasp_success_rate"] == pytest.approx(
+        sum(a["success"] for a in record["attempts"]) / len(record["attempts"]))
+
+    log = out / "episodes.jsonl"
+    lines = log.read_bytes()
+    log.write_bytes(lines + b'{"method": "oracle", "index": 1, "att')  # torn by kill -9
+    again = run_batch(config, out, progress=False)
+    assert (again.ran, again.skipped) == (0, 1) and log.read_bytes() == lines
+    assert again.records == first.records
+    summary = write_report(out, echo=False)
+    assert summary["task"] == "clear"
+    assert summary["methods"]["oracle"]["attempts"] == len(record["attempts"])
+    assert json.loads((out / "summary.json").read_text()) == summary
+    assert (out / "clear_vs_family.png").is_file()
+
+
+@pytest.mark.parametrize(("extra", "match"), [
+    ("--task clear --objects 12", "1..9 objects"),
+    ("--task clear --objects x", "--objects must be an integer"),
+    ("--task clear --scenes lean", "pile or packed"),
+    ("--task clear --episode-fn tests.episode_fixtures:deterministic", "drop --episode-fn"),
+    ("--rounds 2", "--rounds needs --task clear"),
+])
+def test_evaluate_clear_bad_input(tmp_path, capsys, extra, match):
+    from station.cli import main
+
+    out = tmp_path / "eval"
+    argv = ["evaluate", "--methods", "oracle", "--out", str(out), "--no-progress",
+            *extra.split()]
+    assert main(argv) == 2
+    assert match in capsys.readouterr().err and not out.exists()
