@@ -6,15 +6,19 @@ ground truth is only used for scoring.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from perception.cornell import CornellDataset, split
+from perception.atomic_io import output_folder, write_image
+from perception.cornell import sample_stem, split
+from perception.errors import InputError
 from perception.grasp import Grasp
 from perception.metric import evaluate
 from perception.network.grasp_net import GraspNet
+from perception.network.sources import Source, has_selection, open_source
 
 
 def draw_grasps(rgb: np.ndarray, best: Grasp | None, truth: list[Grasp]) -> np.ndarray:
@@ -31,31 +35,59 @@ def draw_grasps(rgb: np.ndarray, best: Grasp | None, truth: list[Grasp]) -> np.n
     return img
 
 
-def evaluate_dataset(net: GraspNet, data: Path | str, split_mode: str = "image", fold: int = 0,
-                     n_folds: int = 5, seed: int = 0, use_all: bool = False, show: int = 0,
-                     show_dir: Path | str | None = None, rgb_only: bool = False,
+def check_depth_present(jobs: Sequence[tuple[Source, int]]) -> None:
+    """InputError naming the images (of ``(source, image id)`` jobs) that have no depth file,
+    and the ``--rgb-only`` flag that evaluates without depth."""
+    missing = [(src, i) for src, i in jobs if not src.dataset.has_depth(i)]
+    if missing:
+        names = ", ".join(str(src.dataset.root / sample_stem(i)) for src, i in missing[:5])
+        more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+        raise InputError(f"{len(missing)} of {len(jobs)} images have no depth (no "
+                         f"pcdXXXXd.tiff or pcdXXXX.txt): {names}{more}; pass --rgb-only to "
+                         "evaluate on RGB alone")
+
+
+def evaluate_sources(net: GraspNet, sources: Sequence[Source], rgb_only: bool = False,
+                     show: int = 0, show_dir: Path | str | None = None,
                      progress: bool = True) -> dict:
-    """``{"split", "fold", "images", "top1", "topk": {"1".."5"}}`` on the test fold (or every
-    image with ``use_all``); writes ``show`` drawings to ``show_dir``."""
+    """``{"images", "top1", "topk"}`` over the selected images of every source; draws the
+    first ``show`` images to ``show_dir``."""
     from tqdm import tqdm
 
-    dataset = CornellDataset(data)
-    ids = dataset.ids if use_all else split(dataset, split_mode, fold, n_folds, seed)[1]
+    jobs = [(src, i) for src in sources for i in src.ids]
+    if not rgb_only:
+        check_depth_present(jobs)
     preds, truth = [], []
     if show and show_dir:
-        Path(show_dir).mkdir(parents=True, exist_ok=True)
-    for k, image_id in enumerate(tqdm(ids, disable=not progress, desc="eval", unit="img")):
-        sample = dataset.load(image_id)
+        output_folder(show_dir, "--show-dir")
+    for k, (src, image_id) in enumerate(tqdm(jobs, disable=not progress, desc="eval",
+                                             unit="img")):
+        sample = src.dataset.load(image_id)
         grasps = net.predict(sample.rgb, None if rgb_only else sample.depth)
         preds.append(grasps)
         truth.append(sample.positives)
         if k < show and show_dir:
             out = Path(show_dir) / f"pcd{image_id:04d}_best.png"
-            cv2.imwrite(str(out), draw_grasps(sample.rgb, grasps[0] if grasps else None,
-                                              sample.positives))
-    result = evaluate(preds, truth)
-    return {"split": "all" if use_all else split_mode, "fold": None if use_all else fold,
-            **result}
+            write_image(out, draw_grasps(sample.rgb, grasps[0] if grasps else None,
+                                         sample.positives))
+    return evaluate(preds, truth)
+
+
+def evaluate_dataset(net: GraspNet, data: Path | str | Sequence[str], split_mode: str = "image",
+                     fold: int = 0, n_folds: int = 5, seed: int = 0, use_all: bool = False,
+                     show: int = 0, show_dir: Path | str | None = None,
+                     rgb_only: bool = False, progress: bool = True) -> dict:
+    """``{"split", "fold", "images", "top1", "topk": {"1".."5"}}`` on the test fold of one
+    dataset, or on every selected image of ``DIR[@IDS]`` specs with ``use_all`` (or when
+    several specs or ids are given); writes ``show`` drawings to ``show_dir``."""
+    specs = [str(data)] if isinstance(data, str | Path) else [str(d) for d in data]
+    whole = use_all or len(specs) > 1 or any(has_selection(s) for s in specs)
+    sources = [open_source(s) for s in specs]
+    if not whole:
+        sources[0].ids = split(sources[0].dataset, split_mode, fold, n_folds, seed)[1]
+    result = evaluate_sources(net, sources, rgb_only, show, show_dir, progress)
+    return {"split": "all" if whole else split_mode, "fold": None if whole else fold,
+            "data": specs, **result}
 
 
 def format_table(result: dict) -> str:

@@ -21,7 +21,11 @@ from perception.grasp import Grasp
 from perception.templates import Template, TemplateLibrary
 from station.catalog import get_object, load_catalog
 
-GRASP_SOURCES = ("analytic", "network")
+GRASP_SOURCES = ("network", "analytic")  # the first is the default
+# network settings for templates: candidates of 12 views (rotations, half-cell shifts) with
+# 300 proposals and 4 orientations each, pooled, up to 40 distinct grasps
+TEMPLATE_VIEWS = 12
+TEMPLATE_NETWORK = {"max_grasps": 40, "min_score": 0.01, "n_proposals": 300, "top_classes": 4}
 CROP_MARGIN = 16  # px around the object's mask
 DEPTH_SCALE = 1e-4  # m per unit of the stored 16-bit depth PNG
 # Views of a lying cylinder, evenly spaced in roll. Matched against clean renders of the two
@@ -77,11 +81,26 @@ def analytic_grasps(name: str, X_WO: np.ndarray, K: np.ndarray, X_WC: np.ndarray
 
 
 def network_grasp_fn(weights: str | Path) -> Callable[[np.ndarray, np.ndarray], list[Grasp]]:
-    """``(rgb, depth) -> grasps`` from the grasp network's weights file."""
+    """``(rgb, depth) -> grasps`` from the grasp network's weights file: the candidates of
+    ``TEMPLATE_VIEWS`` views pooled (``TEMPLATE_NETWORK`` settings). The function
+    carries ``weights_info`` (file name and sha256) for the manifests."""
     from perception.network import GraspNet
 
     net = GraspNet.load_weights(weights)
-    return lambda rgb, depth: net.predict(rgb, depth)
+
+    def predict(rgb: np.ndarray, depth: np.ndarray | None) -> list[Grasp]:
+        return net.predict(rgb, depth, views=TEMPLATE_VIEWS, **TEMPLATE_NETWORK)
+
+    predict.weights_info = weights_info(weights)  # type: ignore[attr-defined]
+    return predict
+
+
+def weights_info(weights: str | Path) -> dict:
+    """``{"file": name, "sha256": hex}`` of a weights file (recorded in manifests)."""
+    import hashlib
+
+    digest = hashlib.sha256(Path(weights).read_bytes()).hexdigest()
+    return {"file": Path(weights).name, "sha256": digest}
 
 
 def _shift(g: Grasp, dx: float, dy: float) -> Grasp:
@@ -98,7 +117,7 @@ def view_rolls(name: str, rolls: int = CYLINDER_ROLLS) -> list[float]:
     return [2.0 * math.pi * k / n for k in range(n)]
 
 
-def render_view(renderer, name: str, X_WO, grasps: str = "analytic",
+def render_view(renderer, name: str, X_WO, grasps: str = "network",
                 network: Callable | None = None, seed: int = 0) -> dict:
     """Render ``name`` at ``X_WO`` (a RigidTransform), crop it and label its grasps: the
     keyword arguments of ``TemplateLibrary.add_template`` / ``add_view``."""
@@ -126,43 +145,49 @@ def render_view(renderer, name: str, X_WO, grasps: str = "analytic",
     K[1, 2] -= y0
     meta = {"renderer": "station", "X_WC": np.asarray(frame.X_WC).tolist(),
             "X_WO": X_WO.GetAsMatrix4().tolist(), "crop": [x0, y0, x1, y1], "seed": seed}
+    if grasps == "network":
+        meta["grasp_weights"] = getattr(network, "weights_info", None)
     return {"image": frame.color[y0:y1, x0:x1], "depth": frame.depth[y0:y1, x0:x1],
             "mask": mask[y0:y1, x0:x1], "K": K, "grasps": [_shift(g, x0, y0) for g in found],
             "grasp_source": grasps, "meta": meta, "depth_scale": DEPTH_SCALE}
 
 
-def build_template(renderer, lib: TemplateLibrary, name: str, grasps: str = "analytic",
+def build_template(renderer, lib: TemplateLibrary, name: str, grasps: str = "network",
                    network: Callable | None = None, seed: int = 0,
                    rolls: int = CYLINDER_ROLLS) -> Template:
     """Render ``name`` with ``renderer`` (a ``SingleObjectRenderer``), label and store it:
     the canonical resting pose as the primary view, rolled poses (``view_rolls``) as extra
-    views ``roll<deg>``."""
+    views ``roll<deg>``; the old template is replaced only once every view is written."""
     from pydrake.math import RigidTransform, RotationMatrix
 
     X_WO = renderer.canonical_pose(name)
-    template = lib.add_template(name, **render_view(renderer, name, X_WO, grasps, network,
-                                                    seed), overwrite=True)
+    primary = render_view(renderer, name, X_WO, grasps, network, seed)
+    views = {}
     for roll in view_rolls(name, rolls)[1:]:
         X_roll = X_WO @ RigidTransform(RotationMatrix.MakeZRotation(roll))
         view = render_view(renderer, name, X_roll, grasps, network, seed)
         view["meta"]["roll"] = roll
-        template = lib.add_view(name, f"roll{round(math.degrees(roll)):03d}", **view)
-    return template
+        views[f"roll{round(math.degrees(roll)):03d}"] = view
+    # one atomic replacement of the template with all its views
+    return lib.add_template(name, **primary, overwrite=True, views=views)
 
 
-def build_library(out: str | Path, names: Sequence[str], grasps: str = "analytic",
+def build_library(out: str | Path, names: Sequence[str], grasps: str = "network",
                   weights: str | Path | None = None, scenario=None, seed: int = 0,
                   progress: bool = True, rolls: int = CYLINDER_ROLLS) -> TemplateLibrary:
-    """Build (or refresh) the templates of ``names`` in the library folder ``out``."""
+    """Build (or refresh) the templates of ``names`` in the library folder ``out``; network
+    grasps come from ``weights`` (default: the shipped weights)."""
     from tqdm import tqdm
 
+    from station.paths import DEFAULT_WEIGHTS
     from station.single_object import SingleObjectRenderer
 
     if grasps not in GRASP_SOURCES:
         raise InputError(f"unknown grasp source {grasps!r}; choose from {GRASP_SOURCES}")
     network = None
     if grasps == "network":
-        if weights is None or not Path(weights).is_file():
+        weights = DEFAULT_WEIGHTS if weights is None else weights
+        if not Path(weights).is_file():
             raise InputError(f"--grasps network needs a weights file; {weights} does not exist")
         network = network_grasp_fn(weights)
     lib = TemplateLibrary(out, create=True)

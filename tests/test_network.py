@@ -139,3 +139,64 @@ def test_cli_train_resume_and_eval(tmp_path):
     assert set(result["topk"]) == {"1", "2", "3", "4", "5"}
     assert list((tmp_path / "show").glob("*.png"))
     assert main(["eval-cornell", "--data", str(tmp_path / "none"), "--weights", str(ckpt)]) == 2
+
+
+def test_select_grasps_per_class_nms_and_distinct():
+    """Rotated NMS runs within each orientation class; survivors that match a better grasp
+    by the Cornell criterion are dropped, so every pair left is distinct."""
+    from perception.metric import matches
+    from perception.network.fcgn import select_grasps
+
+    rows = [[50, 50, 40, 12, 0.0, 0.9], [51, 50, 40, 12, 0.0, 0.8],   # same class: NMS
+            [50, 50, 40, 12, 0.15, 0.7],                               # next class, same spot
+            [50, 50, 40, 12, math.pi / 2, 0.6],                        # crossing: distinct
+            [50, 80, 40, 12, 0.0, 0.5], [50, 110, 40, 12, 0.0, 0.01]]  # along; under min_score
+    cand = np.array(rows, dtype=float)
+    classes = np.array([9, 9, 10, 0, 9, 9])
+    out = select_grasps(cand, classes, max_grasps=10, min_score=0.05, iou=0.3)
+    assert out[:, 5].tolist() == [0.9, 0.6, 0.5]
+    grasps = [Grasp(*r) for r in out]
+    assert not any(matches(a, b) for i, a in enumerate(grasps) for b in grasps[:i])
+    assert len(select_grasps(cand, classes, 2, 0.05, 0.3)) == 2
+
+
+def test_sources_select_ids_and_objects(tmp_path):
+    from perception.errors import InputError
+    from perception.network.sources import open_source, parse_ids
+
+    assert parse_ids("3-5,9") == {3, 4, 5, 9}
+    with pytest.raises(InputError):
+        parse_ids("5-3")
+    ds = toy_dataset(tmp_path, 6, seed=2)
+    a, b = ds.ids[1:3]
+    assert open_source(f"{tmp_path}@{a}-{b}").ids == [a, b]
+    first = ds.object_of(ds.ids[0])
+    only = open_source(f"{tmp_path}@objects={first}").ids
+    rest = open_source(f"{tmp_path}@except={first}").ids
+    assert only and sorted(only + rest) == ds.ids
+    with pytest.raises(InputError):
+        open_source(f"{tmp_path}@900-999")
+
+
+def test_augmented_views_keep_grasps_and_move_the_crop():
+    from perception.network.augment import EXTEND, AugmentConfig, augmented, random_view
+
+    ext = int(math.ceil(160 * EXTEND))
+    image = np.full((ext, ext, 3), 128, np.uint8)
+    g = Grasp(ext / 2, ext / 2, 40.0, 12.0, 0.3)
+    rng = np.random.default_rng(0)
+    centres = {(round(random_view(ext, 160, rng, AugmentConfig()).region.cx, 3))
+               for _ in range(5)}
+    assert len(centres) == 5  # the crop is never pinned to the same (label) centre
+    out, kept = augmented(image, [g], 160, rng, AugmentConfig())
+    assert out.shape == (160, 160, 3) and len(kept) == 1
+    assert abs(kept[0].x - 80) < 0.2 * 160 and abs(kept[0].y - 80) < 0.2 * 160
+
+
+def test_multi_view_predict_pools_views(tmp_path):
+    ds = toy_dataset(tmp_path, 1, seed=4)
+    s = ds.load(ds.ids[0])
+    net = GraspNet(config_for("small"))
+    many = net.predict(s.rgb, s.depth, views=4, max_grasps=50, min_score=0.0)
+    assert many and all(isinstance(g, Grasp) for g in many)
+    assert many == sorted(many, key=lambda g: -g.score)

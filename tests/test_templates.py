@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -20,6 +21,7 @@ from perception.templates import (
     read_user_grasps,
 )
 
+REAL_TEMPLATE = "pcd0100"  # a real Cornell image (cornell_samples) for `templates add`
 GRASPS = [Grasp(100, 80, 40, 16, 0.3, 0.9), Grasp(200, 150, 30, 12, -1.2, 0.8)]
 
 
@@ -131,7 +133,7 @@ def test_cli_templates_add_and_detect(tmp_path, rgb):
     lib = str(tmp_path / "lib")
     add = ["templates", "add", "--library", lib, "--name", "mug", "--image",
            str(tmp_path / "t.png")]
-    assert main(add) == 2  # no grasps and no network weights
+    assert main(add + ["--weights", str(tmp_path / "none.pt")]) == 2  # no such weights
     assert main(add + ["--grasps", str(gfile)]) == 0
     M = similarity_homography((160, 120), (320, 240), 25.0, 0.9)
     scene, _ = warp_into_scene(rgb[:, :, 0], M)
@@ -154,3 +156,67 @@ def test_cli_templates_add_and_detect(tmp_path, rgb):
     assert main(detect + ["--scene", str(tmp_path / "bad.png")]) == 2
     assert main(["detect", "--library", str(tmp_path / "none"), "--target", "mug",
                  "--scene", str(tmp_path / "s.png")]) == 2
+
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "models" / "templates"
+ANALYTIC = ROOT / "models" / "templates_analytic"
+CORNELL = ROOT.parent / "shared" / "data" / "cornell_samples"
+
+
+def _distinct(grasps: list[Grasp]) -> bool:
+    """Every pair differs by the Cornell criterion (Jaccard < 0.25 or angle >= 30 deg)."""
+    from perception.metric import matches
+
+    return not any(matches(a, b) for i, a in enumerate(grasps) for b in grasps[:i])
+
+
+def test_shipped_library_holds_network_grasps():
+    """The shipped library's grasps come from the shipped weights (named and hashed in each
+    manifest), >= 10 distinct ones per view; the analytic library ships beside it."""
+    from station.paths import DEFAULT_WEIGHTS
+    from station.template_builder import weights_info
+
+    info = weights_info(DEFAULT_WEIGHTS)
+    lib = TemplateLibrary.load(SHIPPED)
+    templates = lib.load_all()
+    assert len(templates) >= 15
+    for t in templates:
+        for view in t.all_views:
+            assert view.grasp_source == "network", view.name
+            assert view.meta["grasp_weights"] == info, view.name
+            assert len(view.grasps) >= 10 and _distinct(view.grasps), view.name
+    analytic = TemplateLibrary.load(ANALYTIC)
+    assert analytic.names() == lib.names()
+    assert {t.grasp_source for t in analytic.load_all()} == {"analytic"}
+
+
+def test_network_template_of_a_rendered_object_has_10_distinct_grasps():
+    from station.paths import DEFAULT_WEIGHTS
+    from station.single_object import SingleObjectRenderer
+    from station.template_builder import network_grasp_fn, render_view
+
+    renderer = SingleObjectRenderer()
+    network = network_grasp_fn(DEFAULT_WEIGHTS)
+    for name in ("cracker_box", "soda_can"):
+        view = render_view(renderer, name, renderer.canonical_pose(name), "network", network)
+        assert view["grasp_source"] == "network"
+        assert len(view["grasps"]) >= 10 and _distinct(view["grasps"]), name
+
+
+@pytest.mark.skipif(not CORNELL.is_dir(), reason="real Cornell samples not staged")
+def test_templates_add_predicts_grasps_on_a_real_cornell_image(tmp_path):
+    """``templates add`` without --grasps runs the shipped network on a real photograph; at
+    least one of its grasps passes the Cornell metric against the image's own cpos.txt."""
+    from perception.cornell import read_rectangles
+    from perception.metric import is_correct
+    from station.cli import main
+
+    stem = CORNELL / REAL_TEMPLATE
+    lib = tmp_path / "lib"
+    assert main(["templates", "add", "--library", str(lib), "--name", "real", "--image",
+                 f"{stem}r.png", "--depth", f"{stem}d.tiff"]) == 0
+    t = TemplateLibrary.load(lib).get("real")
+    assert t.grasp_source == "network" and t.meta["grasp_weights"]["file"] == "fcgn_small.pt"
+    truth = read_rectangles(Path(f"{stem}cpos.txt"))
+    assert any(is_correct(g, truth) for g in t.grasps)

@@ -197,18 +197,19 @@ class FCGN(nn.Module):
         return terms
 
     @torch.no_grad()
-    def detect(self, x: torch.Tensor, max_grasps: int = 20, min_score: float = 0.05,
-               nms_iou: float = 0.3, n_proposals: int = 50) -> list[np.ndarray]:
-        """Per image an (N, 6) array ``(cx, cy, w, h, theta, score)``, best first.
+    def candidates(self, x: torch.Tensor, n_proposals: int = 150, top_classes: int = 3,
+                   spread: float = 0.9) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per image the raw candidates ``(N, 6)`` and their orientation classes (0-based).
 
-        Each proposal yields a grasp for its two most likely orientation classes, scored by
-        the class probability (plus both neighbouring bins' with ``angle_smoothing``, which
-        ranks grasps by the confidence of the angle within +-1.5 bins); candidates
-        under ``min_score`` are dropped (but an image keeps at least its best one), then
-        rotated NMS over all of them.
+        Each proposal yields a grasp for its ``top_classes`` most likely orientation classes,
+        scored by the class probability (plus both neighbouring bins' with
+        ``angle_smoothing``: the confidence of the angle within +-1.5 bins). With ``spread``
+        > 0 every candidate is also offered at its proposal's own centre (score x
+        ``spread``): the refinement pulls neighbouring proposals onto the same few grasps,
+        the proposal grid covers the whole object.
         """
         feats, logits, deltas, anchors = self.propose_raw(x)
-        props = self.proposals(logits, deltas, anchors, 300, n_proposals)
+        props = self.proposals(logits, deltas, anchors, 1000, n_proposals)
         cls_logits, box_deltas = self.head(self.roi_align(feats, props))
         probs = torch.softmax(cls_logits, dim=1)
         results, start = [], 0
@@ -218,27 +219,73 @@ class FCGN(nn.Module):
             start += n
             if self.cfg.angle_smoothing:  # P(angle within one bin), the bins wrap at +-90 deg
                 p = p + torch.roll(p, 1, dims=1) + torch.roll(p, -1, dims=1)
-            k = min(2, p.shape[1])
+            k = min(top_classes, p.shape[1])
             score, cls = torch.topk(p, k, dim=1)
             rows = torch.arange(n)[:, None].expand(n, k).reshape(-1)
             cls, score = cls.reshape(-1), score.reshape(-1)
             refined = decode(d[rows, cls], boxes[rows])
             theta = class_angle(cls + 1, self.cfg.n_bins)
-            cand = torch.cat([refined, theta[:, None], score[:, None]], 1).numpy()
-            results.append(_rotated_nms(cand, max_grasps, min_score, nms_iou))
+            cand = torch.cat([refined, theta[:, None], score[:, None]], 1)
+            classes = cls
+            if spread:
+                at_prop = torch.cat([boxes[rows, :2], refined[:, 2:]], 1)
+                cand = torch.cat([cand, torch.cat([at_prop, theta[:, None],
+                                                   spread * score[:, None]], 1)])
+                classes = torch.cat([cls, cls])
+            results.append((cand.numpy(), classes.numpy()))
         return results
 
+    @torch.no_grad()
+    def detect(self, x: torch.Tensor, max_grasps: int = 30, min_score: float = 0.05,
+               nms_iou: float = 0.3, n_proposals: int = 150, top_classes: int = 3,
+               spread: float = 0.9) -> list[np.ndarray]:
+        """Per image an (N, 6) array ``(cx, cy, w, h, theta, score)``, best first: the
+        ``candidates`` through ``select_grasps`` (per-class rotated NMS as in FCGN, then one
+        grasp per distinct place/angle)."""
+        return [select_grasps(c, k, max_grasps, min_score, nms_iou)
+                for c, k in self.candidates(x, n_proposals, top_classes, spread)]
 
-def _rotated_nms(cand: np.ndarray, max_grasps: int, min_score: float,
-                 iou: float) -> np.ndarray:
-    if len(cand) == 0:
-        return cand.reshape(0, 6)
-    cand = cand[np.argsort(-cand[:, 5])]
-    keep_mask = cand[:, 5] >= min_score
-    keep_mask[0] = True
-    cand = cand[keep_mask]
+
+def _nms_rotated(cand: np.ndarray, iou: float) -> np.ndarray:
+    """Indices kept by ``cv2.dnn.NMSBoxesRotated`` (``cand`` sorted best first)."""
     rects = [((float(c[0]), float(c[1])), (float(c[2]), float(c[3])), math.degrees(c[4]))
              for c in cand]
     idx = cv2.dnn.NMSBoxesRotated(rects, cand[:, 5].astype(float).tolist(), 0.0, iou)
-    idx = np.asarray(idx, dtype=int).reshape(-1)
-    return cand[np.sort(idx)][:max_grasps] if len(idx) else cand[:1]
+    return np.sort(np.asarray(idx, dtype=int).reshape(-1))
+
+
+def _distinct(cand: np.ndarray, max_grasps: int) -> np.ndarray:
+    """Greedy (best first): keep a grasp unless a kept one matches it by the Cornell
+    criterion (Jaccard > 0.25 and angle within 30 deg)."""
+    from perception.grasp import Grasp
+    from perception.metric import matches
+
+    kept: list[Grasp] = []
+    rows = []
+    for i, c in enumerate(cand):
+        g = Grasp(*map(float, c))
+        if not any(matches(g, k) for k in kept):
+            kept.append(g)
+            rows.append(i)
+            if len(rows) >= max_grasps:
+                break
+    return cand[rows]
+
+
+def select_grasps(cand: np.ndarray, classes: np.ndarray, max_grasps: int, min_score: float,
+                  iou: float) -> np.ndarray:
+    """Score filter, rotated NMS within each orientation class (FCGN), then at most
+    ``max_grasps`` mutually distinct grasps, best first."""
+    if len(cand) == 0:
+        return cand.reshape(0, 6)
+    order = np.argsort(-cand[:, 5], kind="stable")
+    cand, classes = cand[order], classes[order]
+    keep_mask = cand[:, 5] >= min_score
+    keep_mask[0] = True
+    cand, classes = cand[keep_mask], classes[keep_mask]
+    survivors = []
+    for c in np.unique(classes):
+        members = np.nonzero(classes == c)[0]
+        survivors.extend(members[_nms_rotated(cand[members], iou)])
+    cand = cand[np.sort(np.asarray(survivors, dtype=int))]
+    return _distinct(cand, max_grasps)

@@ -6,20 +6,28 @@ import argparse
 import json
 from pathlib import Path
 
+from station.cli import seed_int
+
 _BACKBONES = ("small", "resnet18", "resnet50")
 
 
 def _data_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", required=True, help="Cornell-layout dataset folder")
+    p.add_argument("--data", required=True, action="append",
+                   help="Cornell-layout dataset folder, or DIR@IDS (e.g. DIR@100-154) for "
+                        "those image ids (DIR@objects=a,b / DIR@except=a,b: by object); "
+                        "repeat to combine datasets; 'real' = the fixed real validation set "
+                        "(cornell_samples + cornell_folder01@155-169)")
     p.add_argument("--split", choices=("image", "object"), default="image",
                    help="image-wise or object-wise cross-validation (default image)")
     p.add_argument("--fold", type=int, default=0, help="fold index 0..folds-1 (default 0)")
     p.add_argument("--folds", type=int, default=5, help="number of folds (default 5)")
     p.add_argument("--all", action="store_true", help="use every image (no split)")
-    p.add_argument("--seed", type=int, default=None,
+    p.add_argument("--seed", type=seed_int, default=None,
                    help="split (and training) seed; default 0, for eval-cornell the seed the "
                         "weights were trained with, so the fold matches")
-    p.add_argument("--rgb-only", action="store_true", help="ignore depth (RGB input)")
+    p.add_argument("--rgb-only", action="store_true",
+                   help="ignore depth (RGB input); eval-cornell refuses images without "
+                        "depth unless given")
     p.add_argument("--threads", type=int, default=2,
                    help="torch CPU threads (default 2; 1 is faster on an oversubscribed CPU)")
 
@@ -38,6 +46,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint-every", type=int, default=200, help="steps (default 200)")
     p.add_argument("--out", required=True, help="checkpoint / weights file to write")
     p.add_argument("--resume", action="store_true", help="continue from --out")
+    p.add_argument("--init", default=None, help="fine-tune from this weights file")
+    p.add_argument("--source-weights", default=None,
+                   help="comma-separated draw weight per --data source (default equal)")
+    p.add_argument("--val", action="append", default=[],
+                   help="validation DIR[@IDS] (repeatable; 'real' = the fixed real set): "
+                        "scored every --val-every steps, the best weights go to OUT.best.pt")
+    p.add_argument("--val-every", type=int, default=200, help="steps (default 200)")
+    p.add_argument("--minutes", type=float, default=None,
+                   help="time box: checkpoint and stop after this many minutes")
     p.set_defaults(func=run_train)
 
     e = subparsers.add_parser(
@@ -52,19 +69,40 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.set_defaults(func=run_eval)
 
 
+def _source_weights(text: str | None, n: int) -> list[float] | None:
+    from perception.errors import InputError
+
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"--source-weights: expected numbers, got {text!r}") from None
+    if len(values) != n or min(values) < 0 or sum(values) <= 0:
+        raise InputError(f"--source-weights: give {n} non-negative weights, got {text!r}")
+    return values
+
+
 def run_train(args: argparse.Namespace) -> int:
     """Train; exit 0 when weights were written."""
     import torch
 
+    from perception.atomic_io import check_output_file
     from perception.errors import InputError
+    from perception.network.sources import REAL_VALIDATION
     from perception.training import train
 
+    check_output_file(args.out)  # before training, not at the first checkpoint
     torch.set_num_threads(max(1, args.threads))
     if args.epochs <= 0 or args.batch_size <= 0:
         raise InputError("--epochs and --batch-size must be positive")
+    weights = _source_weights(args.source_weights, len(args.data))
+    val = [v for spec in args.val for v in (REAL_VALIDATION if spec == "real" else [spec])]
     summary = train(args.data, args.out, args.split, args.fold, args.backbone, args.epochs,
                     args.batch_size, args.lr, args.seed or 0, args.resume, args.rgb_only,
-                    args.folds, args.all, args.checkpoint_every)
+                    args.folds, args.all, args.checkpoint_every, init=args.init,
+                    source_weights=weights, val=val,
+                    val_every=args.val_every if val else 0, minutes=args.minutes)
     print(json.dumps(summary))
     return 0
 
@@ -73,18 +111,22 @@ def run_eval(args: argparse.Namespace) -> int:
     """Evaluate; exit 0 after printing/writing the result."""
     import torch
 
+    from perception.atomic_io import atomic_write_json, check_output_file
     from perception.evaluation import evaluate_dataset, format_table
     from perception.network.grasp_net import GraspNet
+    from perception.network.sources import REAL_VALIDATION
 
+    if args.json:
+        check_output_file(args.json)
     torch.set_num_threads(max(1, args.threads))
     net = GraspNet.load_weights(args.weights)
     show_dir = args.show_dir or (Path(args.json).parent / "show" if args.json else Path("show"))
     seed = args.seed if args.seed is not None else int(net.meta.get("seed", 0))
-    result = evaluate_dataset(net, args.data, args.split, args.fold, args.folds, seed,
+    data = [d for spec in args.data for d in (REAL_VALIDATION if spec == "real" else [spec])]
+    result = evaluate_dataset(net, data, args.split, args.fold, args.folds, seed,
                               args.all, args.show, show_dir,
                               args.rgb_only or bool(net.meta.get("rgb_only")))
     print(format_table(result))
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(result, indent=1))
+        atomic_write_json(args.json, result)
     return 0
