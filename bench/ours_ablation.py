@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import sys
 from pathlib import Path
+
+from perception.atomic_io import atomic_write_json
 
 CACHE = Path("out/bench/occlusion/scenes")
 
@@ -34,13 +35,13 @@ def run(scenes: int = 30, out: Path = Path("out/bench/ablation")) -> dict[str, d
                 bench.make_matcher = functools.partial(_matcher, make_matcher, guided)
                 report = bench.run_occlusion_bench(out / name.replace(" ", "_"), scenes,
                                                    methods=["ours"], cache=CACHE,
-                                                   progress=False)
+                                                   progress=False, split="dev")
                 table[name] = {k: v["success"] for k, v in report["methods"]["ours"].items()}
                 print(f"{name:24s}", "  ".join(f"{k} {v:.2f}" for k, v in table[name].items()),
                       flush=True)
     finally:
         transfer.transfer_ours, bench.make_matcher = original, make_matcher
-    (out / "ablation.json").write_text(json.dumps(table, indent=1))
+    atomic_write_json(out / "ablation.json", table)
     return table
 
 

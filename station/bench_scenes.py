@@ -1,9 +1,10 @@
 """Rendered, ground-truthed benchmark scenes with an on-disk cache.
 
-A scene is ``generate_scene(scenario, seed, (v, v), target)`` (the scenario's tolerance gives
-+-0.05 around the visible fraction ``v``), rendered once by the station camera. Its colour
-(PNG), depth (float32 TIFF, metres), label (16-bit PNG) and a JSON record (SceneSpec, K, X_WC,
-labels, the visible ground-truth grasps) go under ``DIR/scenes/v<v>_s<seed>/`` so reruns skip
+A scene is ``generate_scene(scenario, seed, (v, v), target, family)`` (the scenario's
+tolerance gives +-0.05 around the visible fraction ``v``), rendered once by the station camera.
+Its colour (PNG), depth (float32 TIFF, metres), label (16-bit PNG) and a JSON record
+(SceneSpec, K, X_WC, labels, the visible ground-truth grasps, the generation time) go under
+``DIR/scenes/[<family>/]v<v>_s<seed>/`` (no family folder for ``lean``) so reruns skip
 scene generation, rendering and labelling. The ground truth carries a key of the labeler and
 ground-truth code; when that code changes it is recomputed from the cached label image.
 """
@@ -13,12 +14,14 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from perception.atomic_io import atomic_output, atomic_write_json, write_image
 from perception.grasp import Grasp
 from station.scene_spec import SceneSpec
 
@@ -40,6 +43,7 @@ class BenchScene:
     target_label: int
     obstacle_labels: list[int]
     ground_truth: list[Grasp]
+    generation_s: float | None = None  # wall time of generate_scene (None: not recorded)
 
     @property
     def target(self) -> str:
@@ -72,8 +76,10 @@ def compute_ground_truth(spec: SceneSpec, label: np.ndarray, target_label: int,
                                 K, X_WC, seed=spec.seed)
 
 
-def scene_dir(root: Path, level: float, seed: int) -> Path:
-    return Path(root) / f"v{level:.2f}_s{seed:03d}"
+def scene_dir(root: Path, level: float, seed: int, family: str = "lean") -> Path:
+    """The cache folder of one scene (``lean`` scenes keep the original layout)."""
+    base = Path(root) if family == "lean" else Path(root) / family
+    return base / f"v{level:.2f}_s{seed:03d}"
 
 
 def _grasp_rows(grasps: list[Grasp]) -> list[list[float]]:
@@ -84,17 +90,16 @@ def save_scene(folder: Path, s: BenchScene) -> None:
     """Write one scene's images and record (atomically: the record is written last)."""
     import tifffile
 
-    folder.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(folder / "color.png"), cv2.cvtColor(s.color, cv2.COLOR_RGB2BGR))
-    tifffile.imwrite(folder / "depth.tiff", s.depth.astype(np.float32))
-    cv2.imwrite(str(folder / "label.png"), np.clip(s.label, 0, 65535).astype(np.uint16))
+    write_image(folder / "color.png", cv2.cvtColor(s.color, cv2.COLOR_RGB2BGR))
+    with atomic_output(folder / "depth.tiff") as tmp:
+        tifffile.imwrite(tmp, s.depth.astype(np.float32))
+    write_image(folder / "label.png", np.clip(s.label, 0, 65535).astype(np.uint16))
     record = {"version": CACHE_VERSION, "spec": s.spec.to_dict(), "K": s.K.tolist(),
               "X_WC": np.asarray(s.X_WC).tolist(), "target_label": s.target_label,
               "obstacle_labels": s.obstacle_labels,
-              "ground_truth": _grasp_rows(s.ground_truth), "gt_key": ground_truth_key()}
-    tmp = folder / "scene.json.tmp"
-    tmp.write_text(json.dumps(record))
-    tmp.replace(folder / "scene.json")
+              "ground_truth": _grasp_rows(s.ground_truth), "gt_key": ground_truth_key(),
+              "generation_s": s.generation_s}
+    atomic_write_json(folder / "scene.json", record, indent=None)
 
 
 def load_scene(folder: Path) -> BenchScene | None:
@@ -117,14 +122,13 @@ def load_scene(folder: Path) -> BenchScene | None:
                        label.astype(np.int32), np.asarray(record["K"], float),
                        np.asarray(record["X_WC"], float), int(record["target_label"]),
                        [int(v) for v in record["obstacle_labels"]],
-                       [Grasp(*row) for row in record["ground_truth"]])
+                       [Grasp(*row) for row in record["ground_truth"]],
+                       record.get("generation_s"))
     if record.get("gt_key") != ground_truth_key():  # the labeler changed: relabel
         scene.ground_truth = compute_ground_truth(scene.spec, scene.label, scene.target_label,
                                                   scene.obstacle_labels, scene.K, scene.X_WC)
         record.update(ground_truth=_grasp_rows(scene.ground_truth), gt_key=ground_truth_key())
-        tmp = folder / "scene.json.tmp"
-        tmp.write_text(json.dumps(record))
-        tmp.replace(folder / "scene.json")
+        atomic_write_json(folder / "scene.json", record, indent=None)
     return scene
 
 
@@ -146,26 +150,34 @@ FAILED = "failed.json"
 
 
 def get_scene(scenario, root: Path, level: float, seed: int, target: str | None,
-              retries: int = 3) -> BenchScene | None:
+              retries: int = 3, family: str = "lean",
+              generate: bool = True) -> BenchScene | None:
     """The cached scene for (level, seed), generating and caching it when missing; a seed
-    that cannot be generated retries as ``seed + 1000 k``. None when all fail (remembered in
-    ``failed.json`` so reruns do not search again)."""
+    that cannot be generated retries as ``seed + 1000 k``. None when all fail (remembered,
+    with the reasons, in ``failed.json`` so reruns do not search again). ``generate=False``
+    only reads the cache."""
     from station.scene_generator import generate_scene
 
-    folder = scene_dir(root, level, seed)
+    folder = scene_dir(root, level, seed, family)
     cached = load_scene(folder)
-    if cached is not None or (folder / FAILED).is_file():
+    if cached is not None or (folder / FAILED).is_file() or not generate:
         return cached
+    reasons, start = [], time.perf_counter()
     for k in range(retries):
         try:
-            spec = generate_scene(scenario, seed + SEED_RETRY_STRIDE * k, (level, level), target)
+            spec = generate_scene(scenario, seed + SEED_RETRY_STRIDE * k, (level, level), target,
+                                  family=family)
         except RuntimeError as err:
             log.warning("level %.2f seed %d: %s", level, seed + SEED_RETRY_STRIDE * k, err)
+            reasons.append(str(err))
             continue
+        elapsed = time.perf_counter() - start
         scene = render_scene(scenario, spec)
+        scene.generation_s = elapsed
         save_scene(folder, scene)
         return scene
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / FAILED).write_text(json.dumps({"version": CACHE_VERSION, "target": target,
-                                             "retries": retries}))
+    atomic_write_json(folder / FAILED, {"version": CACHE_VERSION, "target": target,
+                                        "retries": retries, "family": family,
+                                        "generation_s": time.perf_counter() - start,
+                                        "reasons": reasons}, indent=None)
     return None

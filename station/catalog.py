@@ -1,4 +1,5 @@
-"""The object catalog (models/objects/catalog.yaml): shape, size and mass of each object."""
+"""The object catalog (models/objects/catalog.yaml): shape, size, mass, category and texture
+family of each object (a look-alike names the object whose artwork it shares)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ class ObjectInfo:
     size: tuple[float, ...]  # box: (x, y, z) extents; cylinder: (radius, length)
     mass: float
     category: str = ""
+    family: str = ""  # texture family: a look-alike names the object whose artwork it shares
 
     @property
     def sdf_url(self) -> str:
@@ -71,11 +73,24 @@ def load_catalog() -> dict[str, ObjectInfo]:
     for entry in data.get("objects", []):
         info = ObjectInfo(name=entry["name"], shape=entry["shape"],
                           size=tuple(float(s) for s in entry["size"]),
-                          mass=float(entry["mass"]), category=entry.get("category", ""))
+                          mass=float(entry["mass"]), category=entry.get("category", ""),
+                          family=entry.get("family", entry["name"]))
         if info.shape not in ("box", "cylinder"):
             raise InputError(f"{CATALOG_FILE}: object {info.name}: unknown shape {info.shape!r}")
         objects[info.name] = info
     return objects
+
+
+def base_objects() -> list[str]:
+    """Names of the catalog objects that are not look-alikes of another (sorted)."""
+    return sorted(n for n, info in load_catalog().items() if info.family == n)
+
+
+def lookalikes(name: str, names: list[str] | None = None) -> list[str]:
+    """Other objects (of ``names``, default all) sharing ``name``'s texture family (sorted)."""
+    family = get_object(name).family
+    pool = load_catalog() if names is None else names
+    return sorted(n for n in pool if n != name and get_object(n).family == family)
 
 
 def get_object(name: str) -> ObjectInfo:

@@ -1,19 +1,23 @@
 """The image-level occlusion benchmark (``occgrasp bench occlusion``).
 
-For each visible fraction, N scenes from the fixed seeds ``0, 1, ...`` (target = the library's
-objects in turn; a seed whose scene cannot be generated is replaced by the next one after the
-range) are cached (``station.bench_scenes``) and scored for every method: ``sift``, ``paper``,
-``ours`` (template matching + transfer, ``perception.detection``) and ``network`` (the grasp
-network on the whole scene). Per level and method: Cornell success of the best grasp and of
-the top 3 against the visible ground truth (scenes without any visible ground-truth grasp are
-not scored), median homography corner error of the template outline against the true
-homography (from the known template and scene poses), mean matched / inlier counts, the
-fraction of scenes with a homography, and the mean time per scene (scene SIFT included).
+For each visible fraction, N scenes of a scene family (default ``lean``) from the seeds of a
+split (``test``: ``1_000_000, 1_000_001, ...``, held out; ``dev``: ``0, 1, ...``, the seeds
+the parameters were tuned on; ``station.evaluation.seeds``) are cached
+(``station.bench_scenes``); the targets are the library's objects that are not look-alikes,
+in turn, and a seed whose scene cannot be generated is replaced by the next one after the
+range. Every method scores each scene: ``sift``, ``paper``, ``ours`` (template matching +
+transfer, ``perception.detection``) and ``network`` (the grasp network on the whole scene).
+Per level and method: Cornell success of the best grasp and of the top 3 against the visible
+ground truth (scenes without any visible ground-truth grasp are not scored), median
+homography corner error of the template outline against the true homography (from the known
+template and scene poses), mean matched / inlier counts, the fraction of scenes with a
+homography, and the mean time per scene (scene SIFT included). Each level also reports how
+many scenes the oracle could not grasp collision-free (``ungraspable``, counted, still
+scored) and the mean scene generation time.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -23,6 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from perception.atomic_io import atomic_output, atomic_write_json, output_folder
 from perception.detection import detect_candidates
 from perception.features import extract
 from perception.matching import corner_error, make_matcher
@@ -143,7 +148,8 @@ def aggregate(rows: list[dict]) -> dict:
             "matches": _mean(r["matches"] for r in rows),
             "inliers": _mean(r["inliers"] for r in rows),
             "found": _mean(r["found"] for r in rows),
-            "scored": len(scored), "scenes": len(rows)}
+            "scored": len(scored), "scenes": len(rows),
+            "ungraspable": sum(1 for r in rows if r.get("graspable") is False)}
 
 
 def load_network(weights: str | Path | None):
@@ -159,22 +165,30 @@ def run_occlusion_bench(out_dir: str | Path, scenes: int = 30,
                         levels: Sequence[float] = LEVELS, methods: Sequence[str] = METHODS,
                         n_templates: int = 1, library: str | Path | None = None,
                         weights: str | Path | None = None, scenario=None,
-                        progress: bool = True, cache: str | Path | None = None) -> dict:
+                        progress: bool = True, cache: str | Path | None = None,
+                        split: str = "test", family: str = "lean",
+                        cached_only: bool = False) -> dict:
     """Run the benchmark; writes ``occlusion.json``, ``occlusion.png`` and
     ``occlusion_details.json`` (per-scene rows, notes) under ``out_dir``; returns the JSON.
-    Scenes are cached under ``cache`` (default ``out_dir/scenes``)."""
+    Scenes are cached under ``cache`` (default ``out_dir/scenes``); ``cached_only`` scores
+    only the scenes already there (a missing one is skipped and noted)."""
     from tqdm import tqdm
 
+    from station.catalog import base_objects
+    from station.evaluation.seeds import check_split, split_seed
     from station.paths import DEFAULT_LIBRARY, DEFAULT_WEIGHTS
     from station.scenario import load_scenario
+    from station.scenes import get_family
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(out_dir, "--out")
     cache = Path(cache) if cache is not None else out / "scenes"
     scenario = scenario or load_scenario()
     lib = TemplateLibrary.load(library or DEFAULT_LIBRARY)
-    names = lib.names()
-    notes = [f"{n_templates} template(s) matched per scene; library {lib.root}"]
+    check_split(split)
+    get_family(family)
+    names = [n for n in lib.names() if n in base_objects()] or lib.names()
+    notes = [f"{n_templates} template(s) matched per scene; library {lib.root}; "
+             f"split {split}, family {family}"]
     net = None
     if "network" in methods:
         net, note = load_network(weights or DEFAULT_WEIGHTS)
@@ -182,35 +196,55 @@ def run_occlusion_bench(out_dir: str | Path, scenes: int = 30,
             notes.append(note)
             log.warning(note)
     rows: dict[str, dict[str, list]] = {m: {} for m in methods if m != "network" or net}
-    details = []
+    details: list[dict] = []
+    report: dict = {}
     bar = tqdm(total=scenes * len(levels), desc="occlusion", unit="scene",
                disable=not progress)
     for level in levels:
         key = str(float(level))
-        done, seed = 0, -1
-        while done < scenes and seed < scenes + MAX_EXTRA_SEEDS:
-            seed += 1
-            scene = get_scene(scenario, cache, level, seed, names[seed % len(names)])
+        done, index = 0, -1
+        while done < scenes and index < scenes + MAX_EXTRA_SEEDS:
+            index += 1
+            seed = split_seed(split, index)
+            scene = get_scene(scenario, cache, level, seed, names[index % len(names)],
+                              family=family, generate=not cached_only)
             if scene is None:
-                notes.append(f"level {key} seed {seed}: no scene could be generated; "
-                             "the next seed after the range replaces it")
+                notes.append(f"level {key} seed {seed}: " + (
+                    "not in the cache (--cached-only)" if cached_only else
+                    "no scene could be generated; the next seed after the range replaces it"))
                 continue
             done += 1
             bar.update(1)
             result = score_scene(scene, lib, list(rows), n_templates, net)
             for m, r in result.items():
                 r["gt"] = bool(scene.ground_truth)
+                r["graspable"] = scene.spec.graspable
                 rows[m].setdefault(key, []).append(r)
             details.append({"level": key, "seed": seed, "scene_seed": scene.spec.seed,
                             "target": scene.target, "visible": scene.spec.visible_fraction,
-                            "ground_truth": len(scene.ground_truth), "methods": result})
+                            "ground_truth": len(scene.ground_truth),
+                            "graspable": scene.spec.graspable,
+                            "generation_s": scene.generation_s, "methods": result})
             bar.set_postfix_str(_postfix(rows, key))
+        report = _write_report(out, rows, details, notes, n_templates, scenes, split, family,
+                               levels)  # after every level: a stopped run keeps its levels
     bar.close()
+    return report
+
+
+def _write_report(out: Path, rows: dict, details: list, notes: list, n_templates: int,
+                  scenes: int, split: str, family: str, levels: Sequence[float]) -> dict:
+    """Write ``occlusion.json``, ``occlusion_details.json`` and the plot; returns the report."""
+    keys = [str(float(level)) for level in levels]
     report = {"methods": {m: {k: aggregate(v) for k, v in per.items()}
-                          for m, per in rows.items()}, "scenes_per_level": scenes}
-    (out / "occlusion.json").write_text(json.dumps(report, indent=1))
-    (out / "occlusion_details.json").write_text(json.dumps(
-        {"notes": notes, "templates": n_templates, "scenes": details}, indent=1, default=float))
+                          for m, per in rows.items()}, "scenes_per_level": scenes,
+              "split": split, "family": family,
+              "generation_s": {k: _mean(d["generation_s"] for d in details if d["level"] == k)
+                               for k in keys}}
+    atomic_write_json(out / "occlusion.json", report)
+    atomic_write_json(out / "occlusion_details.json",
+                      {"notes": notes, "templates": n_templates, "scenes": details},
+                      default=float)
     plot_success(report, out / "occlusion.png")
     return report
 
@@ -242,9 +276,11 @@ def plot_success(report: dict, path: Path) -> None:
     ax.invert_xaxis()
     ax.grid(alpha=0.3)
     ax.legend()
-    ax.set_title(f"Occlusion benchmark ({report['scenes_per_level']} scenes per level)")
+    ax.set_title(f"Occlusion benchmark ({report['scenes_per_level']} scenes per level, "
+                 f"{report.get('split', 'dev')} seeds, {report.get('family', 'lean')})")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
 
 
@@ -261,4 +297,10 @@ def format_table(report: dict) -> str:
             lines.append(f"{m:8s} {k:>5s} {f(v['success'], '5.2f')} {f(v['top3'], '5.2f')} "
                          f"{f(v['corner_err_px'], '7.1f')} {f(v['inliers'], '6.1f')} "
                          f"{f(v['time_ms'], '7.1f')} {v['scored']:3d}")
+    first = next(iter(report["methods"].values()), {})
+    lines.append(f"split {report.get('split', '?')}, family {report.get('family', '?')}; "
+                 "ungraspable (oracle, no collision-free grasp) / scene generation s per level: "
+                 + ", ".join(f"{k} {v.get('ungraspable', 0)}/{f(gen, '4.1f').strip()}"
+                             for k, v in first.items()
+                             for gen in [report.get("generation_s", {}).get(k)]))
     return "\n".join(lines)

@@ -41,6 +41,10 @@ class SceneSpec:
     target_pixels_alone: int = 0
     subseed: int = 0
     attempts: int = 0
+    family: str = "lean"  # the scene family that composed it (station.scenes.FAMILIES)
+    graspable: bool | None = None  # the oracle has a collision-free top-down grasp (None: unknown)
+    clear_grasps: int = 0  # how many of the oracle's grasps are collision-free
+    touching: list[str] = field(default_factory=list)  # objects within 2 mm of the target
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -91,7 +91,8 @@ def test_catalog_format_and_graspability() -> None:
     names = [e["name"] for e in entries]
     assert len(set(names)) == len(names)
     for e in entries:
-        assert set(e) == {"name", "shape", "size", "mass", "category"}
+        assert set(e) - {"family"} == {"name", "shape", "size", "mass", "category"}
+        assert e.get("family", e["name"]) in names  # a look-alike names its family's object
         assert e["shape"] in ("box", "cylinder")
         assert 0.05 <= e["mass"] <= 0.6
         if e["shape"] == "box":

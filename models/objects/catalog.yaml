@@ -75,3 +75,21 @@ objects:
     size: [0.033, 0.18]
     mass: 0.45
     category: bottle
+  - name: cereal_box_lite
+    shape: box
+    size: [0.18, 0.075, 0.05]
+    mass: 0.2
+    category: box
+    family: cereal_box
+  - name: tea_box_mint
+    shape: box
+    size: [0.14, 0.07, 0.06]
+    mass: 0.11
+    category: box
+    family: tea_box
+  - name: soup_can_lowsalt
+    shape: cylinder
+    size: [0.0335, 0.1]
+    mass: 0.35
+    category: can
+    family: soup_can

@@ -38,6 +38,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     o.add_argument("--weights", default=None, help="grasp network weights (default: shipped)")
     o.add_argument("--out", default="out/bench/occlusion", help="output folder")
     o.add_argument("--cache", default=None, help="scene cache folder (default OUT/scenes)")
+    o.add_argument("--split", choices=("dev", "test"), default="test",
+                   help="seeds: test (from 1000000, held out; default) or dev (0..9999, "
+                        "the tuning seeds)")
+    o.add_argument("--family", choices=("lean", "pile", "packed"), default="lean",
+                   help="scene family (default lean)")
+    o.add_argument("--cached-only", action="store_true",
+                   help="score only the scenes already in the cache (generate none)")
     o.add_argument("--no-progress", action="store_true", help="no progress bar")
     o.set_defaults(func=occlusion)
 
@@ -55,7 +62,9 @@ def occlusion(args: argparse.Namespace) -> int:
         raise InputError("--scenes must be >= 1")
     report = run_occlusion_bench(args.out, args.scenes, _floats(args.levels), methods,
                                  args.templates, args.library, args.weights,
-                                 progress=not args.no_progress, cache=args.cache)
+                                 progress=not args.no_progress, cache=args.cache,
+                                 split=args.split, family=args.family,
+                                 cached_only=args.cached_only)
     print(format_table(report))
     print(f"wrote {args.out}/occlusion.json and {args.out}/occlusion.png")
     return 0

@@ -14,6 +14,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "evaluate", help="run seeded pick episodes over methods and occlusion levels",
         description="Headless batch evaluation; rerunning the same command resumes.")
     p.add_argument("--episodes", default="20", help="scenes per method (default 20)")
+    p.add_argument("--task", choices=("single", "clear"), default="single",
+                   help="single: one named target per episode (default); clear: clear-the-table "
+                        "rounds, no target named (station.clear_task)")
+    p.add_argument("--objects", default="5", help="objects per clear-the-table round (5)")
+    p.add_argument("--rounds", default=None, help="--task clear: rounds per method (= --episodes)")
     p.add_argument("--methods", default=",".join(KNOWN_METHODS),
                    help=f"comma-separated, from {','.join(KNOWN_METHODS)}")
     p.add_argument("--visible", default="0.3:1.0",
@@ -21,10 +26,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", default="1", help="worker processes (default 1)")
     p.add_argument("--seed", default="0", help="batch seed (default 0)")
     p.add_argument("--out", required=True, help="output directory (resumed if it exists)")
-    p.add_argument("--timeout", default="120", help="wall-clock seconds per episode (120)")
+    p.add_argument("--timeout", default=None,
+                   help="wall-clock seconds per episode (120; a clear-the-table round: 900)")
     p.add_argument("--episode-fn", default=DEFAULT_EPISODE_FN,
                    help=f"episode function module:function (default {DEFAULT_EPISODE_FN})")
     p.add_argument("--scenario", default=None, help="scenario YAML passed to every episode")
+    p.add_argument("--split", choices=("dev", "test"), default="test",
+                   help="episode seeds: test (from 1000000, held out; default) or dev (0..9999, "
+                        "for tuning)")
+    p.add_argument("--scenes", choices=("lean", "pile", "packed"), default=None,
+                   help="scene family of every episode (default: the scenario's scene.family)")
+    p.add_argument("--backend", default="local",
+                   help="local (worker processes, default) or ray (one Ray task per episode)")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster to join: auto, HOST:PORT or ray://HOST:10001 (default: "
+                        "start a local Ray instance with --workers CPUs)")
+    p.add_argument("--runtime-env", default=None,
+                   help="Ray runtime_env as JSON or a .json file, e.g. '{\"working_dir\": \".\"}'")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=_evaluate)
@@ -56,18 +74,39 @@ def parse_methods(text: str) -> tuple[str, ...]:
     return tuple(m.strip() for m in text.split(",") if m.strip())
 
 
+def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]:
+    """(episodes, episode function, scene family, timeout) for ``--task``: ``clear`` runs
+    ``station.clear_task``'s round of ``--objects`` objects, ``--rounds`` times, on ``pile``
+    unless ``--scenes`` says ``packed``."""
+    if args.task != "clear":
+        if args.rounds is not None:
+            raise InputError("--rounds needs --task clear (use --episodes)")
+        return args.episodes, args.episode_fn, args.scenes, args.timeout or "120"
+    if args.episode_fn != DEFAULT_EPISODE_FN:
+        raise InputError("--task clear sets the episode function; drop --episode-fn")
+    if args.scenes == "lean":
+        raise InputError("--task clear takes --scenes pile or packed")
+    from station.clear_task import episode_fn_spec
+
+    return (args.rounds or args.episodes, episode_fn_spec(_number(args.objects, "objects")),
+            args.scenes or "pile", args.timeout or "900")
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     from station.evaluation.config import EvaluationConfig
     from station.evaluation.report import write_report
     from station.evaluation.runner import run_batch
 
+    episodes, episode_fn, scenes, timeout = _task_settings(args)
     config = EvaluationConfig(
-        episodes=_number(args.episodes, "episodes"), methods=parse_methods(args.methods),
+        episodes=_number(episodes, "episodes"), methods=parse_methods(args.methods),
         visible=parse_visible(args.visible), workers=_number(args.workers, "workers"),
-        seed=_number(args.seed, "seed"), timeout_s=_number(args.timeout, "timeout", float),
-        episode_fn=args.episode_fn,
-        scenario=args.scenario, known_methods=KNOWN_METHODS)
-    result = run_batch(config, args.out, progress=not args.no_progress)
+        seed=_number(args.seed, "seed"), timeout_s=_number(timeout, "timeout", float),
+        episode_fn=episode_fn,
+        scenario=args.scenario, split=args.split, scenes=scenes,
+        known_methods=KNOWN_METHODS)
+    result = run_batch(config, args.out, progress=not args.no_progress, backend=args.backend,
+                       address=args.address, runtime_env=args.runtime_env)
     counts = result.status_counts
     print(f"{result.ran} episodes run, {result.skipped} resumed, in {result.elapsed_s:.1f} s "
           f"({result.episodes_per_min:.1f}/min); status: "

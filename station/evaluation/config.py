@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from perception.atomic_io import atomic_write_json
 from perception.errors import InputError
 
 KNOWN_METHODS = ("oracle", "sift", "paper", "ours")
@@ -31,7 +32,8 @@ DEFAULT_EPISODE_FN = "station.episode:run_episode"
 CONFIG_NAME = "config.json"
 EPISODES_NAME = "episodes.jsonl"
 # Settings that must match when resuming (they change what an episode produces).
-IDENTITY_FIELDS = ("seed", "visible", "timeout_s", "episode_fn", "scenario_sha256")
+IDENTITY_FIELDS = ("seed", "visible", "timeout_s", "episode_fn", "scenario_sha256", "split",
+                   "scenes")
 _VERSION_PACKAGES = {
     "occgrasp": ("occgrasp",),
     "drake": ("drake",),
@@ -54,6 +56,7 @@ class EpisodeRequest:
     method: str
     visible_fraction: float
     scenario: str | None = None
+    scene_family: str | None = None
 
 
 @dataclass(frozen=True)
@@ -68,6 +71,8 @@ class EvaluationConfig:
     timeout_s: float = 120.0
     episode_fn: str = DEFAULT_EPISODE_FN
     scenario: str | None = None
+    split: str | None = "test"  # seeds: "test" (held out), "dev" (tuning), None (raw uint32)
+    scenes: str | None = None  # scene family of every episode (None: the scenario's)
     known_methods: tuple[str, ...] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
@@ -92,8 +97,8 @@ class EvaluationConfig:
                 known = ", ".join(self.known_methods)
                 raise InputError(f"unknown method {method!r} (known: {known})")
         lo, hi = self.visible if len(self.visible) == 2 else (float("nan"), float("nan"))
-        if not (0.0 <= lo <= hi <= 1.0):
-            raise InputError(f"visible range must satisfy 0 <= lo <= hi <= 1, got {self.visible}")
+        if not (0.0 < lo <= hi <= 1.0):  # a visible fraction of 0 is no target to see
+            raise InputError(f"visible range must satisfy 0 < lo <= hi <= 1, got {self.visible}")
         if self.workers < 1:
             raise InputError(f"workers must be >= 1, got {self.workers}")
         if not (self.timeout_s > 0):
@@ -105,6 +110,14 @@ class EvaluationConfig:
                              f"{self.episode_fn!r}")
         if self.scenario is not None and not Path(self.scenario).is_file():
             raise InputError(f"scenario file not found: {self.scenario}")
+        if self.split is not None:
+            from station.evaluation.seeds import check_split
+
+            check_split(self.split)
+        if self.scenes is not None:
+            from station.scenes import get_family
+
+            get_family(self.scenes)
 
     def settings(self) -> dict[str, Any]:
         """The settings as JSON-ready values (what ``config.json`` stores)."""
@@ -131,6 +144,10 @@ class EvaluationConfig:
             argv += ["--episode-fn", self.episode_fn]
         if self.scenario is not None:
             argv += ["--scenario", self.scenario]
+        if self.split is not None:
+            argv += ["--split", self.split]
+        if self.scenes is not None:
+            argv += ["--scenes", self.scenes]
         return shlex.join(argv)
 
 
@@ -207,7 +224,7 @@ def prepare_directory(config: EvaluationConfig, out_dir: str | os.PathLike,
         if stored.get("versions") != run["versions"]:
             print(f"warning: {path} was written with versions {stored.get('versions')}, now "
                   f"{run['versions']}", file=sys.stderr)
-        runs = stored.get("runs", []) + [run]
+        runs = [*(stored.get("runs") if isinstance(stored.get("runs"), list) else []), run]
         created = stored.get("created_at", run["started_at"])
     else:
         runs, created = [run], run["started_at"]
@@ -215,7 +232,7 @@ def prepare_directory(config: EvaluationConfig, out_dir: str | os.PathLike,
                "canonical_command": run["canonical_command"], "settings": config.settings(),
                "identity": config.identity(), "versions": run["versions"], "seeds": seeds,
                "created_at": created, "runs": runs}
-    _write_json_atomic(path, content)
+    atomic_write_json(path, content, indent=2)
     return content
 
 
@@ -240,9 +257,14 @@ def load_config(out_dir: str | os.PathLike) -> dict:
     """Read ``DIR/config.json`` (``InputError`` if it is not valid JSON)."""
     path = Path(out_dir) / CONFIG_NAME
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as err:
+        content = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise InputError(f"{path} is not valid JSON: {err}") from err
+    if not isinstance(content, dict) or not all(
+            isinstance(content.get(key, {}), dict) for key in ("settings", "identity")):
+        raise InputError(f"{path} is not an occgrasp evaluation config (expected a JSON object "
+                         "with 'settings' and 'identity' objects)")
+    return content
 
 
 def _check_resume(stored: dict, config: EvaluationConfig, path: Path) -> None:
@@ -255,12 +277,3 @@ def _check_resume(stored: dict, config: EvaluationConfig, path: Path) -> None:
                          f"({'; '.join(diffs)}); rerun with the original settings "
                          f"({stored.get('canonical_command', '?')}) or use a new --out")
 
-
-def _write_json_atomic(path: Path, content: dict) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    with open(tmp, "w") as f:
-        json.dump(content, f, indent=2)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)

@@ -6,6 +6,12 @@ number of episodes, the methods and the workers, so every method sees the same s
 index and a grown batch keeps its first episodes. The visible-fraction target is drawn uniformly
 from the range with a separate stream of that seed, so it does not correlate with the episode's
 own first random draws.
+
+Splits: ``dev`` seeds lie in ``0..9999`` (for tuning), ``test`` seeds from ``1_000_000`` on
+(held out: never looked at while tuning). ``split_seed(split, k)`` is the ``k``-th seed of a
+split; an episode's seed is its batch-seeded uint32 folded into the split (default ``test``):
+``split_seed(split, uint32 % size)`` (dev: size 10000, test: 2**31); ``split=None`` keeps the
+raw uint32 (the derivation before splits existed).
 """
 
 from __future__ import annotations
@@ -16,8 +22,10 @@ from typing import Any
 import numpy as np
 
 _VISIBLE_STREAM = 1
-DERIVATION = ("episode_seed = SeedSequence(S, spawn_key=(index,)).generate_state(1, uint32)[0]; "
-              "visible_target = lo + (hi - lo) * "
+SPLITS = {"dev": (0, 10_000), "test": (1_000_000, 2**31)}  # split: (first seed, size)
+DERIVATION = ("raw = SeedSequence(S, spawn_key=(index,)).generate_state(1, uint32)[0]; "
+              "episode_seed = first + raw % size of the split (dev: 0, 10000; "
+              "test: 1000000, 2**31); visible_target = lo + (hi - lo) * "
               "default_rng(SeedSequence(episode_seed, spawn_key=(1,))).random()")
 
 
@@ -29,16 +37,46 @@ class Job:
     index: int
     seed: int
     visible_target: float
+    scene_family: str | None = None  # None: the scenario's scene family
 
     def as_dict(self) -> dict[str, Any]:
         """Plain-dict form (what is sent to a worker)."""
         return asdict(self)
 
 
-def episode_seed(batch_seed: int, index: int) -> int:
-    """The seed of episode ``index`` in a batch seeded with ``batch_seed``."""
+def check_split(split: str) -> str:
+    """``split`` if it is known; InputError naming the choices otherwise."""
+    if split not in SPLITS:
+        from perception.errors import InputError
+
+        raise InputError(f"unknown split {split!r}; choose from {', '.join(SPLITS)}")
+    return split
+
+
+def split_seed(split: str, k: int) -> int:
+    """The ``k``-th seed (k >= 0) of ``split``: dev ``k`` (k < 10000), test ``1_000_000 + k``."""
+    first, size = SPLITS[check_split(split)]
+    if not 0 <= k < size:
+        from perception.errors import InputError
+
+        raise InputError(f"split {split}: index {k} outside 0..{size - 1}")
+    return first + int(k)
+
+
+def split_of(seed: int) -> str | None:
+    """The split a seed belongs to (None: neither)."""
+    return next((name for name, (first, size) in SPLITS.items()
+                 if first <= seed < first + size), None)
+
+
+def episode_seed(batch_seed: int, index: int, split: str | None = "test") -> int:
+    """The seed of episode ``index`` in a batch seeded with ``batch_seed``, folded into
+    ``split`` (None: the raw uint32)."""
     sequence = np.random.SeedSequence(int(batch_seed), spawn_key=(int(index),))
-    return int(sequence.generate_state(1, np.uint32)[0])
+    raw = int(sequence.generate_state(1, np.uint32)[0])
+    if split is None:
+        return raw
+    return split_seed(split, raw % SPLITS[check_split(split)][1])
 
 
 def visible_target(seed: int, visible: tuple[float, float]) -> float:
@@ -49,18 +87,23 @@ def visible_target(seed: int, visible: tuple[float, float]) -> float:
 
 
 def job_list(batch_seed: int, episodes: int, methods: tuple[str, ...],
-             visible: tuple[float, float]) -> list[Job]:
-    """All jobs, index-major (every method of episode 0, then of episode 1, ...)."""
+             visible: tuple[float, float], split: str | None = "test",
+             scenes: str | None = None) -> list[Job]:
+    """All jobs, index-major (every method of episode 0, then of episode 1, ...); ``scenes``
+    names the scene family of every episode (None: the scenario's)."""
     jobs = []
     for index in range(episodes):
-        seed = episode_seed(batch_seed, index)
+        seed = episode_seed(batch_seed, index, split)
         target = visible_target(seed, visible)
-        jobs.extend(Job(method, index, seed, target) for method in methods)
+        jobs.extend(Job(method, index, seed, target, scenes) for method in methods)
     return jobs
 
 
-def seed_table(batch_seed: int, episodes: int, visible: tuple[float, float]) -> dict[str, Any]:
-    """The seeds block of ``config.json``: batch seed, derivation and per-index seeds/targets."""
-    seeds = [episode_seed(batch_seed, i) for i in range(episodes)]
-    return {"seed": int(batch_seed), "derivation": DERIVATION, "episode_seeds": seeds,
-            "visible_targets": [visible_target(s, visible) for s in seeds]}
+def seed_table(batch_seed: int, episodes: int, visible: tuple[float, float],
+               split: str | None = "test") -> dict[str, Any]:
+    """The seeds block of ``config.json``: batch seed, split, derivation and per-index
+    seeds/targets."""
+    seeds = [episode_seed(batch_seed, i, split) for i in range(episodes)]
+    return {"seed": int(batch_seed), "split": split,
+            "derivation": DERIVATION if split else "episode_seed = raw (no split)",
+            "episode_seeds": seeds, "visible_targets": [visible_target(s, visible) for s in seeds]}

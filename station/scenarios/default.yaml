@@ -27,6 +27,9 @@ camera:
   depth: true
   label: true
 scene:
+  # Scene family (station.scenes): lean (one occluder on one end, the original scenes),
+  # pile (4-8 objects dropped over the target) or packed (side by side, touching).
+  family: lean
   min_objects: 3
   max_objects: 8
   visible_fraction: [0.4, 0.6]

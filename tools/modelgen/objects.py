@@ -30,6 +30,7 @@ class ObjectSpec:
     category: str
     mu: float = 0.6
     modulus: float = 5e6  # compliant hydroelastic modulus, Pa
+    family: str = ""  # a look-alike: the object whose background and bands it shares
 
 
 OBJECTS = [
@@ -48,6 +49,10 @@ OBJECTS = [
     ObjectSpec("soda_can", "cylinder", (0.033, 0.122), 0.37, "can"),
     ObjectSpec("tuna_can", "cylinder", (0.043, 0.033), 0.17, "can"),
     ObjectSpec("water_bottle", "cylinder", (0.033, 0.18), 0.45, "bottle"),
+    # Look-alikes: same category and texture family (colours, bands, brand word) as another.
+    ObjectSpec("cereal_box_lite", "box", (0.18, 0.075, 0.05), 0.2, "box", family="cereal_box"),
+    ObjectSpec("tea_box_mint", "box", (0.14, 0.07, 0.06), 0.11, "box", family="tea_box"),
+    ObjectSpec("soup_can_lowsalt", "cylinder", (0.0335, 0.1), 0.35, "can", family="soup_can"),
 ]
 
 
@@ -79,19 +84,35 @@ def seed_for(name: str, seed: int) -> int:
     return (zlib.crc32(name.encode()) ^ (seed * 2654435761)) & 0xFFFFFFFF
 
 
-def textured_mesh(spec: ObjectSpec, seed: int) -> tuple[str, np.ndarray]:
-    """OBJ text and BGR texture for an object."""
-    rng = np.random.default_rng(seed_for(spec.name, seed))
+def _faces(spec: ObjectSpec) -> list[mesh.Face]:
     if spec.shape == "box":
-        faces = mesh.box_faces(spec.size)  # type: ignore[arg-type]
-    else:
-        faces = mesh.cylinder_faces(*spec.size)
+        return mesh.box_faces(spec.size)  # type: ignore[arg-type]
+    return mesh.cylinder_faces(*spec.size)
+
+
+def _family_states(parent: ObjectSpec, seed: int) -> tuple[str, list[dict]]:
+    """The parent's brand word and generator state at the start of each face's artwork."""
+    rng = np.random.default_rng(seed_for(parent.name, seed))
+    faces = _faces(parent)
+    brand, states = texture.word(rng), []
+    texture.atlas(faces, mesh.pack(faces, TEXTURE_SIDE), TEXTURE_SIDE, rng, brand,
+                  record=states)
+    return brand, states
+
+
+def textured_mesh(spec: ObjectSpec, seed: int) -> tuple[str, np.ndarray]:
+    """OBJ text and BGR texture for an object (a look-alike shares its family's base art)."""
+    rng = np.random.default_rng(seed_for(spec.name, seed))
+    faces = _faces(spec)
     rects = mesh.pack(faces, TEXTURE_SIDE)
     if spec.shape == "box":
         obj = mesh.box_obj(spec.size, rects, TEXTURE_SIDE)
     else:
         obj = mesh.cylinder_obj(spec.size[0], spec.size[1], rects, TEXTURE_SIDE)
-    tex = texture.atlas(faces, rects, TEXTURE_SIDE, rng, texture.word(rng))
+    brand, family = texture.word(rng), None
+    if spec.family:
+        brand, family = _family_states(next(o for o in OBJECTS if o.name == spec.family), seed)
+    tex = texture.atlas(faces, rects, TEXTURE_SIDE, rng, brand, family=family)
     return obj.text(spec.name), tex
 
 
@@ -123,5 +144,5 @@ def catalog_yaml(specs: list[ObjectSpec]) -> str:
             f"    size: [{', '.join(sdf.fmt(x) for x in s.size)}]",
             f"    mass: {sdf.fmt(s.mass)}",
             f"    category: {s.category}",
-        ]
+        ] + ([f"    family: {s.family}"] if s.family else [])
     return "\n".join(out) + "\n"

@@ -144,9 +144,22 @@ def _marks(img, rng, n: int) -> None:
 
 def face_art(w: int, h: int, rng: np.random.Generator, brand: str) -> np.ndarray:
     """Artwork for one w x h face (BGR uint8)."""
+    img = face_base(w, h, rng)
+    _face_details(img, rng, brand)
+    return img
+
+
+def face_base(w: int, h: int, rng: np.random.Generator) -> np.ndarray:
+    """A face's gradient background and bands (what a texture family shares)."""
     img = np.zeros((h, w, 3), np.uint8)
     _background(img, rng)
     _bands(img, rng)
+    return img
+
+
+def _face_details(img: np.ndarray, rng: np.random.Generator, brand: str) -> None:
+    """Brand word, small print, logos, marks and barcode drawn over a face's base."""
+    h, w = img.shape[:2]
     short = min(w, h)
     landscape = w >= h
     # Brand word across the upper part.
@@ -169,16 +182,30 @@ def face_art(w: int, h: int, rng: np.random.Generator, brand: str) -> np.ndarray
         bw, bhh = int(w * rng.uniform(0.25, 0.4)), int(h * rng.uniform(0.15, 0.3))
         _barcode(img, rng, (int(rng.uniform(0.02, 0.98) * (w - bw)),
                             int(rng.uniform(0.5, 0.98) * (h - bhh)), bw, bhh))
-    return img
 
 
 def atlas(faces: list[Face], rects: list[Rect], side: int, rng: np.random.Generator,
-          brand: str) -> np.ndarray:
-    """Square texture with each face's artwork in its rectangle (plus gutter bleed)."""
+          brand: str, family: list[dict] | None = None,
+          record: list[dict] | None = None) -> np.ndarray:
+    """Square texture with each face's artwork in its rectangle (plus gutter bleed).
+
+    ``record`` collects the generator state at the start of each face's artwork; a
+    look-alike passes such states of its parent as ``family``: each face then gets the
+    parent's background and bands (drawn from the parent's state) under its own details.
+    """
     tex = np.full((side, side, 3), 128, np.uint8)
-    for face, rect in zip(faces, rects, strict=True):
+    for i, (face, rect) in enumerate(zip(faces, rects, strict=True)):
         w, h = rect.w + 2 * GUTTER, rect.h + 2 * GUTTER
-        art = face_art(w, h, rng, brand if face.name in ("top", "side") else word(rng))
+        name = brand if face.name in ("top", "side") else word(rng)
+        if record is not None:
+            record.append(rng.bit_generator.state)
+        if family is None:
+            art = face_art(w, h, rng, name)
+        else:
+            parent = np.random.Generator(np.random.PCG64())
+            parent.bit_generator.state = family[i]
+            art = face_base(w, h, parent)
+            _face_details(art, rng, name)
         x0, y0 = rect.x0 - GUTTER, rect.y0 - GUTTER
         tex[y0:y0 + h, x0:x0 + w] = art
     return tex

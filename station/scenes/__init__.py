@@ -1,0 +1,179 @@
+"""Seeded scene families and the generator that settles them and *measures* visibility.
+
+A family (``lean``, ``pile``, ``packed``) composes a scene from ``(seed, sub-seed)`` and
+places it for a cover parameter ``d``; the generator settles it on a light rig
+(``station.scenes.rig``), measures the target's visible fraction from the label image and
+bisects ``d`` until the fraction lands in the requested range (within the scenario's
+tolerance). A composition that cannot get there is retried with the next sub-seed, and the
+log and the final error say why (e.g. "with the most cover the target stays 0.62 visible").
+The accepted scene records the objects touching the target and whether the oracle has a
+collision-free top-down grasp on it (``graspable``), so impossible scenes can be counted.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+from perception.errors import InputError
+from station.scenario import Scenario
+from station.scene_spec import SceneSpec
+from station.scenes.geometry import on_table
+from station.scenes.lean import Lean
+from station.scenes.measure import clear_grasps, touching
+from station.scenes.pile import Packed, Pile
+from station.scenes.rig import scene_rig
+
+log = logging.getLogger(__name__)
+FAMILIES = {"lean": Lean(), "pile": Pile(), "packed": Packed()}
+MIN_ALONE_PIXELS = 200  # the target must cover at least this many pixels when alone
+TABLE_RADIUS = {"lean": 0.35}  # m from the workspace centre; others: the default below
+WIDE_TABLE_RADIUS = 0.5
+
+
+def get_family(name: str):
+    """The family called ``name``; InputError listing the known ones otherwise."""
+    if name not in FAMILIES:
+        raise InputError(f"unknown scene family {name!r}; choose from {', '.join(FAMILIES)}")
+    return FAMILIES[name]
+
+
+@dataclass
+class _Tries:
+    """What the attempts of one composition reached (to say why a range was missed)."""
+
+    fractions: list[float] = field(default_factory=list)  # of acceptable poses
+    failures: dict[str, int] = field(default_factory=dict)
+
+    def fail(self, reason: str) -> None:
+        self.failures[reason] = self.failures.get(reason, 0) + 1
+
+    def why(self, lo: float, hi: float, tol: float) -> str:
+        parts = []
+        if self.fractions:
+            least, most = min(self.fractions), max(self.fractions)
+            if least > hi + tol:
+                parts.append(f"with the most cover tried the target stays {least:.2f} visible")
+            elif most < lo - tol:
+                parts.append(f"with the least cover tried the target is only {most:.2f} "
+                             "visible")
+            else:
+                parts.append(f"visible {least:.2f}-{most:.2f} over "
+                             f"{len(self.fractions)} settled tries, none inside the range")
+        else:
+            parts.append("no try settled acceptably")
+        parts += [f"{n} x {reason}" for reason, n in sorted(self.failures.items())]
+        return "; ".join(parts)
+
+
+@dataclass
+class _Bracket:
+    """Safeguarded regula falsi on the cover parameter ``d``: the visible fraction grows with
+    ``d``; ends without a measurement use the priors (0.2 at d = 0, 1.0 at d = 1)."""
+
+    lo: float = 0.0
+    hi: float = 1.0
+    f_lo: float | None = 0.2
+    f_hi: float | None = 1.0
+
+    def next(self, goal: float) -> float:
+        width = self.hi - self.lo
+        if self.f_lo is None or self.f_hi is None or self.f_hi <= self.f_lo:
+            return self.lo + 0.5 * width
+        t = (goal - self.f_lo) / (self.f_hi - self.f_lo)
+        return self.lo + width * min(0.8, max(0.2, t))
+
+    def update(self, d: float, frac: float, failure: str | None, hi: float) -> None:
+        if failure is not None and "free end" in failure:
+            self.lo, self.f_lo = d, frac  # the occluder reaches the far end: move it out
+        elif failure is not None:
+            self.hi, self.f_hi = d, None  # slid off: cover more
+        elif frac > hi:
+            self.hi, self.f_hi = d, frac  # too visible: cover more
+        else:
+            self.lo, self.f_lo = d, frac
+
+
+def _attempt_failure(rig, fam, comp, scenario, settled, label, frac, alone,
+                     d) -> str | None:
+    radius = TABLE_RADIUS.get(fam.name, WIDE_TABLE_RADIUS)
+    if not on_table(settled, scenario, radius):
+        return "an object fell off the table or out of the workspace"
+    if alone <= MIN_ALONE_PIXELS:
+        return f"the target shows only {alone} px even alone"
+    if d is not None and frac > 1.0 - fam.min_cover:
+        return "everything dropped on the target slid off it"
+    return fam.check(rig, comp, settled, label, d)
+
+
+def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] | None = None,
+                   target: str | None = None, family: str | None = None) -> SceneSpec:
+    """A settled scene of ``family`` (default: the scenario's ``scene.family``) whose
+    target's measured visible fraction lies in ``visible`` (+-tolerance).
+
+    ``visible`` defaults to the scenario's range. Deterministic for a seed. Raises
+    ``InputError`` for a bad range or family, ``RuntimeError`` (saying why) when no sub-seed
+    reaches the range.
+    """
+    cfg = scenario.scene
+    fam = get_family(family or cfg.family)
+    lo, hi = visible if visible is not None else cfg.visible_fraction
+    if not 0.0 < lo <= hi <= 1.0:
+        raise InputError(f"visible fraction range must satisfy 0 < lo <= hi <= 1, got {lo}..{hi}")
+    goal, tol = 0.5 * (lo + hi), cfg.tolerance
+    rig = scene_rig(scenario)
+    reasons = []
+    for subseed in range(cfg.max_subseeds):
+        comp = fam.compose(scenario, seed, subseed, target)
+        never = getattr(fam, "impossible", lambda *_: None)(comp, goal < 1.0 - tol)
+        if never is not None and (target or cfg.target):  # the same target every sub-seed
+            raise RuntimeError(f"scene seed {seed} ({fam.name}): visible fraction "
+                               f"{lo:.2f}-{hi:.2f} cannot be reached: {never}")
+        if never is not None:
+            reasons.append(f"sub-seed {subseed}: {never}")
+            continue
+        tries, bracket = _Tries(), _Bracket()
+        d = None if goal >= 1.0 - tol or not fam.searchable else bracket.next(goal)
+        for attempt in range(1, cfg.max_attempts + 1):
+            context, settled = rig.settle(fam.place(comp, scenario, d), cfg.settle_seconds)
+            frac, seen, alone, label = rig.visible_fraction(comp.target.name, context)
+            failure = _attempt_failure(rig, fam, comp, scenario, settled, label, frac,
+                                       alone, d)
+            log.debug("seed %d sub %d attempt %d d=%s visible=%.3f %s", seed, subseed,
+                      attempt, d, frac, failure or "")
+            if failure is None and lo - tol <= frac <= hi + tol:
+                n_clear = clear_grasps(rig, context, settled, comp.target.name, label)
+                contacts = touching(rig, context, comp.target.name, [o.name for o in settled])
+                return SceneSpec(
+                    seed=seed, target=comp.target.name, objects=settled,
+                    occluders=fam.occluders(comp, d), visible_fraction=frac,
+                    target_pixels=seen, target_pixels_alone=alone, subseed=subseed,
+                    attempts=attempt, family=fam.name, graspable=n_clear > 0,
+                    clear_grasps=n_clear, touching=contacts)
+            if failure is None:
+                tries.fractions.append(frac)
+            else:
+                tries.fail(failure)
+            covered_end = failure is not None and "free end" in failure
+            if d is None or (d < 0.1 and not covered_end and (failure or frac > hi + tol)):
+                break  # nothing to search / near the most cover and still too visible
+            bracket.update(d, frac, failure, hi)
+            if bracket.lo > 0.0 and bracket.f_lo is not None and bracket.f_lo > hi + tol:
+                tries.fail(f"the cover reaches the free end while the target is still "
+                           f"{bracket.f_lo:.2f} visible")
+                break  # more cover hides the free end, less leaves the target too visible
+            if bracket.hi - bracket.lo < 0.01:
+                break
+            d = bracket.next(goal)
+        why = tries.why(lo, hi, tol)
+        reasons.append(f"sub-seed {subseed}: {why}")
+        log.warning("scene seed %d (%s, target %s): sub-seed %d could not reach visible "
+                    "fraction %.2f-%.2f: %s%s", seed, fam.name, comp.target.name, subseed, lo,
+                    hi, why, "; trying the next sub-seed" if subseed + 1 < cfg.max_subseeds
+                    else "")
+    raise RuntimeError(f"scene seed {seed} ({fam.name}): no composition reached visible "
+                       f"fraction {lo:.2f}-{hi:.2f} within {tol} after {cfg.max_subseeds} "
+                       f"sub-seeds ({' | '.join(reasons)})")
+
+
+__all__ = ["FAMILIES", "generate_scene", "get_family"]

@@ -1,0 +1,80 @@
+"""What a settled scene offers: objects touching the target, and whether the oracle has a
+collision-free top-down grasp on it at all (``graspable``).
+
+A grasp counts as collision-free when it survives the oracle's label-image checks
+(``station.oracle.oracle_candidates``) and, in the rendered point cloud, nothing stands in
+either finger's column below the palm down to the fingertips, nor under the palm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from perception.grasp3d import FINGERTIP_BELOW
+from perception.gripper_model import default_gripper
+from station.catalog import get_object
+from station.oracle import oracle_candidates, pregrasp_opening
+from station.scene_spec import PlacedObject
+from station.scenes.rig import SceneRig
+
+CLEARANCE = 0.002  # m: a point this far above the fingertips' lowest reach collides
+NEAR = 0.25  # m: only points within this of the target (horizontally) are checked
+TOUCH_DISTANCE = 0.002  # m: objects this close to the target count as touching it
+
+
+def touching(rig: SceneRig, context, target: str, names: list[str]) -> list[str]:
+    """Those of ``names`` whose collision geometry lies within ``TOUCH_DISTANCE`` of the
+    target's (in contact, or resting against it), sorted."""
+    plant = rig.plant
+    query = plant.get_geometry_query_input_port().Eval(plant.GetMyContextFromRoot(context))
+    (target_id,) = plant.GetCollisionGeometriesForBody(rig.object_body(target))
+    out = []
+    for name in names:
+        if name == target:
+            continue
+        (other_id,) = plant.GetCollisionGeometriesForBody(rig.object_body(name))
+        if query.ComputeSignedDistancePairClosestPoints(target_id, other_id).distance \
+                < TOUCH_DISTANCE:
+            out.append(name)
+    return sorted(out)
+
+
+def _cloud(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> np.ndarray:
+    """(N, 3) world points of every pixel with a finite depth."""
+    h, w = depth.shape
+    vv, uu = np.nonzero(np.isfinite(depth))
+    z = depth[vv, uu].astype(float)
+    p_C = np.stack([(uu - K[0, 2]) / K[0, 0] * z, (vv - K[1, 2]) / K[1, 1] * z, z], -1)
+    X = np.asarray(X_WC, float)
+    return p_C @ X[:3, :3].T + X[:3, 3]
+
+
+def _clear(X_WG: np.ndarray, width: float, points: np.ndarray) -> bool:
+    """Whether no point lies in either finger's column (from the palm down to the tips)
+    or under the palm, for a vertical approach with the pregrasp opening."""
+    g = default_gripper()
+    local = (points - X_WG[:3, 3]) @ X_WG[:3, :3]  # grasp frame: x closing, y approach
+    x, down, across = local[:, 0], local[:, 1], local[:, 2]
+    tip = g.fingertip_below - CLEARANCE
+    half_open = 0.5 * pregrasp_opening(width)
+    in_finger = ((np.abs(x) > half_open) & (np.abs(x) < half_open + g.finger_thickness)
+                 & (np.abs(across) < 0.5 * g.finger_width) & (down < tip))
+    under_palm = ((np.abs(x) < 0.5 * g.palm_size[0]) & (np.abs(across) < 0.5 * g.palm_size[2])
+                  & (down < -g.palm_depth + CLEARANCE))
+    return not bool(np.any(in_finger) or np.any(under_palm))
+
+
+def clear_grasps(rig: SceneRig, context, settled: list[PlacedObject], target: str,
+                 label: np.ndarray) -> int:
+    """How many of the oracle's top-down grasps on ``target`` are collision-free."""
+    K, X_WC = rig.intrinsics(), rig.camera_pose().GetAsMatrix4()
+    X_WO = next(o for o in settled if o.name == target).pose()
+    obstacles = [rig.object_label(o.name) for o in settled if o.name != target]
+    candidates = oracle_candidates(get_object(target), X_WO, label, rig.object_label(target),
+                                   obstacles, K, X_WC, fingertip_below=FINGERTIP_BELOW)
+    if not candidates:
+        return 0
+    points = _cloud(rig.depth(context), K, X_WC)
+    near = np.linalg.norm(points[:, :2] - X_WO.translation()[:2], axis=1) < NEAR
+    points = points[near & (points[:, 2] > 1e-3)]
+    return sum(_clear(np.asarray(c.X_WG), c.width, points) for c in candidates)

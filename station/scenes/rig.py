@@ -1,0 +1,149 @@
+"""A light, reusable diagram for settling and measuring scenes: table, objects, camera.
+
+Building the full station (arm, gripper, drivers) for every composition costs about a second
+and slows settling. The rig holds the table, *every* catalog object and the station's camera,
+built once per process and scenario: a scene puts its objects on the table and parks the rest
+far below the floor, out of view (each falling freely, touching nothing). Renders and
+settled poses are those of the station camera and plant configuration (stepped at
+``SETTLE_TIME_STEP`` at least: settled objects are at rest either way); only the arm, out of
+the camera's workspace view at home, is absent.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlant
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from station.camera_io import render_label
+from station.catalog import load_catalog
+from station.occlusion import visible_fraction
+from station.scenario import Scenario
+from station.scene_spec import PlacedObject
+
+OBJECT_BODY = "base_link"
+TABLE_URL = "package://occgrasp/table/table.sdf"
+PARK_Z = -50.0  # m: parked objects start here, 1 m apart in x
+MIN_SETTLE, SETTLE_CHECK = 0.3, 0.1  # s: settling stops early once everything is still
+SETTLE_TIME_STEP = 0.01  # s: the rig's plant steps at least this long (settling only)
+
+
+def _still(V, speed: float = 0.005, rate: float = 0.05) -> bool:
+    return bool(np.linalg.norm(V.translational()) < speed
+                and np.linalg.norm(V.rotational()) < rate)
+
+
+@dataclass
+class SceneRig:
+    """Handles of the rig diagram; ``objects`` are all catalog names (one body each). It
+    answers like a ``Station`` where the camera helpers need one (``camera.label_image``,
+    ``camera.depth_image`` ports, ``object_body`` / ``object_label``)."""
+
+    diagram: object
+    plant: object
+    camera: object
+    scenario: Scenario
+    objects: list[str]
+
+    def object_body(self, name: str):
+        return self.plant.GetBodyByName(OBJECT_BODY, self.plant.GetModelInstanceByName(name))
+
+    def object_label(self, name: str) -> int:
+        return int(self.object_body(name).index())
+
+    def intrinsics(self) -> np.ndarray:
+        return np.asarray(self.camera.default_color_render_camera().core().intrinsics()
+                          .intrinsic_matrix())
+
+    def camera_pose(self) -> RigidTransform:
+        return self.camera.default_X_PB()
+
+    def context_with(self, placed: list[PlacedObject]):
+        """A fresh root context with ``placed`` at their poses and every other object parked."""
+        context = self.diagram.CreateDefaultContext()
+        plant_ctx = self.plant.GetMyMutableContextFromRoot(context)
+        used = {o.name for o in placed}
+        for k, name in enumerate(self.objects):
+            if name not in used:
+                self.plant.SetFreeBodyPose(plant_ctx, self.object_body(name),
+                                           RigidTransform([float(k), 0.0, PARK_Z]))
+        for obj in placed:
+            self.plant.SetFreeBodyPose(plant_ctx, self.object_body(obj.name), obj.pose())
+        return context
+
+    def settle(self, placed: list[PlacedObject], seconds: float):
+        """Simulate from ``placed`` until they are still (checked every ``SETTLE_CHECK`` s after
+        ``MIN_SETTLE`` s) or ``seconds`` have passed; returns (the simulated context, which
+        also holds the contacts, and the settled objects)."""
+        context = self.context_with(placed)
+        plant_ctx = self.plant.GetMyMutableContextFromRoot(context)
+        bodies = [self.object_body(o.name) for o in placed]
+        simulator = Simulator(self.diagram, context)
+        t = 0.0
+        while t < seconds - 1e-9:
+            t = min(seconds, t + SETTLE_CHECK)
+            simulator.AdvanceTo(t)
+            if t >= MIN_SETTLE and all(
+                    _still(self.plant.EvalBodySpatialVelocityInWorld(plant_ctx, b))
+                    for b in bodies):
+                break
+        settled = [PlacedObject.from_pose(o.name, self.plant.EvalBodyPoseInWorld(plant_ctx, b))
+                   for o, b in zip(placed, bodies, strict=True)]
+        return context, settled
+
+    def label(self, context) -> np.ndarray:
+        return render_label(self, context)
+
+    def depth(self, context) -> np.ndarray:
+        image = self.diagram.GetOutputPort("camera.depth_image").Eval(context)
+        return np.array(image.data[:, :, 0], dtype=np.float32)
+
+    def visible_fraction(self, target: str, context) -> tuple[float, int, int, np.ndarray]:
+        """(fraction, target pixels in the scene, target pixels alone, scene label image):
+        ``station.occlusion.visible_fraction`` on the rig, plus the label image."""
+        fraction, seen, alone = visible_fraction(self, context, target)
+        return fraction, seen, alone, self.label(context)
+
+
+_RIGS: dict[str, SceneRig] = {}
+
+
+def _rig_key(scenario: Scenario) -> str:
+    from pydrake.common.yaml import yaml_dump_typed
+
+    return yaml_dump_typed(scenario.camera) + yaml_dump_typed(scenario.plant_config)
+
+
+def scene_rig(scenario: Scenario) -> SceneRig:
+    """The process's rig for ``scenario``'s camera and plant configuration (built once)."""
+    from station.builder import _add_camera
+    from station.paths import register_packages
+
+    key = _rig_key(scenario)
+    if key in _RIGS:
+        return _RIGS[key]
+    builder = DiagramBuilder()
+    config = copy.deepcopy(scenario.plant_config)
+    config.time_step = max(config.time_step, SETTLE_TIME_STEP)
+    plant, scene_graph = AddMultibodyPlant(config, builder)
+    parser = Parser(plant)
+    register_packages(parser.package_map())
+    (table,) = parser.AddModels(url=TABLE_URL)
+    plant.WeldFrames(plant.world_frame(), plant.GetBodyByName("table_link", table).body_frame())
+    names = sorted(load_catalog())
+    for name in names:
+        parser.AddModels(url=load_catalog()[name].sdf_url)
+    plant.Finalize()
+    camera = _add_camera(builder, scene_graph, scenario)
+    builder.ExportOutput(camera.label_image_output_port(), "camera.label_image")
+    builder.ExportOutput(camera.depth_image_32F_output_port(), "camera.depth_image")
+    diagram = builder.Build()
+    _RIGS[key] = SceneRig(diagram, plant, camera, scenario, names)
+    return _RIGS[key]
+

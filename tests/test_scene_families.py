@@ -1,0 +1,111 @@
+"""Scene families (lean / pile / packed): determinism, contacts, graspability, look-alikes."""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+import pytest
+
+from perception.errors import InputError
+from station.scenario import load_scenario, replace_scene
+
+WIDE = (0.3, 1.0)  # a visible range every family reaches on the first settle
+PILE_SEEDS = (3, 6, 9)  # a fixed handful: at least 2 objects touch the target in each
+
+
+@cache
+def _scene(family: str, seed: int, visible: tuple[float, float] = WIDE,
+           target: str | None = None):
+    from station.scene_generator import generate_scene
+
+    return generate_scene(load_scenario(), seed, visible, target, family=family)
+
+
+@pytest.mark.parametrize("family", ["lean", "pile", "packed"])
+def test_each_family_is_deterministic_for_a_seed(family):
+    from station.scene_generator import generate_scene
+
+    visible = (0.4, 0.6) if family == "lean" else WIDE
+    first = _scene(family, 3, visible)
+    again = generate_scene(load_scenario(), 3, visible, family=family)
+    assert again.to_dict() == first.to_dict()
+    assert first.family == family and isinstance(first.graspable, bool)
+    assert first.graspable == (first.clear_grasps > 0)
+    assert visible[0] - 0.05 <= first.visible_fraction <= visible[1] + 0.05
+    other = _scene(family, 5, visible)
+    assert other.to_dict() != first.to_dict()
+
+
+def test_pile_puts_objects_on_and_against_the_target():
+    center = np.asarray(load_scenario().scene.workspace_center)
+    offsets = []
+    for seed in PILE_SEEDS:
+        spec = _scene("pile", seed)
+        assert 5 <= len(spec.objects) <= 9  # the target and 4-8 others
+        assert len(spec.touching) >= 2, (seed, spec.touching)
+        assert set(spec.touching) <= {o.name for o in spec.objects} - {spec.target}
+        assert 1 <= len(spec.occluders) <= 4
+        target = next(o for o in spec.objects if o.name == spec.target)
+        offsets.append(np.abs(np.asarray(target.position[:2]) - center).max())
+    assert max(offsets) <= 0.15 + 0.03  # anywhere in the workspace (settling may shift it)
+    assert max(offsets) > 0.05  # ... not only near its centre
+
+
+def test_packed_objects_touch_side_by_side():
+    spec = _scene("packed", 2)
+    assert spec.occluders == [] and len(spec.touching) >= 1
+    heights = [o.position[2] for o in spec.objects]
+    assert max(heights) < 0.1  # standing or lying on the table, nothing stacked
+
+
+def test_pile_and_packed_draw_the_lookalike_and_the_category():
+    from station.catalog import get_object
+
+    for family in ("pile", "packed"):
+        spec = _scene(family, 2, (0.6, 1.0), "cereal_box")
+        names = [o.name for o in spec.objects]
+        assert "cereal_box_lite" in names
+        assert sum(get_object(n).category == "box" for n in names) >= 3
+
+
+def test_lookalike_is_rendered_and_the_detector_picks_the_right_box():
+    from perception.templates import TemplateLibrary
+    from perception.transfer import detect
+    from station.builder import build_station
+    from station.camera_io import capture
+    from station.paths import DEFAULT_LIBRARY
+
+    spec = _scene("pile", 2, (0.6, 1.0), "cereal_box")
+    station = build_station(load_scenario(), spec)
+    frame = capture(station, station.diagram.CreateDefaultContext())
+    lib = TemplateLibrary.load(DEFAULT_LIBRARY)
+    for name in ("cereal_box", "cereal_box_lite"):
+        assert np.count_nonzero(frame.label == station.object_label(name)) > 3000
+        det = detect(lib.get(name), frame.color, frame.depth, "ours")
+        assert det.reason is None and det.grasps
+        best = det.grasps[0].grasp
+        assert frame.label[int(round(best.y)), int(round(best.x))] == station.object_label(name)
+
+
+def test_unreachable_level_says_why():
+    from station.scene_generator import generate_scene
+
+    scenario = replace_scene(load_scenario(), max_subseeds=2)
+    with pytest.raises(RuntimeError) as err:
+        generate_scene(scenario, 1, (0.3, 0.3), family="packed")
+    message = str(err.value)
+    assert "nan" not in message and "sub-seed 1:" in message
+    assert "visible" in message  # e.g. "with the most cover tried the target stays 0.97 visible"
+
+
+def test_family_comes_from_the_scenario_and_is_checked():
+    scenario = load_scenario(overrides="scene: {family: pile}")
+    assert scenario.scene.family == "pile"
+    assert load_scenario().scene.family == "lean"
+    with pytest.raises(InputError, match="family"):
+        load_scenario(overrides="scene: {family: heap}")
+    from station.scene_generator import generate_scene
+
+    with pytest.raises(InputError, match="scene family"):
+        generate_scene(scenario, 1, family="heap")
