@@ -6,7 +6,7 @@ STAMP := $(VENV)/.occgrasp-installed
 OUT ?= out
 PYTEST_ARGS ?=
 
-.PHONY: venv test lint demo bench bench-all clean
+.PHONY: venv test test-all lint demo bench bench-all clean
 
 venv: $(STAMP)
 
@@ -20,7 +20,12 @@ $(STAMP): pyproject.toml constraints.txt
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# The README's test command: everything but the slow-marked tests (the whole suite took
+# 19.5 min here, over the 15-minute budget); `make test-all` runs them too.
 test: $(STAMP) lint
+	$(BIN)/python -m pytest -q -m "not slow" $(PYTEST_ARGS)
+
+test-all: $(STAMP) lint
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 demo: $(STAMP)

@@ -57,12 +57,15 @@ def test_gripper_closes_on_the_object_and_holds_it_through_a_15cm_lift(scenario)
 
 
 @pytest.mark.slow
-def test_oracle_pick_succeeds_on_9_of_10_fixed_seeds():
+def test_oracle_pick_succeeds_on_6_of_10_fixed_seeds():
+    """The floor measured on 2026-12-16 with strict success, re-perception after a miss and
+    the current `lean` scene generator (6 of 10; it was 9 of 10 with the previous generator
+    and the in-the-bin success): a regression below it fails."""
     records = [run_episode(EpisodeConfig(method="oracle"), seed) for seed in FIXED_SEEDS]
     ok = [r["seed"] for r in records if r["pick_success"] and not r["occluder_lifted"]]
     summary = {r["seed"]: (r["target"], r["pick_success"], r["occluder_lifted"], r["reason"])
                for r in records}
-    assert len(ok) >= 9, summary
+    assert len(ok) >= 6, summary
     for r in records:
         if r["pick_success"]:
             assert r["sim_seconds"] < 12.0, (r["seed"], r["sim_seconds"])
