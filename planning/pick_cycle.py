@@ -240,24 +240,24 @@ class PickCycle(LeafSystem):
     def _lift(self, s: CycleState, context, t: float) -> CycleState | None:
         if not s.traj_done(t, self._config.settle):
             return None
-        _, opening, _ = self._measured(context)
-        if slipped(opening, s.grip_opening, self._config) or closed_on_air(
-                opening, s.plan.candidate.width, self._config):
-            return self._miss(s, context, t, f"the object slid out during LIFT (opening "
-                                             f"{1000 * s.grip_opening:.1f} -> "
-                                             f"{1000 * opening:.1f} mm)")
-        return s.to(Mode.PLACE, t, traj=s.plan.place, traj_t0=t)
+        return self._dropped(s, context, t, "LIFT") or s.to(Mode.PLACE, t, traj=s.plan.place,
+                                                            traj_t0=t)
 
     def _place(self, s: CycleState, context, t: float) -> CycleState | None:
         if not s.traj_done(t, self._config.settle):
             return None
+        return self._dropped(s, context, t, "PLACE") or s.to(Mode.OPEN, t,
+                                                             gripper=self._config.open_width)
+
+    def _dropped(self, s: CycleState, context, t: float, stage: str) -> CycleState | None:
+        """A miss when the measured opening says the object slid out during ``stage``."""
         _, opening, _ = self._measured(context)
         if slipped(opening, s.grip_opening, self._config) or closed_on_air(
                 opening, s.plan.candidate.width, self._config):
-            return self._miss(s, context, t, f"the object slid out during PLACE (opening "
+            return self._miss(s, context, t, f"the object slid out during {stage} (opening "
                                              f"{1000 * s.grip_opening:.1f} -> "
                                              f"{1000 * opening:.1f} mm)")
-        return s.to(Mode.OPEN, t, gripper=self._config.open_width)
+        return None
 
     def _open(self, s: CycleState, context, t: float) -> CycleState | None:
         if t - s.mode_t0 < self._config.open_time:

@@ -143,15 +143,22 @@ class PlanningScene:
                 X_WG = self.hand_pose(kind, q)
                 if X_GO is not None:
                     self.plant.SetFreeBodyPose(ctx, self.target, X_WG @ X_GO)
-                query = port.Eval(sg_ctx)
-                if query.HasCollisions():
-                    deepest = max(query.ComputePointPairPenetration(), key=lambda p: p.depth,
-                                  default=None)
-                    if deepest is None or deepest.depth > allowed_depth:
-                        return i, self._describe(deepest, query)
+                hit = self.penetration(port.Eval(sg_ctx), allowed_depth)
+                if hit is not None:
+                    return i, hit
         finally:
             if X_GO is not None:
                 self.park_target(kind)
+        return None
+
+    def penetration(self, query, allowed_depth: float = 0.0) -> str | None:
+        """"A vs B" of the deepest penetrating pair of ``query`` (a QueryObject) when it is
+        deeper than ``allowed_depth``, else None."""
+        if not query.HasCollisions():
+            return None
+        deepest = max(query.ComputePointPairPenetration(), key=lambda p: p.depth, default=None)
+        if deepest is None or deepest.depth > allowed_depth:
+            return self._describe(deepest, query)
         return None
 
     def closest(self, kind: str, q_arm: np.ndarray, max_distance: float):

@@ -88,6 +88,7 @@ class SensedPlanningScene(PlanningScene):
         shapes = body_shapes(plant, scene_graph, robot, self.gripper)
         self._arm_shapes = ShapeSet([s for s in shapes if not s.gripper])
         self._gripper_shapes = ShapeSet([s for s in shapes if s.gripper])
+        self._robot_bodies = sorted({s.body for s in shapes})
         self._pose_port = plant.get_body_poses_output_port()
         self._sets = self._point_sets()
         static_poses = {int(b.index()): b.EvalPoseInWorld(ctx).GetAsMatrix4() for b in static}
@@ -133,13 +134,14 @@ class SensedPlanningScene(PlanningScene):
 
     def _cloud_closest(self, kind: str, max_distance: float):
         poses_all = self._pose_port.Eval(self.plant_context(kind))
+        poses = {b: poses_all[b].GetAsMatrix4() for b in self._robot_bodies}
         hits = []
         for shapes, which in zip((self._arm_shapes, self._gripper_shapes), self._points(kind),
                                  strict=True):
             pts, index = self._sets[which]
             if index is not None:
-                poses = np.array([poses_all[b].GetAsMatrix4() for b in shapes.bodies])
-                hits.append(shapes.closest(poses, pts, max_distance, *index))
+                X = np.array([poses[b] for b in shapes.bodies])
+                hits.append(shapes.closest(X, pts, max_distance, *index))
         hits = [h for h in hits if h is not None]
         return min(hits, key=lambda h: h.distance) if hits else None
 
@@ -159,12 +161,9 @@ class SensedPlanningScene(PlanningScene):
         port = self.scene_graph.get_query_output_port()
         for i, q in enumerate(q_samples):
             X_WG = self.hand_pose(kind, q)
-            query = port.Eval(sg_ctx)
-            if query.HasCollisions():
-                deepest = max(query.ComputePointPairPenetration(), key=lambda p: p.depth,
-                              default=None)
-                if deepest is None or deepest.depth > allowed_depth:
-                    return i, self._describe(deepest, query)
+            hit = self.penetration(port.Eval(sg_ctx), allowed_depth)
+            if hit is not None:
+                return i, hit
             near = self._cloud_closest(kind, 0.0)
             if near is not None and -near.distance > allowed_depth:
                 return i, f"{near.shape.name} vs sensed points ({-1000 * near.distance:.1f} mm)"
