@@ -8,7 +8,8 @@
   Jacobian); grasps whose rectangle overlaps the occluded windows (inside the target's mapped
   outline) or whose finger footprints in the depth image are covered by something higher than
   the target surface (also inside the rectangle: an object lying across the jaws) are
-  rejected; the rest are ranked by score x visibility x support.
+  rejected; the rest are ranked by score x visibility x support x centring (grasps far from
+  the object's centre, estimated from the template's whole outline, tip it in the hand).
 
 A template with several views (``Template.all_views``) is matched view by view against the
 same scene features (``match_views``); the transfer uses the view that matched best.
@@ -40,6 +41,26 @@ class SceneGrasp:
     visibility: float = 1.0  # 1 - fraction of the rectangle on occluded windows
     support: float = 1.0  # (1 - blocked fraction of rectangle / finger footprints) ** power
     clear: bool = True  # blocked fraction within the strict bound (else a tight fallback)
+    centring: float = 1.0  # 1 - (distance to the object's centre / its radius) ** 2, floored
+
+
+def centring(mapped: Sequence[Grasp], M: np.ndarray, template_mask: np.ndarray,
+             floor: float = 0.25, samples: int = 4000) -> np.ndarray:
+    """Per mapped grasp, ``max(floor, 1 - (d / r) ** 2)``: ``d`` the distance of its centre
+    from the object's centroid and ``r`` the object's largest centroid distance, both from the
+    template mask's pixels mapped through ``M`` (the whole object, its hidden part included:
+    the centre of mass a grasp should straddle, whatever the scene shows of it)."""
+    ys, xs = np.nonzero(np.asarray(template_mask) > 0)
+    if not len(mapped) or len(xs) < 3:
+        return np.ones(len(mapped))
+    step = max(1, len(xs) // samples)
+    pts = apply_h(M, np.c_[xs[::step], ys[::step]].astype(float))
+    centre = pts.mean(axis=0)
+    radius = float(np.max(np.linalg.norm(pts - centre, axis=1)))
+    if radius <= 0.0:
+        return np.ones(len(mapped))
+    d = np.linalg.norm(np.array([[g.x, g.y] for g in mapped]) - centre, axis=1)
+    return np.maximum(floor, 1.0 - (d / radius) ** 2)
 
 
 def _ranked(items: list[SceneGrasp]) -> list[SceneGrasp]:
@@ -120,7 +141,8 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
                   depth_margin: float = 0.01, max_blocked: float = 0.1,
                   max_blocked_tight: float = 0.35, support_power: float = 4.0,
                   depth_confirms_windows: bool = True,
-                  confirm_radius: int = 12) -> list[SceneGrasp]:
+                  confirm_radius: int = 12, centre_floor: float | None = 0.25
+                  ) -> list[SceneGrasp]:
     """Map whole rectangles through M, reject occluded or depth-blocked ones, rank the rest.
 
     Visibility = 1 - the largest occluded fraction of the rectangle and of its two finger
@@ -142,6 +164,9 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
     above, an occluder is nearer the camera; the radius covers an occluder's low edge), so
     textureless parts of the target that the window test marks occluded do not reject its
     grasps. Region fractions come from grid samples (``perception.grasp_regions``).
+    With a ``template_mask`` the score is also multiplied by ``centring`` (floored at
+    ``centre_floor``; None: off), so of two equally good grasps the one nearer the object's
+    centre of mass comes first (an end grasp on a long box slips out as it is lifted).
     """
     if not result.ok or not grasps:
         return []
@@ -180,12 +205,16 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
     in_image = np.any((rect[..., 0] >= 0) & (rect[..., 0] < shape[1]) & (rect[..., 1] >= 0)
                       & (rect[..., 1] < shape[0]), axis=1)
     keep = in_image & (occ <= max_occluded) & (blocked <= max_blocked_tight)
+    centred = (np.ones(len(mapped)) if template_mask is None or centre_floor is None
+               else centring(mapped, result.M, template_mask, centre_floor))
     out = []
     for i in np.flatnonzero(keep):
         g, vis = grasps[i], 1.0 - float(occ[i])
         support = (1.0 - float(blocked[i])) ** support_power
-        out.append(SceneGrasp(mapped[i].with_score(g.score * vis * support), int(i), g.score,
-                              vis, support, clear=bool(blocked[i] <= max_blocked)))
+        c = float(centred[i])
+        out.append(SceneGrasp(mapped[i].with_score(g.score * vis * support * c), int(i),
+                              g.score, vis, support, clear=bool(blocked[i] <= max_blocked),
+                              centring=c))
     return _ranked(out)
 
 

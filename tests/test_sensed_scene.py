@@ -3,19 +3,23 @@ real renders, the real detector)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
+from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from perception.detection import detect_candidates
-from perception.grasp import GraspCandidate
+from perception.grasp import GraspCandidate, GraspDetections
 from perception.scene_cloud import sense_cloud
 from perception.templates import TemplateLibrary
 from planning.cell_model import bin_box
 from planning.grasp_planner import GraspPlan, plan_grasp
 from planning.ik import solve_pose_ik
+from planning.pick_modes import Mode
 from planning.run_pick import station_workspace
 from planning.sensed_scene import SensedPlanningScene
 from station.builder import build_station
@@ -143,3 +147,63 @@ def test_perception_cycles_have_no_pose_input_and_only_the_oracle_reads_poses():
             assert source.GetInputPort("X_WC") is not None  # the detector: images + pose
         else:
             assert cycle.uses_truth and "body_poses" in fed
+
+
+class _RaiseTheBest(LeafSystem):
+    """Test fault between the detector and the cycle: the detector's candidates pass on with
+    the best one 5 cm too high (its pads close on air). ``calls`` notes, for the test only,
+    the sim time and the detector's own wall time of every evaluation."""
+
+    def __init__(self):
+        super().__init__()
+        self.calls: list[tuple[float, float]] = []
+        self._in = self.DeclareAbstractInputPort("candidates",
+                                                 AbstractValue.Make(GraspDetections([])))
+        self.DeclareAbstractOutputPort("candidates",
+                                       lambda: AbstractValue.Make(GraspDetections([])),
+                                       self._calc)
+
+    def _calc(self, context, output) -> None:
+        det = self._in.Eval(context)
+        self.calls.append((context.get_time(), float((det.diagnostics or {})["wall_s"])))
+        if det.candidates:
+            X = np.array(det.candidates[0].X_WG)
+            X[2, 3] += 0.05
+            det = GraspDetections([dataclasses.replace(det.candidates[0], X_WG=X),
+                                   *det.candidates[1:]], det.reason, det.diagnostics)
+        output.set_value(det)
+
+
+def test_forced_miss_reperceives_from_a_new_image_with_the_real_detector():
+    """Sensed cycle + the real GraspDetector: the miss sends the arm home and the detector's
+    output is computed again, at a later time, from the camera's new image."""
+    from perception.detector_system import GraspDetector
+    from planning.run_pick import add_pick_cycle
+    from station.episode import simulate_until_done
+    from station.scene_generator import generate_scene
+
+    scenario = load_scenario()
+    spec = generate_scene(scenario, 3)  # the toothpaste box, partly under a jello box
+    station = build_station(scenario, spec)
+    builder = DiagramBuilder()
+    station_sys = builder.AddSystem(station.diagram)
+    detector = builder.AddSystem(GraspDetector(TemplateLibrary.load(DEFAULT_LIBRARY), "ours",
+                                               spec.target, intrinsics=station.intrinsics()))
+    for port in ("color_image", "depth_image", "X_WC"):
+        builder.Connect(station_sys.GetOutputPort(f"camera.{port}"),
+                        detector.GetInputPort(port))
+    fault = builder.AddSystem(_RaiseTheBest())
+    cycle = add_pick_cycle(builder, station, station_system=station_sys)
+    builder.Connect(detector.GetOutputPort("candidates"), fault.get_input_port())
+    builder.Connect(fault.get_output_port(), cycle.GetInputPort("candidates"))
+    _, status, _ = simulate_until_done(builder.Build(), cycle, 40.0)
+    assert not cycle.uses_truth
+    assert status.retries == 1 and "closed on air" in status.misses[0], status.misses
+    modes = [m for m, _ in status.history]
+    assert modes.count("RESET") == 1 and modes.count("PERCEIVE") == 2
+    assert status.perceptions == 2 and status.perceive_times[1] > status.perceive_times[0] + 1
+    times = sorted({t for t, _ in fault.calls})
+    assert times == pytest.approx(status.perceive_times)  # evaluated at each PERCEIVE only
+    walls = {t: w for t, w in fault.calls}
+    assert walls[times[0]] != walls[times[1]]  # a second detection ran, not a cached one
+    assert status.mode == Mode.DONE.value, status.reason
