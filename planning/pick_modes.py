@@ -6,6 +6,7 @@ in place) by each update, so everything the cycle knows lives in the Drake Conte
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass, field
 from enum import Enum
@@ -71,6 +72,16 @@ def pick_config(overrides: dict | None = None) -> PickConfig:
     return PickConfig(**overrides, planner=PlannerConfig(**planner))
 
 
+def _shared_copy(value):
+    """The copy Drake makes of an abstract state or output value (it deep-copies a Python
+    value at every update and output evaluation): a new top-level object sharing its fields.
+    ``CycleState`` and ``PickStatus`` are values by convention -- every transition builds a
+    new one (``dataclasses.replace``, new lists), nothing is mutated in place -- so sharing
+    is safe, and the cloud, the plan's trajectories and the candidates are not copied 50
+    times a simulated second."""
+    return copy.copy(value)
+
+
 @dataclass
 class PickStatus:
     """What the ``status`` output reports."""
@@ -93,6 +104,9 @@ class PickStatus:
     @property
     def done(self) -> bool:
         return self.mode in (Mode.DONE.value, Mode.FAILED.value)
+
+    def __deepcopy__(self, memo) -> PickStatus:
+        return _shared_copy(self)
 
     def mode_durations(self, t_end: float) -> dict[str, float]:
         """Sim seconds spent in each mode (summed over repeats) up to ``t_end``."""
@@ -121,6 +135,9 @@ class CycleState:
     grip_opening: float = 0.0  # measured opening when CLOSE ended
     missed: list[np.ndarray] = field(default_factory=list)  # X_WG of grasps that missed
     status: PickStatus = field(default_factory=lambda: PickStatus(Mode.HOME.value))
+
+    def __deepcopy__(self, memo) -> CycleState:
+        return _shared_copy(self)
 
     def to(self, mode: Mode, t: float, **changes) -> CycleState:
         """A copy in ``mode`` (begun at ``t``) with ``changes``; records the transition."""

@@ -96,6 +96,7 @@ CASES = [
     Case("out-is-dir", DETECT + " --out {in}", 2, "is a folder"),
     Case("out-no-writer", DETECT + " --out {out}/fig.xyz", 2, "no image writer", "{out}/fig.xyz"),
     Case("json-is-dir", DETECT + " --json {in}", 2, "is a folder"),
+    Case("json-parent-file", DETECT + " --json {in}/t.png/r.json", 2, "t.png is a file"),
     Case("demo-out-file", "demo --headless --out {in}/t.png", 2, "--out.*not a folder"),
     Case("synth-out-file", SYNTH + " --out {in}/t.png", 2, "--out.*not a folder"),
     Case("bench-out-file", "bench occlusion --scenes 1 --out {in}/t.png", 2, "--out.*not a folder"),
@@ -110,10 +111,12 @@ CASES = [
          "{out}/demo"),
     Case("weights-tensor", EVAL_CORNELL + " --rgb-only --weights {in}/tensor.pt", 2,
          "tensor.pt.*Tensor"),
+    Case("weights-truncated", EVAL_CORNELL + " --rgb-only --weights {in}/trunc.pt", 2, "trunc.pt"),
     Case("report-config-list", "report {ws}/eval_list --no-plots", 2, "eval_list/config.json",
          None, True),
     Case("report-workers-text", "report {ws}/eval_workers --no-plots", 2, "settings.workers"),
     Case("evaluate-config-list", EVAL + " --out {ws}/eval_list", 2, "eval_list/config.json"),
+    Case("evaluate-workers-text", EVAL + " --out {ws}/eval_workers", 2, "eval_workers"),
     Case("library-missing", DETECT.replace("{ws}/lib", "{out}/nolib"), 2, "nolib"),
     Case("huge-scene", DETECT.replace("scene.png", "huge.png") + " --json {out}/d.json", 1,
          "shrunk to"),
@@ -171,6 +174,7 @@ def inputs(tmp_path_factory) -> Path:
     import torch
 
     torch.save(torch.zeros(3), d / "tensor.pt")
+    (d / "trunc.pt").write_bytes(WEIGHTS.read_bytes()[:5000])
     cv2.imwrite(str(d / "huge.png"), np.full((1300, 1700, 3), 90, np.uint8))  # > 2 MP
     return d
 

@@ -68,7 +68,7 @@ class GraspNet:
             model = FCGN(FCGNConfig.from_dict(ckpt["config"]))
             model.load_state_dict(ckpt["model"])
         except (pickle.UnpicklingError, KeyError, RuntimeError, TypeError, ValueError,
-                EOFError, AttributeError) as err:
+                EOFError, AttributeError, OSError) as err:  # OSError: a truncated zip archive
             raise InputError(f"corrupt or incompatible weights file {path}: {err}") from err
         return cls(model=model, meta=ckpt.get("meta", {}))
 
