@@ -1,7 +1,8 @@
 """Station templates: render each catalog object alone, label its grasps, store it.
 
 One template per object: the station camera's view of the object in its canonical resting
-pose (plus, for a lying cylinder, extra views rolled about its axis: a can settles on any side),
+pose (plus, for a lying cylinder, extra views rolled about its axis: a can settles on any side;
+for anything else the object turned over: objects dropped on a pile land either way up),
 cropped to the object (plus a margin) with the intrinsics shifted to match; its mask from
 the label image; grasps from the analytic antipodal labeler or the grasp network. The render's
 poses (X_WC, X_WO, crop offset) go into the manifest's ``meta`` so the occlusion benchmark can
@@ -117,6 +118,23 @@ def view_rolls(name: str, rolls: int = CYLINDER_ROLLS) -> list[float]:
     return [2.0 * math.pi * k / n for k in range(n)]
 
 
+FLIP_VIEW = "flip"  # the view of an object turned over (its resting face up)
+
+
+def extra_views(name: str, rolls: int = CYLINDER_ROLLS) -> list[tuple[str, object, dict]]:
+    """(view name, X_OV applied as ``X_WO @ X_OV``, meta) of ``name``'s views beyond the
+    canonical one: the rolled views of a lying cylinder (``view_rolls``), else the object
+    turned over about its x axis (boxes and upright cylinders are symmetric about their
+    centre, so it rests at the same height showing its other face)."""
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    rolled = view_rolls(name, rolls)
+    if len(rolled) > 1 or rolls <= 1:
+        return [(f"roll{round(math.degrees(r)):03d}", RigidTransform(
+            RotationMatrix.MakeZRotation(r)), {"roll": r}) for r in rolled[1:]]
+    return [(FLIP_VIEW, RigidTransform(RotationMatrix.MakeXRotation(math.pi)), {"flip": True})]
+
+
 def render_view(renderer, name: str, X_WO, grasps: str = "network",
                 network: Callable | None = None, seed: int = 0) -> dict:
     """Render ``name`` at ``X_WO`` (a RigidTransform), crop it and label its grasps: the
@@ -156,18 +174,16 @@ def build_template(renderer, lib: TemplateLibrary, name: str, grasps: str = "net
                    network: Callable | None = None, seed: int = 0,
                    rolls: int = CYLINDER_ROLLS) -> Template:
     """Render ``name`` with ``renderer`` (a ``SingleObjectRenderer``), label and store it:
-    the canonical resting pose as the primary view, rolled poses (``view_rolls``) as extra
-    views ``roll<deg>``; the old template is replaced only once every view is written."""
-    from pydrake.math import RigidTransform, RotationMatrix
-
+    the canonical resting pose as the primary view, the ``extra_views`` (rolled ``roll<deg>``
+    or turned over ``flip``) beside it; the old template is replaced only once every view is
+    written."""
     X_WO = renderer.canonical_pose(name)
     primary = render_view(renderer, name, X_WO, grasps, network, seed)
     views = {}
-    for roll in view_rolls(name, rolls)[1:]:
-        X_roll = X_WO @ RigidTransform(RotationMatrix.MakeZRotation(roll))
-        view = render_view(renderer, name, X_roll, grasps, network, seed)
-        view["meta"]["roll"] = roll
-        views[f"roll{round(math.degrees(roll)):03d}"] = view
+    for view_name, X_OV, meta in extra_views(name, rolls):
+        view = render_view(renderer, name, X_WO @ X_OV, grasps, network, seed)
+        view["meta"].update(meta)
+        views[view_name] = view
     # one atomic replacement of the template with all its views
     return lib.add_template(name, **primary, overwrite=True, views=views)
 

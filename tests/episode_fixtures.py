@@ -66,6 +66,15 @@ def killed(config: Any, seed: int) -> dict[str, Any]:
     return deterministic(config, seed)
 
 
+def sceneless(config: Any, seed: int) -> dict[str, Any]:
+    """Even seeds have no scene (the generator's own ``SceneUnreachable``); odd ones run."""
+    from station.scenes import SceneUnreachable
+
+    if seed % 2 == 0:
+        raise SceneUnreachable(f"scene seed {seed}: no composition reached visible fraction")
+    return deterministic(config, seed)
+
+
 _BY_METHOD = {"raise": raising, "hang": hanging, "die": dying, "kill": killed}
 
 

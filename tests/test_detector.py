@@ -196,7 +196,11 @@ def test_templates_build_two_objects(tmp_path, capsys):
                                                                                     180, 270]
     assert all(v.grasps and len(v.features) >= 20 for v in can.all_views)
     t = lib.get("cracker_box")
-    assert not t.views  # a box settles on its face: one view
+    # a box settles on either big face: the resting view and the turned-over one
+    assert [bool(v.meta.get("flip")) for v in t.all_views] == [False, True]
+    flip = t.all_views[1]
+    assert flip.grasps and len(flip.features) >= 50
+    assert not np.array_equal(flip.image, t.image)  # the other face (the box's bottom)
     assert t.grasp_source == "analytic" and len(t.grasps) >= 4 and len(t.features) >= 50
     assert t.mask.any() and t.depth is not None and np.nanmax(t.depth) < 1.0
     scores = [g.score for g in t.grasps]

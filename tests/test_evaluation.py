@@ -158,6 +158,21 @@ def test_raise_timeout_and_dead_workers_are_recorded_and_batch_completes(tmp_pat
     assert summary["methods"]["hang"]["status"]["timeout"] == 2
 
 
+def test_seeds_without_a_scene_are_recorded_and_scored_for_no_method(tmp_path):
+    _run(_config(episodes=6, fn="sceneless"), tmp_path)
+    records = read_records(tmp_path / "episodes.jsonl")
+    unscored = [r for r in records if r["status"] == "no_scene"]
+    assert unscored and all(r["seed"] % 2 == 0 and "no_scene" in r["reason"]
+                            and "traceback" not in r for r in unscored)
+    summary = write_report(tmp_path, plots=False, echo=False)
+    for method in ("oracle", "ours"):
+        m = summary["methods"][method]
+        rs = [r for r in records if r["method"] == method and r["status"] == "ok"]
+        assert m["episodes"] == len(rs) == 6 - m["status"]["no_scene"]
+        assert m["pick_success"] == pytest.approx(
+            sum(r["pick_success"] for r in rs) / len(rs), abs=1e-4)
+
+
 def test_resume_with_different_settings_is_refused(tmp_path):
     _run(_config(episodes=2), tmp_path)
     for changed in ({"seed": 12}, {"visible": (0.5, 1.0)}, {"timeout_s": 5.0},
@@ -186,7 +201,7 @@ def test_report_numbers_from_fixture(tmp_path, capsys):
     assert ours["episodes_per_min"] == pytest.approx(60 * 2 / 2.8, abs=1e-3)
     assert ours["mean_stage_wall_s"] == {"perceive": 0.2333, "plan": 0.4, "execute": 1.0}
     assert (ours["occluder_disturbed"], ours["mean_retries"]) == (0.1111, 0.2222)
-    assert ours["status"] == {"ok": 9, "error": 0, "timeout": 1, "crashed": 0}
+    assert ours["status"] == {"ok": 9, "error": 0, "timeout": 1, "crashed": 0, "no_scene": 0}
     assert (sift["episodes"], sift["pick_success"], sift["detection_success"]) == (6, 0.5, 0.6)
     assert sift["by_visible"]["0.3-0.5"] == {"n": 4, "pick_success": 0.25,
                                              "ci95": [0.0456, 0.6994]}

@@ -16,7 +16,10 @@ from typing import Any
 
 from perception.errors import InputError
 
-STATUSES = ("ok", "error", "timeout", "crashed")
+STATUSES = ("ok", "error", "timeout", "crashed", "no_scene")
+# An episode function's exception with ``record_status = "no_scene"`` (e.g.
+# ``station.scenes.SceneUnreachable``): the seed has no scene; no method is scored on it.
+UNSCORED = ("no_scene",)
 STAGES = ("perceive", "plan", "execute")
 RUNNER_FIELDS = ("method", "index", "seed", "visible_target", "status", "wall_seconds")
 EPISODE_FIELDS = ("target", "visible_fraction", "detection_success", "pick_success",

@@ -1,6 +1,8 @@
 """Summary of an evaluation directory: ``summary.json``, a printed table and the plots.
 
-Every record counts: an episode that raised, timed out or crashed is a failed pick. Detection
+Every record counts: an episode that raised, timed out or crashed is a failed pick -- except a
+seed that has no scene (status ``no_scene``: the generator could not compose it, the same for
+every method), counted apart and scored for no method. Detection
 success is averaged over the records that report it (failed episodes do not). Records are binned
 by the measured ``visible_fraction``, or by the requested ``visible_target`` when the episode did
 not measure one. ``episodes_per_min`` is ``60 * workers / mean wall_seconds``: the steady-state
@@ -19,7 +21,7 @@ from typing import Any
 from perception.atomic_io import atomic_write_json
 from perception.errors import InputError
 from station.evaluation.config import CONFIG_NAME, EPISODES_NAME, load_config
-from station.evaluation.records import STAGES, STATUSES, latest_by_key, read_records
+from station.evaluation.records import STAGES, STATUSES, UNSCORED, latest_by_key, read_records
 from station.evaluation.stats import (
     DEFAULT_BIN_EDGES,
     bin_index,
@@ -51,6 +53,8 @@ def binning_fraction(record: Mapping[str, Any]) -> float | None:
 def summarize_method(records: Sequence[Mapping[str, Any]], *, workers: int = 1,
                      edges: Sequence[float] = DEFAULT_BIN_EDGES) -> dict[str, Any]:
     """The summary of one method's records (see the module docstring)."""
+    every = records
+    records = [r for r in records if r.get("status") not in UNSCORED]
     picked, n = rate(r.get("pick_success") is True for r in records)
     detected, n_detect = rate(r.get("detection_success") for r in records)
     labels = bin_labels(edges)
@@ -82,7 +86,7 @@ def summarize_method(records: Sequence[Mapping[str, Any]], *, workers: int = 1,
         "mean_retries": _round(mean(r.get("retries") for r in records)),
         "mean_wall_s": _round(wall),
         "mean_sim_s": _round(mean(r.get("sim_seconds") for r in records)),
-        "status": {s: sum(r.get("status") == s for r in records) for s in STATUSES},
+        "status": {s: sum(r.get("status") == s for r in every) for s in STATUSES},
     }
 
 
@@ -121,6 +125,10 @@ def format_table(summary: Mapping[str, Any]) -> str:
                      f"{_fmt(m['detection_success']):>7}{failed:>7}"
                      f"{_fmt(m['episodes_per_min'], '.1f'):>8}"
                      + "".join(f"{_fmt(m['mean_stage_wall_s'].get(s)):>11}" for s in stages))
+    unscored = {name: sum(m["status"].get(s, 0) for s in UNSCORED) for name, m in methods.items()}
+    if any(unscored.values()):
+        lines.append(f"seeds without a scene (no_scene, scored for no method): "
+                     f"{max(unscored.values())}")
     labels = [b for b in bin_labels(DEFAULT_BIN_EDGES)
               if any(b in m["by_visible"] for m in methods.values())]
     labels += sorted({b for m in methods.values() for b in m["by_visible"]} - set(labels))

@@ -38,6 +38,7 @@ from station.evaluation.config import (
 )
 from station.evaluation.progress import Progress
 from station.evaluation.records import (
+    UNSCORED,
     EpisodeLog,
     episode_record,
     failure_record,
@@ -120,6 +121,10 @@ def run_job(fn: Callable[[Any, int], Any], config_cls: type, job: dict[str, Any]
         result = fn(config, job["seed"])
         return episode_record(job, result, time.perf_counter() - start)
     except (Exception, SystemExit) as err:
+        status = getattr(err, "record_status", None)
+        if status in UNSCORED:  # the seed has no scene: recorded, scored for no method
+            return failure_record(job, status, f"{status}: {err}"[:500],
+                                  time.perf_counter() - start)
         reason = f"error: {type(err).__name__}: {err}"[:500]
         return failure_record(job, "error", reason, time.perf_counter() - start,
                               traceback.format_exc()[-4000:])

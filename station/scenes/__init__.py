@@ -106,6 +106,14 @@ def _attempt_failure(rig, fam, comp, scenario, settled, label, frac, alone,
     return fam.check(rig, comp, settled, label, d)
 
 
+class SceneUnreachable(RuntimeError):
+    """No composition of a seed reaches the requested visible fraction (the message says
+    why). A property of the seed, not of any method: batch evaluation records such a seed as
+    ``no_scene`` and leaves it out of every method's rates."""
+
+    record_status = "no_scene"
+
+
 def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] | None = None,
                    target: str | None = None, family: str | None = None) -> SceneSpec:
     """A settled scene of ``family`` (default: the scenario's ``scene.family``) whose
@@ -171,9 +179,9 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
                     "fraction %.2f-%.2f: %s%s", seed, fam.name, comp.target.name, subseed, lo,
                     hi, why, "; trying the next sub-seed" if subseed + 1 < cfg.max_subseeds
                     else "")
-    raise RuntimeError(f"scene seed {seed} ({fam.name}): no composition reached visible "
+    raise SceneUnreachable(f"scene seed {seed} ({fam.name}): no composition reached visible "
                        f"fraction {lo:.2f}-{hi:.2f} within {tol} after {cfg.max_subseeds} "
                        f"sub-seeds ({' | '.join(reasons)})")
 
 
-__all__ = ["FAMILIES", "generate_scene", "get_family"]
+__all__ = ["FAMILIES", "SceneUnreachable", "generate_scene", "get_family"]
