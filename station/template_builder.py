@@ -132,7 +132,18 @@ def extra_views(name: str, rolls: int = CYLINDER_ROLLS) -> list[tuple[str, objec
     if len(rolled) > 1 or rolls <= 1:
         return [(f"roll{round(math.degrees(r)):03d}", RigidTransform(
             RotationMatrix.MakeZRotation(r)), {"roll": r}) for r in rolled[1:]]
-    return [(FLIP_VIEW, RigidTransform(RotationMatrix.MakeXRotation(math.pi)), {"flip": True})]
+    views = [(FLIP_VIEW, RigidTransform(RotationMatrix.MakeXRotation(math.pi)), {"flip": True})]
+    info = get_object(name)
+    if info.shape == "cylinder":  # an upright can knocked over lies on its side, any roll
+        R_WO = RotationMatrix(info.resting_rotation())
+        drop = R_WO.inverse() @ np.array([0.0, 0.0, 0.5 * info.extents()[0]
+                                          - info.resting_height()])
+        tip = R_WO.inverse() @ RotationMatrix.MakeXRotation(0.5 * math.pi) @ R_WO
+        views += [(f"lie{round(math.degrees(r)):03d}",
+                   RigidTransform(tip @ RotationMatrix.MakeZRotation(r), drop),
+                   {"roll": r, "lying": True})
+                  for r in (2.0 * math.pi * k / rolls for k in range(rolls))]
+    return views
 
 
 def render_view(renderer, name: str, X_WO, grasps: str = "network",
