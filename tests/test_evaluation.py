@@ -173,6 +173,23 @@ def test_seeds_without_a_scene_are_recorded_and_scored_for_no_method(tmp_path):
             sum(r["pick_success"] for r in rs) / len(rs), abs=1e-4)
 
 
+def test_summary_counts_graspable_scenes_apart():
+    from station.evaluation.report import format_table, summarize_method
+
+    def rec(i, picked, graspable):
+        return {"method": "ours", "index": i, "seed": i, "status": "ok",
+                "pick_success": picked, "graspable": graspable, "wall_seconds": 1.0}
+
+    records = [rec(0, True, True), rec(1, False, True), rec(2, True, False),
+               rec(3, False, False), rec(4, False, False)]
+    m = summarize_method(records)
+    assert (m["episodes"], m["pick_success"]) == (5, 0.4)
+    assert (m["graspable"], m["pick_success_graspable"]) == (2, 0.5)
+    assert "2 of 5 scenes graspable" in format_table({"methods": {"ours": m}})
+    unknown = summarize_method([{**r, "graspable": None} for r in records])
+    assert unknown["graspable"] is None and unknown["pick_success_graspable"] is None
+
+
 def test_resume_with_different_settings_is_refused(tmp_path):
     _run(_config(episodes=2), tmp_path)
     for changed in ({"seed": 12}, {"visible": (0.5, 1.0)}, {"timeout_s": 5.0},

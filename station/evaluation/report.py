@@ -73,10 +73,17 @@ def summarize_method(records: Sequence[Mapping[str, Any]], *, workers: int = 1,
                                         - set(STAGES))
     stage_means = {s: _round(mean(((r.get("stages") or {}).get(s) or {}).get("wall_s")
                                   for r in records)) for s in stage_names}
+    graspable = [r for r in records if r.get("graspable") is True]
+    known = sum(r.get("graspable") in (True, False) for r in records)
+    picked_g, n_g = rate(r.get("pick_success") is True for r in graspable)
     return {
         "episodes": n,
         "pick_success": _round(picked / n) if n else None,
         "pick_success_ci95": _ci(picked, n),
+        # scenes where the oracle has a collision-free top-down grasp at all, and the rate on
+        # them (None: the episodes do not say): impossible scenes counted apart, not hidden
+        "graspable": n_g if known else None,
+        "pick_success_graspable": _round(picked_g / n_g) if n_g else None,
         "detection_success": _round(detected / n_detect) if n_detect else None,
         "by_visible": by_visible,
         "episodes_per_min": _round(60.0 * workers / wall) if wall else None,
@@ -125,6 +132,11 @@ def format_table(summary: Mapping[str, Any]) -> str:
                      f"{_fmt(m['detection_success']):>7}{failed:>7}"
                      f"{_fmt(m['episodes_per_min'], '.1f'):>8}"
                      + "".join(f"{_fmt(m['mean_stage_wall_s'].get(s)):>11}" for s in stages))
+    for name, m in methods.items():
+        if m.get("graspable") is not None:
+            lines.append(f"{name}: {m['graspable']} of {m['episodes']} scenes graspable (the "
+                         f"oracle has a collision-free top-down grasp); pick success on them "
+                         f"{_fmt(m['pick_success_graspable'])}")
     unscored = {name: sum(m["status"].get(s, 0) for s in UNSCORED) for name, m in methods.items()}
     if any(unscored.values()):
         lines.append(f"seeds without a scene (no_scene, scored for no method): "
