@@ -145,8 +145,7 @@ def train_sources(data: Sequence[str], split_mode: str, fold: int, n_folds: int,
 
 def _initial_net(out: Path, backbone: str, init: str | Path | None, resume: bool):
     if resume and out.exists():
-        net = GraspNet.load_weights(out)  # InputError for a corrupt checkpoint
-        ckpt = torch.load(out, map_location="cpu", weights_only=False)
+        net, ckpt = GraspNet.load_checkpoint(out)  # InputError for a corrupt checkpoint
         return net, int(ckpt.get("step", 0)), ckpt
     if init:
         return GraspNet.load_weights(init), 0, {}

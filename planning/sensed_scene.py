@@ -220,7 +220,7 @@ class SensedPlanningScene(PlanningScene):
         swept = across & along & (x >= 0.5 * width) & (x <= 0.5 * opening + g.finger_thickness
                                                        + cfg.jaw_margin)
         between = (np.abs(foreign[:, 2]) <= 0.5 * g.finger_width) & along & (x < 0.5 * width)
-        own = self._own_walls(foreign, target)
+        own = across & self._under_target(foreign, target)
         swept &= ~own
         between &= ~own
         palm_half = 0.5 * np.asarray(g.palm_size)
@@ -247,20 +247,19 @@ class SensedPlanningScene(PlanningScene):
                           "its fingertip")
         return lift, ""
 
-    def _own_walls(self, foreign: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Mask of the foreign points (grasp frame) that can only be the target's own side:
-        within the jaws' band, inside the span the target's points cover along the closing
-        axis and below its highest point there. The detection marks the face the template
-        shows (its mapped outline); seen obliquely, away from the image centre, the walls
-        below that face fall outside the outline. Anything on top of the target stays
-        foreign, and so does anything beside it."""
+    def _under_target(self, foreign: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Mask of the foreign points (grasp frame) inside the span the target's points cover
+        along the closing axis within the jaws' band and below its highest point there: within
+        the band (the caller's ``across``) they can only be the target's own side. The
+        detection marks the face the template shows (its mapped outline); seen obliquely, away
+        from the image centre, the walls below that face fall outside the outline. Anything
+        on top of the target stays foreign, and so does anything beside it."""
         cfg, g = self.config, self.geometry
         band = target[np.abs(target[:, 2]) <= 0.5 * g.finger_width + cfg.jaw_margin]
         if len(band) < cfg.min_points:
             return np.zeros(len(foreign), bool)
         lo, hi, top = band[:, 0].min(), band[:, 0].max(), band[:, 1].min()
-        return ((np.abs(foreign[:, 2]) <= 0.5 * g.finger_width + cfg.jaw_margin)
-                & (foreign[:, 0] >= lo - cfg.jaw_margin) & (foreign[:, 0] <= hi + cfg.jaw_margin)
+        return ((foreign[:, 0] >= lo - cfg.jaw_margin) & (foreign[:, 0] <= hi + cfg.jaw_margin)
                 & (foreign[:, 1] > top + cfg.jaw_margin))
 
     def set_opening(self, opening: float) -> None:

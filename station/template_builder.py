@@ -114,7 +114,11 @@ def view_rolls(name: str, rolls: int = CYLINDER_ROLLS) -> list[float]:
     its face; an upright can's roll is an in-plane rotation that the homography covers)."""
     info = get_object(name)
     lying = info.shape == "cylinder" and abs(info.resting_rotation()[2, 2]) < 0.5
-    n = max(1, int(rolls)) if lying else 1
+    return even_rolls(max(1, int(rolls)) if lying else 1)
+
+
+def even_rolls(n: int) -> list[float]:
+    """``n`` roll angles (rad) evenly spaced from 0."""
     return [2.0 * math.pi * k / n for k in range(n)]
 
 
@@ -125,7 +129,8 @@ def extra_views(name: str, rolls: int = CYLINDER_ROLLS) -> list[tuple[str, objec
     """(view name, X_OV applied as ``X_WO @ X_OV``, meta) of ``name``'s views beyond the
     canonical one: the rolled views of a lying cylinder (``view_rolls``), else the object
     turned over about its x axis (boxes and upright cylinders are symmetric about their
-    centre, so it rests at the same height showing its other face)."""
+    centre, so it rests at the same height showing its other face) and, for an upright
+    cylinder, ``rolls`` views of it lying on its side. ``rolls`` <= 1: none."""
     from pydrake.math import RigidTransform, RotationMatrix
 
     rolled = view_rolls(name, rolls)
@@ -142,7 +147,7 @@ def extra_views(name: str, rolls: int = CYLINDER_ROLLS) -> list[tuple[str, objec
         views += [(f"lie{round(math.degrees(r)):03d}",
                    RigidTransform(tip @ RotationMatrix.MakeZRotation(r), drop),
                    {"roll": r, "lying": True})
-                  for r in (2.0 * math.pi * k / rolls for k in range(rolls))]
+                  for r in even_rolls(rolls)]
     return views
 
 

@@ -177,9 +177,8 @@ class _RaiseTheBest(LeafSystem):
 def test_forced_miss_reperceives_from_a_new_image_with_the_real_detector():
     """Sensed cycle + the real GraspDetector: the miss sends the arm home and the detector's
     output is computed again, at a later time, from the camera's new image."""
-    from perception.detector_system import GraspDetector
     from planning.run_pick import add_pick_cycle
-    from station.episode import simulate_until_done
+    from station.episode import add_grasp_source, simulate_until_done
     from station.scene_generator import generate_scene
 
     scenario = load_scenario()
@@ -187,11 +186,7 @@ def test_forced_miss_reperceives_from_a_new_image_with_the_real_detector():
     station = build_station(scenario, spec)
     builder = DiagramBuilder()
     station_sys = builder.AddSystem(station.diagram)
-    detector = builder.AddSystem(GraspDetector(TemplateLibrary.load(DEFAULT_LIBRARY), "ours",
-                                               spec.target, intrinsics=station.intrinsics()))
-    for port in ("color_image", "depth_image", "X_WC"):
-        builder.Connect(station_sys.GetOutputPort(f"camera.{port}"),
-                        detector.GetInputPort(port))
+    detector = add_grasp_source(builder, station, station_sys, "ours", spec.target, None)
     fault = builder.AddSystem(_RaiseTheBest())
     cycle = add_pick_cycle(builder, station, station_system=station_sys)
     builder.Connect(detector.GetOutputPort("candidates"), fault.get_input_port())

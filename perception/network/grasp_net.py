@@ -57,6 +57,12 @@ class GraspNet:
     @classmethod
     def load_weights(cls, path: Path | str) -> GraspNet:
         """Load a checkpoint written by :meth:`save` (or by training)."""
+        return cls.load_checkpoint(path)[0]
+
+    @classmethod
+    def load_checkpoint(cls, path: Path | str) -> tuple[GraspNet, dict]:
+        """(the network, the whole checkpoint dict: step, optimiser state, ...) from one read
+        of ``path``; InputError naming the file when it is missing or corrupt."""
         path = Path(path)
         if not path.is_file():
             raise InputError(f"weights file {path} does not exist")
@@ -70,7 +76,7 @@ class GraspNet:
         except (pickle.UnpicklingError, KeyError, RuntimeError, TypeError, ValueError,
                 EOFError, AttributeError, OSError) as err:  # OSError: a truncated zip archive
             raise InputError(f"corrupt or incompatible weights file {path}: {err}") from err
-        return cls(model=model, meta=ckpt.get("meta", {}))
+        return cls(model=model, meta=ckpt.get("meta", {})), ckpt
 
     def save(self, path: Path | str, **extra: object) -> None:
         """Write config + weights (+ ``meta`` and any extra entries, e.g. optimiser state)."""

@@ -180,8 +180,8 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
                     hi, why, "; trying the next sub-seed" if subseed + 1 < cfg.max_subseeds
                     else "")
     raise SceneUnreachable(f"scene seed {seed} ({fam.name}): no composition reached visible "
-                       f"fraction {lo:.2f}-{hi:.2f} within {tol} after {cfg.max_subseeds} "
-                       f"sub-seeds ({' | '.join(reasons)})")
+                           f"fraction {lo:.2f}-{hi:.2f} within {tol} after {cfg.max_subseeds} "
+                           f"sub-seeds ({' | '.join(reasons)})")
 
 
 __all__ = ["FAMILIES", "SceneUnreachable", "generate_scene", "get_family"]
