@@ -54,41 +54,16 @@ class Primitive:
     def contains(self, p: np.ndarray) -> np.ndarray:
         """Inside test for (N, 3) points in the object frame."""
         if self.shape == "box":
-            return np.all(np.abs(p) <= np.asarray(self.size) / 2, axis=1)
+            inside = np.abs(p) <= np.asarray(self.size) / 2
+            return inside[:, 0] & inside[:, 1] & inside[:, 2]
         r, half = self.size[0], self.size[1] / 2
         return (p[:, 0] ** 2 + p[:, 1] ** 2 <= r * r) & (np.abs(p[:, 2]) <= half)
 
     def intersect(self, p: np.ndarray, d: np.ndarray):
         """Line p + s d (object frame): (s_in, s_out, n_in, n_out) or None if it misses."""
-        if self.shape == "box":
-            return _slab(p, d, np.asarray(self.size) / 2)
-        r, half = self.size[0], self.size[1] / 2
-        a = d[0] ** 2 + d[1] ** 2
-        spans = []
-        if a > 1e-12:
-            b, c = p[0] * d[0] + p[1] * d[1], p[0] ** 2 + p[1] ** 2 - r * r
-            disc = b * b - a * c
-            if disc < 0:
-                return None
-            s0, s1 = (-b - math.sqrt(disc)) / a, (-b + math.sqrt(disc)) / a
-            n0, n1 = p + s0 * d, p + s1 * d
-            spans.append((s0, s1, np.array([n0[0], n0[1], 0.0]) / r,
-                          np.array([n1[0], n1[1], 0.0]) / r))
-        elif p[0] ** 2 + p[1] ** 2 > r * r:
-            return None
-        if abs(d[2]) > 1e-12:
-            t0, t1 = sorted(((-half - p[2]) / d[2], (half - p[2]) / d[2]))
-            up = np.array([0.0, 0.0, 1.0])
-            spans.append((t0, t1, -np.sign(d[2]) * up, np.sign(d[2]) * up))
-        elif abs(p[2]) > half:
-            return None
-        if not spans:
-            return None
-        s_in = max(spans, key=lambda t: t[0])
-        s_out = min(spans, key=lambda t: t[1])
-        if s_in[0] >= s_out[1]:
-            return None
-        return s_in[0], s_out[1], s_in[2], s_out[3]
+        hit, s_in, s_out, n_in, n_out = _intersect_lines(
+            self, np.asarray(p, dtype=float)[None], np.asarray(d, dtype=float)[None])
+        return (s_in[0], s_out[0], n_in[0], n_out[0]) if hit[0] else None
 
     def corners(self) -> np.ndarray:
         """Points whose convex hull bounds the primitive (object frame)."""
@@ -111,26 +86,75 @@ class Primitive:
                                 (rng.random(n) * 2 - 1) * half])
 
 
-def _slab(p: np.ndarray, d: np.ndarray, half: np.ndarray):
-    s_in, s_out, n_in, n_out = -np.inf, np.inf, None, None
+_E = np.eye(3)
+
+
+def _intersect_lines(prim: Primitive, p: np.ndarray, d: np.ndarray):
+    """``Primitive.intersect`` of (N, 3) lines p + s d at once: (hit, s_in, s_out, n_in,
+    n_out), each with N rows; rows where ``hit`` is False are meaningless."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if prim.shape == "box":
+            return _slab_lines(p, d, np.asarray(prim.size) / 2)
+        return _cylinder_lines(p, d, prim.size[0], prim.size[1] / 2)
+
+
+def _slab_lines(p: np.ndarray, d: np.ndarray, half: np.ndarray):
+    n = len(p)
+    hit, any_axis = np.ones(n, bool), np.zeros(n, bool)
+    s_in, s_out = np.full(n, -np.inf), np.full(n, np.inf)
+    n_in, n_out = np.zeros((n, 3)), np.zeros((n, 3))
     for k in range(3):
-        if abs(d[k]) < 1e-12:
-            if abs(p[k]) > half[k]:
-                return None
-            continue
-        t0, t1 = (-half[k] - p[k]) / d[k], (half[k] - p[k]) / d[k]
-        sign = -1.0 if d[k] > 0 else 1.0  # outward normal of the face entered first
-        if t0 > t1:
-            t0, t1 = t1, t0
-        e = np.zeros(3)
-        e[k] = 1.0
-        if t0 > s_in:
-            s_in, n_in = t0, sign * e
-        if t1 < s_out:
-            s_out, n_out = t1, -sign * e
-    if n_in is None or n_out is None or s_in >= s_out:
-        return None
-    return s_in, s_out, n_in, n_out
+        tiny = np.abs(d[:, k]) < 1e-12  # parallel to the slab: inside it or a miss
+        hit &= ~tiny | (np.abs(p[:, k]) <= half[k])
+        any_axis |= ~tiny
+        t0, t1 = (-half[k] - p[:, k]) / d[:, k], (half[k] - p[:, k]) / d[:, k]
+        e = np.where(d[:, k] > 0, -1.0, 1.0)[:, None] * _E[k]  # outward normal, entry face
+        up = ~tiny & (np.minimum(t0, t1) > s_in)
+        s_in, n_in = np.where(up, np.minimum(t0, t1), s_in), np.where(up[:, None], e, n_in)
+        up = ~tiny & (np.maximum(t0, t1) < s_out)
+        s_out, n_out = np.where(up, np.maximum(t0, t1), s_out), np.where(up[:, None], -e, n_out)
+    return hit & any_axis & (s_in < s_out), s_in, s_out, n_in, n_out
+
+
+def _cylinder_lines(p: np.ndarray, d: np.ndarray, r: float, half: float):
+    x, y, z = p.T
+    dx, dy, dz = d.T
+    a = _sq(dx) + _sq(dy)
+    radial, axial = a > 1e-12, np.abs(dz) > 1e-12
+    b, c = x * dx + y * dy, _sq(x) + _sq(y) - r * r
+    disc = b * b - a * c
+    hit = np.where(radial, disc >= 0, _sq(x) + _sq(y) <= r * r)
+    hit &= (radial | axial) & (axial | (np.abs(z) <= half))
+    root = np.sqrt(np.maximum(disc, 0.0))
+    s0, s1 = (-b - root) / a, (-b + root) / a
+    zero = np.zeros(len(p))
+    n0 = np.column_stack([(x + s0 * dx) / r, (y + s0 * dy) / r, zero])
+    n1 = np.column_stack([(x + s1 * dx) / r, (y + s1 * dy) / r, zero])
+    ta, tb = (-half - z) / dz, (half - z) / dz
+    t0, t1 = np.minimum(ta, tb), np.maximum(ta, tb)
+    cap = np.sign(dz)[:, None] * _E[2]
+    # the later entry and the earlier exit win; on ties the side wall (listed first) does
+    wall_in = radial & (~axial | (s0 >= t0))
+    wall_out = radial & (~axial | (s1 <= t1))
+    s_in, s_out = np.where(wall_in, s0, t0), np.where(wall_out, s1, t1)
+    n_in = np.where(wall_in[:, None], n0, -cap)
+    n_out = np.where(wall_out[:, None], n1, cap)
+    return hit & (s_in < s_out), s_in, s_out, n_in, n_out
+
+
+def _sq(v: np.ndarray) -> np.ndarray:
+    """``v ** 2`` through pow(), as for numpy scalars (an array's ``** 2`` is v * v, which
+    can differ in the last bit)."""
+    return np.power(v, np.full_like(v, 2.0))
+
+
+def _rot_t(R: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rows of R.T @ v for (N, 3) v, summed in the same order as that product."""
+    return v[:, 0:1] * R[0] + v[:, 1:2] * R[1] + v[:, 2:3] * R[2]
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
 
 
 def project(points_w: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> np.ndarray:
@@ -141,67 +165,12 @@ def project(points_w: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> np.ndarray
     return uv[:, :2] / uv[:, 2:3]
 
 
-@dataclass
-class _Candidate:
-    centre: np.ndarray     # world, pad height
-    direction: np.ndarray  # world, horizontal unit
-    s_in: float
-    s_out: float
-    positive: bool
-
-
 class AntipodalLabeler:
     """Samples top-down grasps on one object and labels them analytically."""
 
     def __init__(self, gripper: Gripper | None = None, mu: float = 0.5) -> None:
         self.gripper = gripper or Gripper()
         self.cos_cone = math.cos(math.atan(mu))
-
-    def _close(self, prim: Primitive, X_WO: np.ndarray, centre: np.ndarray,
-               d: np.ndarray) -> _Candidate | None:
-        """Close the jaws along ``d`` through ``centre`` (world) and label the result."""
-        g = self.gripper
-        R, t = X_WO[:3, :3], X_WO[:3, 3]
-        perp = np.array([-d[1], d[0], 0.0])
-        # The pads touch the object where their vertical extent overlaps it: for objects
-        # thinner than the pads' lowest allowed centre that is below the pad centre.
-        contact = centre.copy()
-        contact[2] = float(np.clip(centre[2], _bottom_z(prim, X_WO) + 0.002,
-                                   _top_z(prim, X_WO) - 0.002))
-        if abs(contact[2] - centre[2]) > g.finger_depth / 2 - 0.004:
-            return None
-        hits = []
-        for off in (-g.finger_width / 2, 0.0, g.finger_width / 2):
-            p_o = R.T @ (contact + off * perp - t)
-            hit = prim.intersect(p_o, R.T @ d)
-            if hit is not None:
-                hits.append(hit)
-        if not hits:
-            return None
-        s_in, n_in = min(((h[0], h[2]) for h in hits), key=lambda x: x[0])
-        s_out, n_out = max(((h[1], h[3]) for h in hits), key=lambda x: x[0])
-        d_o = R.T @ d
-        friction = (np.dot(-n_in, d_o) >= self.cos_cone) and (np.dot(n_out, d_o) >= self.cos_cone)
-        opening = s_out - s_in + 2 * g.clearance
-        tip_z = centre[2] - g.finger_depth / 2
-        ok = friction and opening <= g.max_opening and tip_z >= g.table_clearance
-        if ok:
-            ok = self._fingers_free(prim, X_WO, centre, d, perp, s_in, s_out)
-        return _Candidate(centre, d, s_in, s_out, bool(ok))
-
-    def _fingers_free(self, prim: Primitive, X_WO: np.ndarray, centre: np.ndarray,
-                      d: np.ndarray, perp: np.ndarray, s_in: float, s_out: float) -> bool:
-        g = self.gripper
-        top = _top_z(prim, X_WO) + 0.01
-        zs = np.linspace(centre[2] - g.finger_depth / 2, max(top, centre[2]), 6) - centre[2]
-        pts = []
-        for s_face, outward in ((s_in - g.clearance, -1.0), (s_out + g.clearance, 1.0)):
-            for ds in (0.0, outward * g.finger_thickness):
-                for off in np.linspace(-g.finger_width / 2, g.finger_width / 2, 3):
-                    for dz in zs:
-                        pts.append(centre + (s_face + ds) * d + off * perp + [0, 0, dz])
-        p_o = (np.asarray(pts) - X_WO[:3, 3]) @ X_WO[:3, :3]
-        return not prim.contains(p_o).any()
 
     def label(self, prim: Primitive, X_WO: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
               image_size: tuple[int, int] = (640, 480), n_samples: int = 400,
@@ -215,48 +184,96 @@ class AntipodalLabeler:
                image_size: tuple[int, int] = (640, 480), n_samples: int = 400,
                seed: int = 0) -> tuple[list[Grasp], list[Grasp]]:
         """Every labelled sample as (positives, negatives) image rectangles, in sampling
-        order and not thinned (``label`` thins them)."""
+        order and not thinned (``label`` thins them).
+
+        Each sample (centre, closing angle) is closed at every pad height; it keeps the first
+        height (lowest first) whose grasp is positive, else the first that touches the object."""
         rng = np.random.default_rng(seed)
         g = self.gripper
         X_WO = np.asarray(X_WO, dtype=float)
+        R, t = X_WO[:3, :3], X_WO[:3, 3]
         top, bottom = _top_z(prim, X_WO), _bottom_z(prim, X_WO)
         lowest = g.finger_depth / 2 + g.table_clearance + 1e-6
         heights = sorted({float(np.clip(z, lowest, max(lowest, top - 0.005)))
                           for z in ((top + bottom) / 2, top - g.finger_depth / 2, lowest)})
-        pts = prim.sample_interior(n_samples, rng) @ X_WO[:3, :3].T + X_WO[:3, 3]
+        pts = prim.sample_interior(n_samples, rng) @ R.T + t
         angles = rng.random(n_samples) * math.pi
+        n = len(angles)
+        d = np.array([(math.cos(a), math.sin(a), 0.0) for a in angles]).reshape(n, 3)
+        perp = np.column_stack([-d[:, 1], d[:, 0], np.zeros(n)])
+        d_o = _rot_t(R, d)
+        valid, positive = np.zeros((2, len(heights), n), bool)
+        s_in, s_out = np.zeros((2, len(heights), n))
+        cols = np.arange(n)
+        for i, z in enumerate(heights):
+            # The pads touch the object where their vertical extent overlaps it: for objects
+            # thinner than the pads' lowest allowed centre that is below the pad centre.
+            cz = float(np.clip(z, bottom + 0.002, top - 0.002))
+            if abs(cz - z) > g.finger_depth / 2 - 0.004:
+                continue
+            contact = np.column_stack([pts[:, 0], pts[:, 1], np.full(n, cz)])
+            lines = [_rot_t(R, contact + off * perp - t)  # centre line and both pad edges
+                     for off in (-g.finger_width / 2, 0.0, g.finger_width / 2)]
+            hit, si, so, ni, no = (v.reshape(3, n, *v.shape[1:]) for v in _intersect_lines(
+                prim, np.concatenate(lines), np.tile(d_o, (3, 1))))
+            j_in = np.argmin(np.where(hit, si, np.inf), axis=0)  # outermost contacts
+            j_out = np.argmax(np.where(hit, so, -np.inf), axis=0)
+            s_in[i], s_out[i] = si[j_in, cols], so[j_out, cols]
+            valid[i] = hit.any(axis=0)
+            ok = (valid[i] & (_dot(-ni[j_in, cols], d_o) >= self.cos_cone)
+                  & (_dot(no[j_out, cols], d_o) >= self.cos_cone)
+                  & (s_out[i] - s_in[i] + 2 * g.clearance <= g.max_opening))
+            if z - g.finger_depth / 2 < g.table_clearance:
+                ok[:] = False
+            ok &= ~positive[:i].any(axis=0)  # a lower height already won: no need to test
+            ok[ok] = self._fingers_free(prim, X_WO, pts[ok, :2], z, d[ok], perp[ok],
+                                        s_in[i][ok], s_out[i][ok])
+            positive[i] = ok
+        keep = np.flatnonzero(valid.any(axis=0))
+        h = np.where(positive.any(axis=0), positive.argmax(axis=0), valid.argmax(axis=0))[keep]
+        good = positive[h, keep]
+        uv = self._to_image(np.column_stack([pts[keep, :2], np.full(len(keep), top)]),
+                            d[keep], perp[keep], s_in[h, keep], s_out[h, keep], K, X_WC)
+        u, mid = uv[:, 1] - uv[:, 0], (uv[:, 0] + uv[:, 1]) / 2
+        v = uv[:, 3] - uv[:, 2]
+        w = np.sqrt(u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1])
+        hh = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])
         pos, neg = [], []
-        for p, a in zip(pts, angles, strict=True):
-            d = np.array([math.cos(a), math.sin(a), 0.0])
-            cand = None
-            for z in heights:  # pad heights tried; the grasp is good if one of them is
-                c = self._close(prim, X_WO, np.array([p[0], p[1], z]), d)
-                if c is not None and (cand is None or c.positive):
-                    cand = c
-                if cand is not None and cand.positive:
-                    break
-            if cand is None:
-                continue
-            rect = self._to_image(cand, top, K, X_WC)
-            if not (0 <= rect.x < image_size[0] and 0 <= rect.y < image_size[1]):
-                continue
-            (pos if cand.positive else neg).append(rect)
+        for x, y, wi, hi, ux, uy, p in zip(*mid.T.tolist(), w.tolist(), hh.tolist(),
+                                           *u.T.tolist(), good.tolist(), strict=True):
+            if 0 <= x < image_size[0] and 0 <= y < image_size[1]:
+                (pos if p else neg).append(Grasp(x, y, wi, hi, math.atan2(uy, ux)))
         return pos, neg
 
-    def _to_image(self, c: _Candidate, z: float, K: np.ndarray, X_WC: np.ndarray) -> Grasp:
+    def _fingers_free(self, prim: Primitive, X_WO: np.ndarray, xy: np.ndarray, cz: float,
+                      d: np.ndarray, perp: np.ndarray, s_in: np.ndarray,
+                      s_out: np.ndarray) -> np.ndarray:
+        """Per grasp (centre ``xy`` at pad height ``cz``): both finger volumes, sampled
+        from the tips to above the object, are free of it."""
         g = self.gripper
-        base = np.array([c.centre[0], c.centre[1], z])
-        mid = (c.s_in + c.s_out) / 2
-        half = (c.s_out - c.s_in) / 2 + g.clearance
-        perp = np.array([-c.direction[1], c.direction[0], 0.0])
-        m = base + mid * c.direction
-        uv = project(np.array([m - half * c.direction, m + half * c.direction,
-                               m - g.finger_width / 2 * perp, m + g.finger_width / 2 * perp]),
-                     K, X_WC)
-        u = uv[1] - uv[0]
-        centre = (uv[0] + uv[1]) / 2
-        return Grasp(float(centre[0]), float(centre[1]), float(np.linalg.norm(u)),
-                     float(np.linalg.norm(uv[3] - uv[2])), math.atan2(u[1], u[0]))
+        centre = np.column_stack([xy, np.full(len(xy), cz)])
+        top = _top_z(prim, X_WO) + 0.01
+        zs = np.linspace(cz - g.finger_depth / 2, max(top, cz), 6) - cz
+        dz = np.zeros((6, 3))
+        dz[:, 2] = zs
+        offs = np.linspace(-g.finger_width / 2, g.finger_width / 2, 3)
+        s = np.column_stack([s_in - g.clearance, s_in - g.clearance - g.finger_thickness,
+                             s_out + g.clearance, s_out + g.clearance + g.finger_thickness])
+        p = centre[:, None] + s[:, :, None] * d[:, None]                    # (M, 4, 3)
+        p = p[:, :, None] + offs[:, None] * perp[:, None, None]             # (M, 4, 3, 3)
+        p = p[:, :, :, None] + dz                                           # (M, 4, 3, 6, 3)
+        p_o = (p.reshape(-1, 3) - X_WO[:3, 3]) @ X_WO[:3, :3]
+        return ~prim.contains(p_o).reshape(len(centre), 72).any(axis=1)
+
+    def _to_image(self, base: np.ndarray, d: np.ndarray, perp: np.ndarray, s_in: np.ndarray,
+                  s_out: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> np.ndarray:
+        """(M, 4, 2) pixels: both jaw ends (incl. clearance), both pad edges, at ``base``."""
+        g = self.gripper
+        mid, half = ((s_in + s_out) / 2)[:, None], ((s_out - s_in) / 2 + g.clearance)[:, None]
+        m = base + mid * d
+        quad = np.stack([m - half * d, m + half * d, m - g.finger_width / 2 * perp,
+                         m + g.finger_width / 2 * perp], axis=1)
+        return project(quad.reshape(-1, 3), K, X_WC).reshape(-1, 4, 2)
 
 
 def _top_z(prim: Primitive, X_WO: np.ndarray) -> float:

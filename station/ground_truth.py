@@ -21,10 +21,17 @@ FINGER_WIDTH = 0.025  # m, the rectangle's h (the pad width, as the labeler)
 PAD_CLEARANCE = 0.008  # m per side, as the labeler's rectangles
 
 
-def _mask(label_shape, corners: np.ndarray) -> np.ndarray:
-    mask = np.zeros(label_shape, np.uint8)
-    cv2.fillConvexPoly(mask, np.round(corners).astype(np.int32), 1)
-    return mask.astype(bool)
+def _pixels_in(label: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Label values under the polygon as cv2.fillConvexPoly fills it, rasterised only over
+    its bounding box (2 px margin, clipped to the image): integer vertices, so the same pixels."""
+    pts = np.round(corners).astype(np.int32)
+    x0, y0 = np.maximum(pts.min(axis=0) - 2, 0)
+    x1, y1 = np.minimum(pts.max(axis=0) + 3, (label.shape[1], label.shape[0]))
+    if x1 <= x0 or y1 <= y0:
+        return label[:0, 0]
+    mask = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.fillConvexPoly(mask, pts - np.array([x0, y0], np.int32), 1)
+    return label[y0:y1, x0:x1][mask.astype(bool)]
 
 
 def grasp_is_usable(g: Grasp, label: np.ndarray, target_label: int,
@@ -38,13 +45,14 @@ def grasp_is_usable(g: Grasp, label: np.ndarray, target_label: int,
         return np.array([c + a0 * u - hh * v, c + a1 * u - hh * v,
                          c + a1 * u + hh * v, c + a0 * u + hh * v])
 
-    strip = label[_mask(label.shape, rect(-0.25 * hw, 0.25 * hw))]
-    ends = np.concatenate([label[_mask(label.shape, rect(0.7 * hw, hw))],
-                           label[_mask(label.shape, rect(-hw, -0.7 * hw))]])
+    strip = _pixels_in(label, rect(-0.25 * hw, 0.25 * hw))
+    ends = np.concatenate([_pixels_in(label, rect(0.7 * hw, hw)),
+                           _pixels_in(label, rect(-hw, -0.7 * hw))])
     if strip.size == 0 or ends.size == 0:
         return False
     visible = float(np.mean(strip == target_label))
-    blocked = float(np.mean(np.isin(ends, np.asarray(obstacle_labels, dtype=label.dtype))))
+    obstacles = np.asarray(obstacle_labels, dtype=label.dtype).reshape(1, -1)
+    blocked = float(np.mean((ends[:, None] == obstacles).any(axis=1)))  # np.isin, cheaper
     return visible >= min_visible and blocked <= max_blocked
 
 
