@@ -2,7 +2,8 @@
 
 One template per object: the station camera's view of the object in its canonical resting
 pose (plus, for a lying cylinder, extra views rolled about its axis: a can settles on any side;
-for anything else the object turned over: objects dropped on a pile land either way up),
+for anything else the object turned over: objects dropped on a pile land either way up;
+for a box at least ``SIDE_MIN_HEIGHT`` tall also lying on either long side),
 cropped to the object (plus a margin) with the intrinsics shifted to match; its mask from
 the label image; grasps from the analytic antipodal labeler or the grasp network. The render's
 poses (X_WC, X_WO, crop offset) go into the manifest's ``meta`` so the occlusion benchmark can
@@ -34,6 +35,9 @@ DEPTH_SCALE = 1e-4  # m per unit of the stored 16-bit depth PNG
 # falls to 0-20 by 35-40 deg (the label curves out of sight), so 8 views (45 deg apart)
 # leave every settled roll within 22.5 deg of one.
 CYLINDER_ROLLS = 8
+# A box at least this tall (m) also gets the views of it lying on either long side: a pile
+# knocks such boxes over, and their side faces share no features with the top.
+SIDE_MIN_HEIGHT = 0.035
 
 
 def object_names(spec: str) -> list[str]:
@@ -129,8 +133,9 @@ def extra_views(name: str, rolls: int = CYLINDER_ROLLS) -> list[tuple[str, objec
     """(view name, X_OV applied as ``X_WO @ X_OV``, meta) of ``name``'s views beyond the
     canonical one: the rolled views of a lying cylinder (``view_rolls``), else the object
     turned over about its x axis (boxes and upright cylinders are symmetric about their
-    centre, so it rests at the same height showing its other face) and, for an upright
-    cylinder, ``rolls`` views of it lying on its side. ``rolls`` <= 1: none."""
+    centre, so it rests at the same height showing its other face), for a tall box its
+    ``side_views`` and, for an upright cylinder, ``rolls`` views of it lying on its side.
+    ``rolls`` <= 1: none."""
     from pydrake.math import RigidTransform, RotationMatrix
 
     rolled = view_rolls(name, rolls)
@@ -139,6 +144,8 @@ def extra_views(name: str, rolls: int = CYLINDER_ROLLS) -> list[tuple[str, objec
             RotationMatrix.MakeZRotation(r)), {"roll": r}) for r in rolled[1:]]
     views = [(FLIP_VIEW, RigidTransform(RotationMatrix.MakeXRotation(math.pi)), {"flip": True})]
     info = get_object(name)
+    if info.shape == "box":
+        views += side_views(info)
     if info.shape == "cylinder":  # an upright can knocked over lies on its side, any roll
         R_WO = RotationMatrix(info.resting_rotation())
         drop = R_WO.inverse() @ np.array([0.0, 0.0, 0.5 * info.extents()[0]
@@ -148,6 +155,28 @@ def extra_views(name: str, rolls: int = CYLINDER_ROLLS) -> list[tuple[str, objec
                    RigidTransform(tip @ RotationMatrix.MakeZRotation(r), drop),
                    {"roll": r, "lying": True})
                   for r in even_rolls(rolls)]
+    return views
+
+
+def side_views(info) -> list[tuple[str, object, dict]]:
+    """The views of a box lying on either long side (rolled +-90 deg about its long
+    horizontal axis, resting on the table), for a box at least ``SIDE_MIN_HEIGHT`` tall."""
+    from pydrake.common.eigen_geometry import AngleAxis
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    R_WO = RotationMatrix(info.resting_rotation())
+    ext = np.asarray(info.extents(), float)
+    up = int(np.argmax(np.abs(R_WO.matrix()[2, :])))
+    if ext[up] < SIDE_MIN_HEIGHT:
+        return []
+    long_axis, across = sorted((i for i in range(3) if i != up), key=lambda i: -ext[i])
+    axis_W = R_WO.matrix()[:, long_axis]
+    drop = R_WO.inverse() @ np.array([0.0, 0.0, 0.5 * ext[across] - 0.5 * ext[up]])
+    views = []
+    for deg in (90, 270):
+        turn = RotationMatrix(AngleAxis(math.radians(deg), axis_W))
+        views.append((f"side{deg:03d}", RigidTransform(R_WO.inverse() @ turn @ R_WO, drop),
+                      {"side": deg}))
     return views
 
 

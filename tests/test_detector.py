@@ -196,11 +196,16 @@ def test_templates_build_two_objects(tmp_path, capsys):
                                                                                     180, 270]
     assert all(v.grasps and len(v.features) >= 20 for v in can.all_views)
     t = lib.get("cracker_box")
-    # a box settles on either big face: the resting view and the turned-over one
-    assert [bool(v.meta.get("flip")) for v in t.all_views] == [False, True]
+    # a box settles on either big face: the resting view and the turned-over one; a box as
+    # tall as this one is also knocked onto either long side in a pile
+    assert [bool(v.meta.get("flip")) for v in t.all_views] == [False, True, False, False]
+    assert [v.meta.get("side") for v in t.all_views] == [None, None, 90, 270]
     flip = t.all_views[1]
     assert flip.grasps and len(flip.features) >= 50
     assert not np.array_equal(flip.image, t.image)  # the other face (the box's bottom)
+    for side in t.all_views[2:]:  # the 18 x 5.5 cm side face: narrower than the 8.5 cm top
+        assert side.grasps and len(side.features) >= 30
+        assert 0.45 < side.mask.sum() / t.mask.sum() < 0.85, side.mask.sum() / t.mask.sum()
     assert t.grasp_source == "analytic" and len(t.grasps) >= 4 and len(t.features) >= 50
     assert t.mask.any() and t.depth is not None and np.nanmax(t.depth) < 1.0
     scores = [g.score for g in t.grasps]

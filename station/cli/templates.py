@@ -30,8 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--seed", type=seed_int, default=0, help="labeler seed (default 0)")
     b.add_argument("--rolls", type=int, default=None,
                    help="views of a lying cylinder, evenly spaced in roll about its axis "
-                        "(default 8); any other object gets a turned-over view; 1 = the "
-                        "resting pose only")
+                        "(default 8); any other object gets a turned-over view (a box at least "
+                        "3.5 cm tall also its two long sides); 1 = the resting pose only")
     b.set_defaults(func=build)
     a = verbs.add_parser(
         "add", help="add a template from an image (and optional depth, mask, intrinsics)",
