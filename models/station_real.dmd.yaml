@@ -3,7 +3,7 @@
 directives:
 - add_model:
     name: table
-    file: package://occgrasp/table/table.sdf
+    file: package://occgrasp/table/table.urdf
 - add_weld:
     parent: world
     child: table::table_link
@@ -41,7 +41,7 @@ directives:
       rotation: !Rpy { deg: [90, 0, 90] }
 - add_model:
     name: bin
-    file: package://occgrasp/bin/bin.sdf
+    file: package://occgrasp/bin/bin.urdf
 - add_weld:
     parent: world
     child: bin::bin_base

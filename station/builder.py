@@ -111,7 +111,7 @@ def _add_scene_objects(parser: Parser, plant: MultibodyPlant, scene: SceneSpec |
         from station.catalog import get_object
 
         info = get_object(placed.name)
-        (instance,) = parser.AddModels(url=info.sdf_url)
+        (instance,) = parser.AddModels(url=info.model_url)
         body = plant.GetBodyByName(OBJECT_BODY, instance)
         plant.SetDefaultFloatingBaseBodyPose(body, placed.pose())
         names.append(placed.name)

@@ -27,8 +27,9 @@ class ObjectInfo:
     family: str = ""  # texture family: a look-alike names the object whose artwork it shares
 
     @property
-    def sdf_url(self) -> str:
-        return f"package://occgrasp/objects/{self.name}/{self.name}.sdf"
+    def model_url(self) -> str:
+        """The object's model file (URDF: Drake parses it ~50x faster than SDFormat)."""
+        return f"package://occgrasp/objects/{self.name}/{self.name}.urdf"
 
     def extents(self) -> np.ndarray:
         """Full extents of the primitive along its body x, y, z axes."""

@@ -114,7 +114,7 @@ def test_object_model(entry: dict) -> None:
     name = entry["name"]
     d = MODELS / "objects" / name
     plant = MultibodyPlant(0.0)
-    (mi,) = make_parser(plant).AddModels(url=f"package://occgrasp/objects/{name}/{name}.sdf")
+    (mi,) = make_parser(plant).AddModels(url=f"package://occgrasp/objects/{name}/{name}.urdf")
     plant.Finalize()
     assert plant.GetModelInstanceName(mi) == name
     body = plant.GetBodyByName("base_link", mi)
@@ -248,11 +248,11 @@ def test_objects_rest_stable_on_table() -> None:
     builder = DiagramBuilder()
     plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.002), builder)
     parser = make_parser(plant)
-    (table,) = parser.AddModels(url="package://occgrasp/table/table.sdf")
+    (table,) = parser.AddModels(url="package://occgrasp/table/table.urdf")
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table_link", table))
     bodies = []
     for k, e in enumerate(catalog()):
-        (mi,) = parser.AddModels(url=f"package://occgrasp/objects/{e['name']}/{e['name']}.sdf")
+        (mi,) = parser.AddModels(url=f"package://occgrasp/objects/{e['name']}/{e['name']}.urdf")
         body = plant.GetBodyByName("base_link", mi)
         xyz = [-0.3 + 0.3 * (k % 5), -0.45 + 0.3 * (k // 5), resting_height(e) / 2 + 0.01]
         plant.SetDefaultFloatingBaseBodyPose(body, RigidTransform(xyz))
@@ -274,7 +274,7 @@ def test_rendered_texture_is_sift_rich() -> None:
     plant, sg = AddMultibodyPlantSceneGraph(builder, 0.0)
     sg.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
     (mi,) = make_parser(plant).AddModels(
-        url="package://occgrasp/objects/cracker_box/cracker_box.sdf")
+        url="package://occgrasp/objects/cracker_box/cracker_box.urdf")
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base_link", mi),
                      RigidTransform([0.6, 0.0, 0.0275]))
     plant.Finalize()

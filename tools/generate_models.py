@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def write_table(out: Path, seed: int) -> None:
-    """Table SDF plus its wood-textured OBJ (a box baked at the table's pose)."""
+    """Table URDF plus its wood-textured OBJ (a box baked at the table's pose)."""
     d = out / "table"
     d.mkdir(parents=True, exist_ok=True)
     size = fixtures.TABLE_SIZE
@@ -29,7 +29,7 @@ def write_table(out: Path, seed: int) -> None:
     faces = mesh.box_faces(size)
     rects = [mesh.Rect(8, 8, 496, 496)] * len(faces)  # all faces share the grain
     obj = mesh.box_obj(size, rects, objects.TEXTURE_SIDE, centre)
-    (d / "table.sdf").write_text(fixtures.table_sdf())
+    (d / "table.urdf").write_text(fixtures.table_urdf())
     (d / "table.obj").write_text(obj.text("table"))
     (d / "table.mtl").write_text(mesh.mtl_text("table"))
     objects.write_png(d / "table.png", texture.wood(objects.TEXTURE_SIDE,
@@ -43,7 +43,7 @@ def generate(out: Path, seed: int = DEFAULT_SEED) -> None:
     (out / "package.xml").write_text(fixtures.package_xml())
     (out / "arm" / "iiwa14.sdf").write_text(arm.iiwa14_sdf())
     (out / "gripper" / "wsg50.sdf").write_text(gripper.wsg50_sdf())
-    (out / "bin" / "bin.sdf").write_text(fixtures.bin_sdf())
+    (out / "bin" / "bin.urdf").write_text(fixtures.bin_urdf())
     write_table(out, seed)
     (out / "station.dmd.yaml").write_text(fixtures.directives(fixtures.HOME))
     (out / "station_real.dmd.yaml").write_text(fixtures.directives(fixtures.HOME, real=True))

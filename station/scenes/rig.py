@@ -5,8 +5,11 @@ and slows settling. The rig holds the table, *every* catalog object and the stat
 built once per process and scenario: a scene puts its objects on the table and parks the rest
 far below the floor, out of view (each falling freely, touching nothing). Renders and
 settled poses are those of the station camera and plant configuration (stepped at
-``SETTLE_TIME_STEP`` at least: settled objects are at rest either way); only the arm, out of
-the camera's workspace view at home, is absent.
+``SETTLE_TIME_STEP`` at least); only the arm, out of the camera's workspace view at home, is
+absent. At 0.01 s a thin box (scissors, spatula, jello box: 2-3 cm) rocks on the table in a
+4-step limit cycle (about +-0.4 mm and 3-5 rad/s; at 0.005 s it comes to rest), so the
+stillness check seldom ends a settle before ``settle_seconds``: the settled poses are within
+a millimetre of rest, and the station, stepped at 0.005 s, brings them to rest.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from station.scenario import Scenario
 from station.scene_spec import PlacedObject
 
 OBJECT_BODY = "base_link"
-TABLE_URL = "package://occgrasp/table/table.sdf"
+TABLE_URL = "package://occgrasp/table/table.urdf"
 PARK_Z = -50.0  # m: parked objects start here, 1 m apart in x
 MIN_SETTLE, SETTLE_CHECK = 0.3, 0.1  # s: settling stops early once everything is still
 SETTLE_TIME_STEP = 0.01  # s: the rig's plant steps at least this long (settling only)
@@ -138,7 +141,7 @@ def scene_rig(scenario: Scenario) -> SceneRig:
     plant.WeldFrames(plant.world_frame(), plant.GetBodyByName("table_link", table).body_frame())
     names = sorted(load_catalog())
     for name in names:
-        parser.AddModels(url=load_catalog()[name].sdf_url)
+        parser.AddModels(url=load_catalog()[name].model_url)
     plant.Finalize()
     camera = _add_camera(builder, scene_graph, scenario)
     builder.ExportOutput(camera.label_image_output_port(), "camera.label_image")

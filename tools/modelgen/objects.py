@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from . import mesh, sdf, texture
+from . import mesh, sdf, texture, urdf
 
 TEXTURE_SIDE = 512
 
@@ -63,20 +63,16 @@ def moments(spec: ObjectSpec) -> tuple[float, float, float]:
     return sdf.cylinder_inertia(spec.mass, spec.size[0], spec.size[1])
 
 
-def object_sdf(spec: ObjectSpec) -> str:
-    """SDF with one link `base_link` at the primitive's centre, textured OBJ visual."""
+def object_urdf(spec: ObjectSpec) -> str:
+    """URDF with one link `base_link` at the primitive's centre, textured OBJ visual."""
     hint = None if spec.shape == "box" else 0.02
     contact = sdf.Contact(spec.mu, spec.mu - 0.1, 5.0, 1e5, spec.modulus, resolution_hint=hint)
-    geom = sdf.box(spec.size) if spec.shape == "box" else sdf.cylinder(*spec.size)
-    link = sdf.link(
-        "base_link",
-        [
-            sdf.inertial(spec.mass, moments(spec)),
-            sdf.visual("visual", sdf.mesh(f"{spec.name}.obj")),
-            sdf.collision("collision", geom, contact),
-        ],
-    )
-    return sdf.model(spec.name, [link])
+    geom = urdf.box(spec.size) if spec.shape == "box" else urdf.cylinder(*spec.size)
+    return urdf.robot(spec.name, "base_link", [
+        urdf.inertial(spec.mass, moments(spec)),
+        urdf.visual("visual", urdf.mesh(f"{spec.name}.obj")),
+        urdf.collision("collision", geom, contact),
+    ])
 
 
 def seed_for(name: str, seed: int) -> int:
@@ -124,11 +120,11 @@ def write_png(path: Path, img: np.ndarray) -> None:
 
 
 def write_object(root: Path, spec: ObjectSpec, seed: int) -> None:
-    """Write <root>/<name>/<name>.{sdf,obj,mtl,png}."""
+    """Write <root>/<name>/<name>.{urdf,obj,mtl,png}."""
     d = root / spec.name
     d.mkdir(parents=True, exist_ok=True)
     obj, tex = textured_mesh(spec, seed)
-    (d / f"{spec.name}.sdf").write_text(object_sdf(spec))
+    (d / f"{spec.name}.urdf").write_text(object_urdf(spec))
     (d / f"{spec.name}.obj").write_text(obj)
     (d / f"{spec.name}.mtl").write_text(mesh.mtl_text(spec.name))
     write_png(d / f"{spec.name}.png", tex)

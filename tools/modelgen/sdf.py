@@ -103,32 +103,32 @@ class Contact:
     resolution_hint: float | None = None
     rigid_hydroelastic: bool = False  # static fixtures: rigid, so object contacts stay cheap
 
-    def xml(self) -> str:
-        """The `<drake:proximity_properties>` element."""
-        lines = [
-            f"<drake:mu_static>{fmt(self.mu_static)}</drake:mu_static>",
-            f"<drake:mu_dynamic>{fmt(self.mu_dynamic)}</drake:mu_dynamic>",
-            f"<drake:hunt_crossley_dissipation>{fmt(self.dissipation)}"
-            "</drake:hunt_crossley_dissipation>",
-        ]
+    def properties(self) -> list[tuple[str, float | None]]:
+        """(drake tag, value) pairs in document order; None = an empty flag element."""
+        props: list[tuple[str, float | None]] = [
+            ("mu_static", self.mu_static), ("mu_dynamic", self.mu_dynamic),
+            ("hunt_crossley_dissipation", self.dissipation)]
         if self.stiffness is not None:
-            lines.append(
-                f"<drake:point_contact_stiffness>{fmt(self.stiffness)}"
-                "</drake:point_contact_stiffness>"
-            )
+            props.append(("point_contact_stiffness", self.stiffness))
         if self.rigid_hydroelastic:
-            lines.append("<drake:rigid_hydroelastic/>")
+            props.append(("rigid_hydroelastic", None))
         elif self.hydro_modulus is not None:
-            lines.append("<drake:compliant_hydroelastic/>")
-            lines.append(
-                f"<drake:hydroelastic_modulus>{fmt(self.hydro_modulus)}"
-                "</drake:hydroelastic_modulus>"
-            )
+            props += [("compliant_hydroelastic", None),
+                      ("hydroelastic_modulus", self.hydro_modulus)]
         if self.resolution_hint is not None:
-            lines.append(
-                f"<drake:mesh_resolution_hint>{fmt(self.resolution_hint)}"
-                "</drake:mesh_resolution_hint>"
-            )
+            props.append(("mesh_resolution_hint", self.resolution_hint))
+        return props
+
+    def xml(self, urdf: bool = False) -> str:
+        """The `<drake:proximity_properties>` element (SDFormat, or URDF's value attributes)."""
+        lines = []
+        for tag, value in self.properties():
+            if value is None:
+                lines.append(f"<drake:{tag}/>")
+            elif urdf:
+                lines.append(f'<drake:{tag} value="{fmt(value)}"/>')
+            else:
+                lines.append(f"<drake:{tag}>{fmt(value)}</drake:{tag}>")
         body = "\n".join("  " + x for x in lines)
         return f"<drake:proximity_properties>\n{body}\n</drake:proximity_properties>"
 
