@@ -133,7 +133,7 @@ class Contact:
         return f"<drake:proximity_properties>\n{body}\n</drake:proximity_properties>"
 
 
-def _geometry_element(tag: str, name: str, geometry: str, at: str, extra: str | None) -> str:
+def geometry_element(tag: str, name: str, geometry: str, at: str, extra: str | None) -> str:
     """A `<collision>`/`<visual>` element: optional `<pose>`, geometry, then ``extra``."""
     parts = [f'<{tag} name="{name}">']
     if at:
@@ -147,14 +147,14 @@ def _geometry_element(tag: str, name: str, geometry: str, at: str, extra: str | 
 
 def collision(name: str, geometry: str, contact: Contact | None = None, at: str = "") -> str:
     """A `<collision>` element; `at` is an optional `<pose>`."""
-    return _geometry_element("collision", name, geometry, at,
+    return geometry_element("collision", name, geometry, at,
                              contact.xml() if contact is not None else None)
 
 
 def visual(name: str, geometry: str, rgba: Vec3 | None = None, at: str = "") -> str:
     """A `<visual>` element with an optional diffuse colour."""
     material = f"<material><diffuse>{vec(rgba)}</diffuse></material>" if rgba is not None else None
-    return _geometry_element("visual", name, geometry, at, material)
+    return geometry_element("visual", name, geometry, at, material)
 
 
 def link(name: str, body: Sequence[str], at: str = "") -> str:

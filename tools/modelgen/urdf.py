@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from .sdf import Contact, Vec3, fmt, indent, vec
+from .sdf import Contact, Vec3, fmt, geometry_element, indent, vec
 
 
 def origin(xyz: Vec3 = (0, 0, 0), rpy: Vec3 = (0, 0, 0)) -> str:
@@ -44,20 +44,9 @@ def mesh(filename: str) -> str:
     return f'<mesh filename="{filename}"/>'
 
 
-def _geometry_element(tag: str, name: str, geometry: str, at: str, extra: str | None) -> str:
-    parts = [f'<{tag} name="{name}">']
-    if at:
-        parts.append("  " + at)
-    parts.append(f"  <geometry>{geometry}</geometry>")
-    if extra:
-        parts.append(indent(extra, 2))
-    parts.append(f"</{tag}>")
-    return "\n".join(parts)
-
-
 def collision(name: str, geometry: str, contact: Contact | None = None, at: str = "") -> str:
     """A `<collision>` element; `at` is an optional `<origin>`."""
-    return _geometry_element("collision", name, geometry, at,
+    return geometry_element("collision", name, geometry, at,
                              contact.xml(urdf=True) if contact is not None else None)
 
 
@@ -65,7 +54,7 @@ def visual(name: str, geometry: str, rgba: Vec3 | None = None, at: str = "") -> 
     """A `<visual>` element with an optional diffuse colour (a material named after it)."""
     material = (f'<material name="{name}_material"><color rgba="{vec(rgba)}"/></material>'
                 if rgba is not None else None)
-    return _geometry_element("visual", name, geometry, at, material)
+    return geometry_element("visual", name, geometry, at, material)
 
 
 def robot(name: str, link_name: str, body: Sequence[str]) -> str:
