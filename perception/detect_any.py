@@ -12,7 +12,11 @@ The score of a template's detection (0 when it failed or transferred no grasp)::
 * ``quality``: the best transferred grasp's ``visibility * support`` (1 = the rectangle lies
   on the visible target and nothing is above its jaws); a tight fallback (not ``clear``)
   counts ``TIGHT_WEIGHT`` of it;
-* ``clear``: how many transferred grasps are clear (more choices for the planner), capped.
+* ``clear``: how many transferred grasps are clear (more choices for the planner), capped;
+* with depth, times ``(1 - covered) ** COVER_POWER``: ``covered`` is the fraction of the
+  template's outline, mapped into the scene, where the depth shows something above the
+  target's visible top surface (``transfer.covered_fraction``). Something lying on an object
+  goes into the bin with it, so the object on top is picked first.
 
 Templates are tried best score first; the first whose grasps lift to 3D (valid depth) wins.
 Its ``GraspDetections`` is that of ``detect_candidates`` with ``diagnostics["target"]`` the
@@ -34,11 +38,12 @@ from perception.grasp import GraspDetections
 from perception.matching import NO_FEATURES, make_matcher
 from perception.matching.base import Matcher
 from perception.templates import TemplateLibrary
-from perception.transfer import Detection, detect
+from perception.transfer import Detection, covered_fraction, detect
 
 NOTHING_DETECTED = "nothing_detected"
 TIGHT_WEIGHT = 0.5
 CLEAR_CAP = 3
+COVER_POWER = 2.0
 RANKING_SHOWN = 5
 
 
@@ -53,20 +58,34 @@ class Scored:
     reason: str | None
 
 
-def detection_score(det: Detection) -> float:
-    """The score above for one template's ``Detection`` (0 for a failed one)."""
+def detection_score(det: Detection, mask: np.ndarray | None = None,
+                    depth: np.ndarray | None = None) -> float:
+    """The score above for one template's ``Detection`` (0 for a failed one); ``mask`` (the
+    matched view's template mask) and the scene ``depth`` give the cover factor."""
     if det.reason is not None or not det.grasps:
         return 0.0
     quality = max(g.visibility * g.support * (1.0 if g.clear else TIGHT_WEIGHT)
                   for g in det.grasps)
     clear = sum(bool(g.clear) for g in det.grasps)
-    return float(det.match.n_inliers * quality * (1 + min(clear, CLEAR_CAP)) / (1 + CLEAR_CAP))
+    cover = 1.0
+    if mask is not None and depth is not None:
+        cover = (1.0 - covered_fraction(det.match, det.scene_features, mask, depth)) \
+            ** COVER_POWER
+    return float(det.match.n_inliers * quality * cover * (1 + min(clear, CLEAR_CAP))
+                 / (1 + CLEAR_CAP))
 
 
-def score_detection(name: str, det: Detection) -> Scored:
+def score_detection(name: str, det: Detection, mask: np.ndarray | None = None,
+                    depth: np.ndarray | None = None) -> Scored:
     """``det`` of template ``name`` as a ``Scored`` row."""
-    return Scored(name, round(detection_score(det), 3), det.match.n_inliers,
+    return Scored(name, round(detection_score(det, mask, depth), 3), det.match.n_inliers,
                   sum(bool(g.clear) for g in det.grasps), det.reason)
+
+
+def view_mask(template, det: Detection) -> np.ndarray | None:
+    """The template mask of the view that ``det`` matched (None: no mask)."""
+    views = getattr(template, "all_views", None) or [template]
+    return getattr(views[det.view], "mask", None)
 
 
 def detect_any(library: TemplateLibrary, color: np.ndarray, depth: np.ndarray | None,
@@ -86,8 +105,8 @@ def detect_any(library: TemplateLibrary, color: np.ndarray, depth: np.ndarray | 
         return GraspDetections([], NO_FEATURES, {**base, "wall_s": time.perf_counter() - t0})
     detections = {n: detect(library.get(n), color, depth, m, scene_features=scene)
                   for n in names}
-    ranking = sorted((score_detection(n, d) for n, d in detections.items()),
-                     key=lambda s: (-s.score, s.name))
+    ranking = sorted((score_detection(n, d, view_mask(library.get(n), d), depth)
+                      for n, d in detections.items()), key=lambda s: (-s.score, s.name))
     shown = [asdict(s) for s in ranking[:RANKING_SHOWN]]
     for row in ranking:
         if row.score <= 0.0:

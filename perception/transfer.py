@@ -134,6 +134,29 @@ def target_surface_depth(depth: np.ndarray, pts: np.ndarray) -> float | None:
     return float(np.median(z)) if len(z) else None
 
 
+def covered_fraction(result: MatchResult, scene: SceneFeatures, template_mask: np.ndarray,
+                     depth: np.ndarray, margin: float = 0.015) -> float:
+    """Fraction of the template's outline, mapped into the scene by ``result.M``, that lies in
+    the matcher's occluded windows and whose depth is more than ``margin`` nearer the camera
+    than the target's visible top surface (``target_surface_depth`` at the inliers): how much
+    of the target something lies on (a tilted but visible part of it does not count)."""
+    if not result.ok or not len(result.pairs):
+        return 0.0
+    depth = np.asarray(depth)
+    top = target_surface_depth(depth, scene.pts[result.pairs[:, 1]])
+    if top is None:
+        return 0.0
+    h, w = depth.shape[:2]
+    src = (np.asarray(template_mask) > 0).astype(np.uint8) * 255
+    outline = cv2.warpPerspective(src, result.M, (w, h), flags=cv2.INTER_NEAREST) > 0
+    d = depth[outline]
+    valid = np.isfinite(d) & (d > 0)
+    if not valid.any():
+        return 0.0
+    covered = valid & (d < top - margin) & np.asarray(result.occluded)[outline]
+    return float(covered.sum() / valid.sum())
+
+
 def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeatures,
                   template_shape: tuple[int, int], template_mask: np.ndarray | None = None,
                   scene_depth: np.ndarray | None = None, target_depth: float | None = None,

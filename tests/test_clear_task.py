@@ -117,6 +117,41 @@ def test_detect_any_picks_the_right_lookalike(scenario, library, box):
     assert frame.label[int(round(g.y)), int(round(g.x))] == station.object_label(box)
 
 
+def test_detect_any_picks_the_object_on_top_first(scenario, library):
+    """A tuna can lying on a cracker box: the box's outline is partly covered (the depth
+    shows something above it where its texture is hidden), the can's is not, so the can is
+    picked first (lifting the box would carry the can into the bin). Both have 61 inliers
+    here: without the cover factor the box came first."""
+    from pydrake.math import RigidTransform
+
+    from perception.detect_any import detect_any, view_mask
+    from perception.features import extract
+    from perception.transfer import covered_fraction, detect
+    from station.builder import build_station
+    from station.camera_io import capture
+    from station.catalog import get_object
+    from station.scene_spec import PlacedObject, SceneSpec
+    from station.scenes.geometry import resting, yawed
+
+    under = resting(get_object("cracker_box"), (0.6, 0.0), 0.3)
+    top = get_object("tuna_can")
+    z = 2 * get_object("cracker_box").resting_height() + top.resting_height() + 1e-3
+    on_top = PlacedObject.from_pose(top.name, RigidTransform(yawed(top, -0.2), [0.63, 0.0, z]))
+    station = build_station(scenario, SceneSpec(seed=0, target="cracker_box",
+                                                objects=[under, on_top]))
+    frame = capture(station, station.diagram.CreateDefaultContext())
+    fs = extract(frame.color)
+    covered = {}
+    for name in ("cracker_box", "tuna_can"):
+        det = detect(library.get(name), frame.color, frame.depth, "ours", scene_features=fs)
+        assert det.reason is None, (name, det.reason)
+        covered[name] = covered_fraction(det.match, fs, view_mask(library.get(name), det),
+                                         frame.depth)
+    assert covered["cracker_box"] > 0.1 and covered["tuna_can"] < 0.02, covered
+    out = detect_any(library, frame.color, frame.depth, frame.K, frame.X_WC, "ours")
+    assert out.diagnostics["target"] == "tuna_can", out.diagnostics["ranking"]
+
+
 def test_grasp_detector_any_target(scenario, library):
     from pydrake.systems.framework import DiagramBuilder
 
