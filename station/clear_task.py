@@ -25,6 +25,7 @@ runs ``clear_round_N`` of this module (``episode_fn_spec``).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import re
 import time
 from collections.abc import Callable, Sequence
@@ -43,6 +44,7 @@ from station.scenario import Scenario, load_scenario, replace_scene
 from station.scene_generator import generate_scene
 from station.scene_spec import PlacedObject, SceneSpec
 
+log = logging.getLogger(__name__)
 FAMILIES = ("pile", "packed")
 VISIBLE = (0.05, 1.0)  # no target is named: any visibility of the generator's anchor object
 PILE_MIN = 5  # the families put at least 4 others around their anchor object
@@ -122,16 +124,33 @@ def round_scene(config: EpisodeConfig, scenario: Scenario, seed: int) -> SceneSp
                           None, family)
 
 
+class SimulationDiverged(RuntimeError):
+    """The plant's state became non-finite during an attempt: the round ends there, keeping
+    the attempts before it (what they put in the bin still counts)."""
+
+
 def _advance(simulator: Simulator, cycle, until: float):
     """Advance ``simulator`` until ``cycle`` is DONE/FAILED or sim time ``until``; returns
-    the cycle's status."""
+    the cycle's status. A non-finite state is ``SimulationDiverged``."""
     context = simulator.get_mutable_context()
     cycle_ctx = cycle.GetMyContextFromRoot(context)
     status = cycle.GetOutputPort("status").Eval(cycle_ctx)
     while not status.done and context.get_time() < until:
-        simulator.AdvanceTo(min(until, context.get_time() + CHUNK_S))
+        try:
+            simulator.AdvanceTo(min(until, context.get_time() + CHUNK_S))
+        except RuntimeError as err:
+            if "non-finite" not in str(err):
+                raise
+            raise SimulationDiverged(f"at {context.get_time():.2f} s simulated: "
+                                     f"{str(err).splitlines()[0]}") from err
         status = cycle.GetOutputPort("status").Eval(cycle_ctx)
     return status
+
+
+def _diverged(book: _Round, err: SimulationDiverged) -> None:
+    book.end = f"simulation diverged ({err})"
+    log.error("clear-the-table round: %s; the round ends after %d attempts", book.end,
+              len(book.attempts))
 
 
 def _attempt(judged: dict, status, target: str | None, wall: float, sim: float) -> dict:
@@ -226,7 +245,11 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
                                                   list(book.skip))
         wall0, t0 = time.perf_counter(), context.get_time()
         start = object_positions(station, plant_ctx)
-        status = _advance(simulator, cycle, t0 + config.max_sim_seconds)
+        try:
+            status = _advance(simulator, cycle, t0 + config.max_sim_seconds)
+        except SimulationDiverged as err:
+            _diverged(book, err)
+            break
         if _nothing_detected(status):
             book.end = f"nothing detected ({status.reason})"
             break
@@ -296,7 +319,11 @@ def _oracle_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
         simulator = Simulator(diagram)
         ApplySimulatorConfig(scenario.simulator_config, simulator)
         simulator.Initialize()
-        status = _advance(simulator, cycle, config.max_sim_seconds)
+        try:
+            status = _advance(simulator, cycle, config.max_sim_seconds)
+        except SimulationDiverged as err:
+            _diverged(book, err)
+            break
         context = simulator.get_context()
         plant_ctx = station.plant.GetMyContextFromRoot(context)
         book.final = object_positions(station, plant_ctx)

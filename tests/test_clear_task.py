@@ -270,3 +270,31 @@ def test_evaluate_clear_bad_input(tmp_path, capsys, extra, match):
             *extra.split()]
     assert main(argv) == 2
     assert match in capsys.readouterr().err and not out.exists()
+
+
+def test_a_diverging_simulation_ends_the_round_and_keeps_its_attempts(scenario):
+    """A non-finite plant state (here: an object's position set to NaN in a real station's
+    context) is ``SimulationDiverged``, which ends a round with the reason, not an error."""
+    from pydrake.systems.analysis import Simulator
+
+    from station.clear_task import EpisodeConfig, SimulationDiverged, _advance, _diverged, _Round
+    from station.episode import build_episode_diagram
+
+    station, _ = _rendered(scenario, [("cracker_box", (0.6, 0.0), 0.3),
+                                      ("soda_can", (0.6, 0.15), 0.0)])
+    diagram, _, _, cycle = build_episode_diagram(station, "oracle", "cracker_box")
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant_ctx = station.plant.GetMyMutableContextFromRoot(context)
+    body = station.object_body("soda_can")
+    state = plant_ctx.get_mutable_discrete_state_vector()  # (SetPositions refuses a NaN)
+    state.SetAtIndex(body.floating_positions_start() + 4, float("nan"))  # the can's x
+    with pytest.raises(SimulationDiverged, match="non-finite"):
+        _advance(simulator, cycle, 1.0)
+    book = _Round(EpisodeConfig(objects=2))
+    book.add({"success": True, "executed": True, "target": "soda_can"})
+    try:
+        _advance(simulator, cycle, 1.0)
+    except SimulationDiverged as err:
+        _diverged(book, err)
+    assert book.end.startswith("simulation diverged (at ") and len(book.attempts) == 1
