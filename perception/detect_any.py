@@ -38,7 +38,7 @@ from perception.grasp import GraspDetections
 from perception.matching import NO_FEATURES, make_matcher
 from perception.matching.base import Matcher
 from perception.templates import TemplateLibrary
-from perception.transfer import Detection, covered_fraction, detect
+from perception.transfer import Detection, covered_fraction, detect, matched_view
 
 NOTHING_DETECTED = "nothing_detected"
 TIGHT_WEIGHT = 0.5
@@ -82,12 +82,6 @@ def score_detection(name: str, det: Detection, mask: np.ndarray | None = None,
                   sum(bool(g.clear) for g in det.grasps), det.reason)
 
 
-def view_mask(template, det: Detection) -> np.ndarray | None:
-    """The template mask of the view that ``det`` matched (None: no mask)."""
-    views = getattr(template, "all_views", None) or [template]
-    return getattr(views[det.view], "mask", None)
-
-
 def detect_any(library: TemplateLibrary, color: np.ndarray, depth: np.ndarray | None,
                K: np.ndarray, X_WC: np.ndarray, matcher: str | Matcher = "ours",
                names: Sequence[str] | None = None) -> GraspDetections:
@@ -105,7 +99,7 @@ def detect_any(library: TemplateLibrary, color: np.ndarray, depth: np.ndarray | 
         return GraspDetections([], NO_FEATURES, {**base, "wall_s": time.perf_counter() - t0})
     detections = {n: detect(library.get(n), color, depth, m, scene_features=scene)
                   for n in names}
-    ranking = sorted((score_detection(n, d, view_mask(library.get(n), d), depth)
+    ranking = sorted((score_detection(n, d, matched_view(library.get(n), d).mask, depth)
                       for n, d in detections.items()), key=lambda s: (-s.score, s.name))
     shown = [asdict(s) for s in ranking[:RANKING_SHOWN]]
     for row in ranking:

@@ -21,7 +21,7 @@ from perception.matching import NO_FEATURES, make_matcher
 from perception.matching.base import Matcher
 from perception.matching.geometry import apply_h
 from perception.templates import Template
-from perception.transfer import Detection, detect, target_surface_depth
+from perception.transfer import Detection, detect, matched_view, target_surface_depth
 
 DEPTH_INVALID = "depth_invalid"
 NO_TEMPLATE = "no_template"
@@ -40,8 +40,7 @@ def target_outline(det: Detection, template: Template) -> np.ndarray | None:
     mapped into the scene through the homography: (P, 2) scene pixels, or None."""
     if det.match.M is None:
         return None
-    views = getattr(template, "all_views", None) or [template]
-    view = views[det.view]
+    view = matched_view(template, det)
     if view.mask is not None and np.any(view.mask):
         contours, _ = cv2.findContours((np.asarray(view.mask) > 0).astype(np.uint8),
                                        cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)

@@ -254,6 +254,11 @@ DEFAULT_TRANSFER = {"sift": "paper", "paper": "paper", "ours": "ours"}
 VIEWS_ESTIMATED = 2
 
 
+def template_views(template) -> list:
+    """``template.all_views`` (primary first); any object without views is its own one."""
+    return getattr(template, "all_views", None) or [template]
+
+
 def match_views(template, scene: SceneFeatures, matcher: Matcher,
                 n_estimate: int = VIEWS_ESTIMATED) -> tuple[int, MatchResult]:
     """(view index, result): the views of ``template`` (primary first; any object without
@@ -263,7 +268,7 @@ def match_views(template, scene: SceneFeatures, matcher: Matcher,
     (fewer could not make an accepted match). The accepted result with the most inliers
     wins (the best-ranked view's failure when none is). ``diagnostics`` gain ``view`` and
     ``views_tried`` (views matched in full)."""
-    views = getattr(template, "all_views", None) or [template]
+    views = template_views(template)
     if len(views) == 1:
         res = matcher.match(views[0].features, scene)
         res.diagnostics.update(view=0, views_tried=1)
@@ -296,6 +301,11 @@ class Detection:
     view: int = 0  # index into the template's ``all_views`` of the view that matched
 
 
+def matched_view(template, det: Detection):
+    """The view of ``template`` that ``det`` matched."""
+    return template_views(template)[det.view]
+
+
 def detect(template, scene_image: np.ndarray, scene_depth: np.ndarray | None = None,
            matcher: str | Matcher = "ours", scene_features: SceneFeatures | None = None,
            method: str | None = None, **transfer_kw) -> Detection:
@@ -308,7 +318,7 @@ def detect(template, scene_image: np.ndarray, scene_depth: np.ndarray | None = N
     m = make_matcher(matcher) if isinstance(matcher, str) else matcher
     fs = scene_features if scene_features is not None else extract(scene_image)
     k, res = match_views(template, fs, m)
-    template = (getattr(template, "all_views", None) or [template])[k]
+    template = template_views(template)[k]
     if not res.ok:
         return Detection(res, [], template.features, fs, res.reason, k)
     method = method or DEFAULT_TRANSFER.get(m.name, "ours")

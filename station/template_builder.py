@@ -147,37 +147,42 @@ def extra_views(name: str, rolls: int = CYLINDER_ROLLS) -> list[tuple[str, objec
     if info.shape == "box":
         views += side_views(info)
     if info.shape == "cylinder":  # an upright can knocked over lies on its side, any roll
-        R_WO = RotationMatrix(info.resting_rotation())
-        drop = R_WO.inverse() @ np.array([0.0, 0.0, 0.5 * info.extents()[0]
-                                          - info.resting_height()])
-        tip = R_WO.inverse() @ RotationMatrix.MakeXRotation(0.5 * math.pi) @ R_WO
+        lying = turned_to_rest(info, RotationMatrix.MakeXRotation(0.5 * math.pi),
+                               0.5 * info.extents()[0])
         views += [(f"lie{round(math.degrees(r)):03d}",
-                   RigidTransform(tip @ RotationMatrix.MakeZRotation(r), drop),
+                   lying @ RigidTransform(RotationMatrix.MakeZRotation(r)),
                    {"roll": r, "lying": True})
                   for r in even_rolls(rolls)]
     return views
+
+
+def turned_to_rest(info, turn_W, height: float):
+    """X_OV (applied as ``X_WO @ X_OV`` to the resting pose) that turns ``info`` by the
+    world-frame rotation ``turn_W`` about its centre and moves it up or down so that its
+    centre is ``height`` above the table instead of its resting height."""
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    R_WO = RotationMatrix(info.resting_rotation())
+    drop = R_WO.inverse() @ np.array([0.0, 0.0, height - info.resting_height()])
+    return RigidTransform(R_WO.inverse() @ turn_W @ R_WO, drop)
 
 
 def side_views(info) -> list[tuple[str, object, dict]]:
     """The views of a box lying on either long side (rolled +-90 deg about its long
     horizontal axis, resting on the table), for a box at least ``SIDE_MIN_HEIGHT`` tall."""
     from pydrake.common.eigen_geometry import AngleAxis
-    from pydrake.math import RigidTransform, RotationMatrix
+    from pydrake.math import RotationMatrix
 
-    R_WO = RotationMatrix(info.resting_rotation())
+    R_WO = np.asarray(info.resting_rotation())
     ext = np.asarray(info.extents(), float)
-    up = int(np.argmax(np.abs(R_WO.matrix()[2, :])))
+    up = int(np.argmax(np.abs(R_WO[2, :])))
     if ext[up] < SIDE_MIN_HEIGHT:
         return []
     long_axis, across = sorted((i for i in range(3) if i != up), key=lambda i: -ext[i])
-    axis_W = R_WO.matrix()[:, long_axis]
-    drop = R_WO.inverse() @ np.array([0.0, 0.0, 0.5 * ext[across] - 0.5 * ext[up]])
-    views = []
-    for deg in (90, 270):
-        turn = RotationMatrix(AngleAxis(math.radians(deg), axis_W))
-        views.append((f"side{deg:03d}", RigidTransform(R_WO.inverse() @ turn @ R_WO, drop),
-                      {"side": deg}))
-    return views
+    return [(f"side{deg:03d}", turned_to_rest(
+                info, RotationMatrix(AngleAxis(math.radians(deg), R_WO[:, long_axis])),
+                0.5 * ext[across]), {"side": deg})
+            for deg in (90, 270)]
 
 
 def render_view(renderer, name: str, X_WO, grasps: str = "network",

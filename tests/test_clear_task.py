@@ -124,9 +124,9 @@ def test_detect_any_picks_the_object_on_top_first(scenario, library):
     here: without the cover factor the box came first."""
     from pydrake.math import RigidTransform
 
-    from perception.detect_any import detect_any, view_mask
+    from perception.detect_any import detect_any
     from perception.features import extract
-    from perception.transfer import covered_fraction, detect
+    from perception.transfer import covered_fraction, detect, matched_view
     from station.builder import build_station
     from station.camera_io import capture
     from station.catalog import get_object
@@ -145,8 +145,8 @@ def test_detect_any_picks_the_object_on_top_first(scenario, library):
     for name in ("cracker_box", "tuna_can"):
         det = detect(library.get(name), frame.color, frame.depth, "ours", scene_features=fs)
         assert det.reason is None, (name, det.reason)
-        covered[name] = covered_fraction(det.match, fs, view_mask(library.get(name), det),
-                                         frame.depth)
+        mask = matched_view(library.get(name), det).mask
+        covered[name] = covered_fraction(det.match, fs, mask, frame.depth)
     assert covered["cracker_box"] > 0.1 and covered["tuna_can"] < 0.02, covered
     out = detect_any(library, frame.color, frame.depth, frame.K, frame.X_WC, "ours")
     assert out.diagnostics["target"] == "tuna_can", out.diagnostics["ranking"]
