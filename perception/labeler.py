@@ -12,17 +12,23 @@ entry/exit points along ``d`` are the contacts. The rectangle is **positive** wh
 Sampled rectangles that hit the object but fail a test are **negatives**.
 Rectangles are projected at the object's top height: ``w`` = opening incl. clearance,
 ``h`` = finger width, both in pixels. Pure numpy; camera frame +z forward, +x right, +y down.
+Any shape with ``contains``, ``corners``, ``sample_interior`` and ``jaw_contacts`` labels like a
+``Primitive``: ``perception.compound_primitive.CompoundPrimitive`` (unions of primitives).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, TypeAlias
 
 import numpy as np
 
 from perception.grasp import Grasp, angle_difference
 from perception.gripper_model import default_gripper
+
+if TYPE_CHECKING:
+    from perception.compound_primitive import CompoundPrimitive
 
 _MODEL = default_gripper()
 
@@ -65,6 +71,18 @@ class Primitive:
             self, np.asarray(p, dtype=float)[None], np.asarray(d, dtype=float)[None])
         return (s_in[0], s_out[0], n_in[0], n_out[0]) if hit[0] else None
 
+    def jaw_contacts(self, lines: np.ndarray, d: np.ndarray, min_gap: float = 0.0):
+        """Jaws closing along ``d`` (N, 3) over the parallel ``lines`` (L, N, 3) (the pad's
+        centre line and edges): (touched, s_in, s_out, n_in, n_out) per sample, the outermost
+        entry and exit over the lines. A convex shape leaves no gap: ``min_gap`` is unused."""
+        n_lines, n = lines.shape[:2]
+        hit, si, so, ni, no = (v.reshape(n_lines, n, *v.shape[1:]) for v in _intersect_lines(
+            self, lines.reshape(-1, 3), np.tile(d, (n_lines, 1))))
+        j_in = np.argmin(np.where(hit, si, np.inf), axis=0)  # outermost contacts
+        j_out = np.argmax(np.where(hit, so, -np.inf), axis=0)
+        cols = np.arange(n)
+        return hit.any(axis=0), si[j_in, cols], so[j_out, cols], ni[j_in, cols], no[j_out, cols]
+
     def corners(self) -> np.ndarray:
         """Points whose convex hull bounds the primitive (object frame)."""
         if self.shape == "box":
@@ -86,6 +104,7 @@ class Primitive:
                                 (rng.random(n) * 2 - 1) * half])
 
 
+Shape: TypeAlias = "Primitive | CompoundPrimitive"  # what the labeler labels
 _E = np.eye(3)
 
 
@@ -172,7 +191,7 @@ class AntipodalLabeler:
         self.gripper = gripper or Gripper()
         self.cos_cone = math.cos(math.atan(mu))
 
-    def label(self, prim: Primitive, X_WO: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
+    def label(self, prim: Shape, X_WO: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
               image_size: tuple[int, int] = (640, 480), n_samples: int = 400,
               n_positive: int = 8, n_negative: int = 4, seed: int = 0
               ) -> tuple[list[Grasp], list[Grasp]]:
@@ -180,7 +199,7 @@ class AntipodalLabeler:
         pos, neg = self.sample(prim, X_WO, K, X_WC, image_size, n_samples, seed)
         return diverse_subset(pos, n_positive), diverse_subset(neg, n_negative)
 
-    def sample(self, prim: Primitive, X_WO: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
+    def sample(self, prim: Shape, X_WO: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
                image_size: tuple[int, int] = (640, 480), n_samples: int = 400,
                seed: int = 0) -> tuple[list[Grasp], list[Grasp]]:
         """Every labelled sample as (positives, negatives) image rectangles, in sampling
@@ -204,7 +223,6 @@ class AntipodalLabeler:
         d_o = _rot_t(R, d)
         valid, positive = np.zeros((2, len(heights), n), bool)
         s_in, s_out = np.zeros((2, len(heights), n))
-        cols = np.arange(n)
         for i, z in enumerate(heights):
             # The pads touch the object where their vertical extent overlaps it: for objects
             # thinner than the pads' lowest allowed centre that is below the pad centre.
@@ -212,16 +230,12 @@ class AntipodalLabeler:
             if abs(cz - z) > g.finger_depth / 2 - 0.004:
                 continue
             contact = np.column_stack([pts[:, 0], pts[:, 1], np.full(n, cz)])
-            lines = [_rot_t(R, contact + off * perp - t)  # centre line and both pad edges
-                     for off in (-g.finger_width / 2, 0.0, g.finger_width / 2)]
-            hit, si, so, ni, no = (v.reshape(3, n, *v.shape[1:]) for v in _intersect_lines(
-                prim, np.concatenate(lines), np.tile(d_o, (3, 1))))
-            j_in = np.argmin(np.where(hit, si, np.inf), axis=0)  # outermost contacts
-            j_out = np.argmax(np.where(hit, so, -np.inf), axis=0)
-            s_in[i], s_out[i] = si[j_in, cols], so[j_out, cols]
-            valid[i] = hit.any(axis=0)
-            ok = (valid[i] & (_dot(-ni[j_in, cols], d_o) >= self.cos_cone)
-                  & (_dot(no[j_out, cols], d_o) >= self.cos_cone)
+            lines = np.stack([_rot_t(R, contact + off * perp - t)  # centre, both pad edges
+                              for off in (-g.finger_width / 2, 0.0, g.finger_width / 2)])
+            valid[i], s_in[i], s_out[i], ni, no = prim.jaw_contacts(
+                lines, d_o, g.clearance + g.finger_thickness)  # a finger fits a wider gap
+            ok = (valid[i] & (_dot(-ni, d_o) >= self.cos_cone)
+                  & (_dot(no, d_o) >= self.cos_cone)
                   & (s_out[i] - s_in[i] + 2 * g.clearance <= g.max_opening))
             if z - g.finger_depth / 2 < g.table_clearance:
                 ok[:] = False
@@ -245,7 +259,7 @@ class AntipodalLabeler:
                 (pos if p else neg).append(Grasp(x, y, wi, hi, math.atan2(uy, ux)))
         return pos, neg
 
-    def _fingers_free(self, prim: Primitive, X_WO: np.ndarray, xy: np.ndarray, cz: float,
+    def _fingers_free(self, prim: Shape, X_WO: np.ndarray, xy: np.ndarray, cz: float,
                       d: np.ndarray, perp: np.ndarray, s_in: np.ndarray,
                       s_out: np.ndarray) -> np.ndarray:
         """Per grasp (centre ``xy`` at pad height ``cz``): both finger volumes, sampled
@@ -276,11 +290,11 @@ class AntipodalLabeler:
         return project(quad.reshape(-1, 3), K, X_WC).reshape(-1, 4, 2)
 
 
-def _top_z(prim: Primitive, X_WO: np.ndarray) -> float:
+def _top_z(prim: Shape, X_WO: np.ndarray) -> float:
     return float((prim.corners() @ X_WO[:3, :3].T + X_WO[:3, 3])[:, 2].max())
 
 
-def _bottom_z(prim: Primitive, X_WO: np.ndarray) -> float:
+def _bottom_z(prim: Shape, X_WO: np.ndarray) -> float:
     return float((prim.corners() @ X_WO[:3, :3].T + X_WO[:3, 3])[:, 2].min())
 
 

@@ -4,8 +4,8 @@ Each image is prepared once (label-free crop, RG-D) into an *extended* square (`
 times the input side) so that a random view (rotation 0..360 deg, crop offset, zoom; see
 ``perception.network.augment``) never shows empty corners; the rectangles are mapped along.
 Several sources (real and synthetic) train together, each drawn with its own weight; the
-real validation set is scored every ``val_every`` steps and the best weights are kept
-(model selection only: nothing trains on it).
+validation sets are scored every ``val_every`` steps (each set's top-1, their mean selects)
+and the best weights are kept (model selection only: nothing trains on them).
 """
 
 from __future__ import annotations
@@ -197,13 +197,18 @@ def train(data: str | Sequence[str], out: Path | str, split_mode: str = "image",
     def validate(step: int) -> None:
         if not val_sources:
             return
-        res = evaluate_sources(net, val_sources, rgb_only, progress=False)
-        net.meta.setdefault("val_history", []).append([step, res["top1"]])
-        if res["top1"] > best["top1"]:
-            best.update(top1=res["top1"], step=step)
-            net.meta["val"] = {"specs": list(val), "step": step, **res}
+        per = [evaluate_sources(net, [src], rgb_only, progress=False) for src in val_sources]
+        score = float(np.mean([r["top1"] for r in per]))  # each --val set counts equally
+        net.meta.setdefault("val_history", []).append(
+            [step, score] + ([r["top1"] for r in per] if len(per) > 1 else []))
+        if score > best["top1"]:
+            best.update(top1=score, step=step)
+            net.meta["val"] = {"specs": list(val), "step": step, "score": score,
+                               "per_spec": dict(zip(val, per, strict=True)),
+                               **(per[0] if len(per) == 1 else {})}
             net.save(best_path)
-        print(f"step {step}: val top1 {res['top1']:.3f} (best {best['top1']:.3f} "
+        each = " [" + " ".join(f"{r['top1']:.3f}" for r in per) + "]" if len(per) > 1 else ""
+        print(f"step {step}: val top1 {score:.3f}{each} (best {best['top1']:.3f} "
               f"at {best['step']})", flush=True)
         net.model.train()
 

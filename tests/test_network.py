@@ -141,6 +141,24 @@ def test_cli_train_resume_and_eval(tmp_path):
     assert main(["eval-cornell", "--data", str(tmp_path / "none"), "--weights", str(ckpt)]) == 2
 
 
+def test_training_selects_on_the_mean_of_each_validation_set(tmp_path):
+    """Each --val set is scored on its own; their mean top-1 picks the best weights."""
+    from perception.training import train
+
+    ds = toy_dataset(tmp_path / "data", 6, seed=7)
+    a, b = f"{tmp_path / 'data'}@{ds.ids[0]}-{ds.ids[1]}", f"{tmp_path / 'data'}@{ds.ids[2]}"
+    out = tmp_path / "w.pt"
+    summary = train(str(tmp_path / "data"), out, use_all=True, epochs=2, batch_size=4,
+                    progress=False, val=[a, b], val_every=1)
+    history = torch.load(out, weights_only=False)["meta"]["val_history"]
+    assert [row[0] for row in history] == [0, 1, 2, 3]
+    assert all(len(row) == 4 and row[1] == pytest.approx((row[2] + row[3]) / 2)
+               for row in history)
+    best = GraspNet.load_weights(out.with_name("w.best.pt")).meta["val"]
+    assert set(best["per_spec"]) == {a, b} and best["per_spec"][b]["images"] == 1
+    assert best["score"] == max(row[1] for row in history) == summary["best_val"]["top1"]
+
+
 def test_select_grasps_per_class_nms_and_distinct():
     """Rotated NMS runs within each orientation class; survivors that match a better grasp
     by the Cornell criterion are dropped, so every pair left is distinct."""

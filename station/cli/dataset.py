@@ -23,6 +23,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help="domain randomization towards real photos: oblique cameras, "
                             "table-like backgrounds, shadows, plain/recoloured objects, "
                             "light, blur, sensor and depth noise with holes")
+    synth.add_argument("--procedural", type=float, default=0.0, metavar="FRACTION",
+                       help="fraction of the images (0-1, spread evenly) showing a new "
+                            "procedural object (mug, L-shape, tool, ring, shoe, plain box or "
+                            "cylinder; compound collision geometry) instead of a catalog "
+                            "object; z.txt names them proc_<family>_<index> (default 0)")
     mode = synth.add_mutually_exclusive_group()
     mode.add_argument("--overwrite", action="store_true",
                       help="replace the dataset in --out (removes only its pcdXXXX* files and "
@@ -43,7 +48,8 @@ def _synth(args: argparse.Namespace) -> int:
     prepare_output(args.out, mode)  # refuse a bad --out before the renderer starts
     mapping = generate_dataset(args.out, args.images, args.seed, objects,
                                load_scenario(args.scenario), progress=not args.no_progress,
-                               mode=mode, randomize=args.randomize)
+                               mode=mode, randomize=args.randomize,
+                               procedural=args.procedural)
     print(f"{args.out} holds {len(mapping)} images of {len(set(mapping.values()))} objects "
           f"({args.images} rendered now)")
     return 0

@@ -50,8 +50,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--source-weights", default=None,
                    help="comma-separated draw weight per --data source (default equal)")
     p.add_argument("--val", action="append", default=[],
-                   help="validation DIR[@IDS] (repeatable; 'real' = the fixed real set): "
-                        "scored every --val-every steps, the best weights go to OUT.best.pt")
+                   help="validation DIR[@IDS] (repeatable; 'real' = the fixed real set): each "
+                        "scored every --val-every steps; the best mean top-1 of the sets "
+                        "goes to OUT.best.pt")
     p.add_argument("--val-every", type=int, default=200, help="steps (default 200)")
     p.add_argument("--minutes", type=float, default=None,
                    help="time box: checkpoint and stop after this many minutes")
