@@ -28,6 +28,7 @@ from perception.grasp import GraspCandidate
 from planning.cell_model import bin_box
 from planning.ik import IkResult, cartesian_path, refine_pose_ik, solve_pose_ik
 from planning.planning_scene import PlanningScene
+from planning.tilted_grasps import arm_base_xy, lean_sign, leaned, out_of_reach
 from planning.trajectory import joint_trajectory, path_trajectory, sample_configurations
 
 STAGES = ("pregrasp", "grasp", "lift", "place")
@@ -57,6 +58,8 @@ class PlannerConfig:
     check_spacing: float = 0.02  # s between checked configurations
     allowed_penetration: float = 0.001  # m of grazing contact tolerated along the paths
     max_candidates: int = 8
+    lean_angles: tuple[float, ...] = (math.radians(15.0), math.radians(25.0))  # see below
+    max_leaned: int = 4  # candidates retried leaning when all failed top-down for reach
 
 
 @dataclass
@@ -291,14 +294,29 @@ def plan_pick(scene: PlanningScene, candidates: list[GraspCandidate], q_start: n
     """Try ``candidates`` in the order given (at most ``config.max_candidates``): every grasp
     source ranks its output best first, and that ranking is more than the score (the
     detector puts partly blocked "tight" grasps after all clear ones). First feasible wins;
-    ranks in the result are indices into ``candidates``.
+    ranks in the result are indices into ``candidates``. When none is feasible, the first
+    ``max_leaned`` that failed for reach are tried again leaning by each of ``lean_angles``
+    (``planning.tilted_grasps``).
     """
     config = config or PlannerConfig()
     t0 = time.perf_counter()
-    failures = []
+    failures, far = [], []
     for rank, candidate in enumerate(candidates[:config.max_candidates]):
         outcome = plan_grasp(scene, candidate, q_start, config)
         if isinstance(outcome, GraspPlan):
             return PlanResult(outcome, failures, rank, time.perf_counter() - t0)
         failures.append((rank, outcome))
+        if out_of_reach(outcome):
+            far.append((rank, candidate))
+    if far and config.lean_angles:  # beyond top-down reach: lean the approach radially
+        base = arm_base_xy(scene.plant, scene.plant_context("free"), scene.arm)
+        for rank, candidate in far[:config.max_leaned]:
+            sign = lean_sign(candidate.X_WG, base)
+            for angle in config.lean_angles:
+                outcome = plan_grasp(scene, leaned(candidate, sign * angle, base), q_start,
+                                     config)
+                if isinstance(outcome, GraspPlan):
+                    return PlanResult(outcome, failures, rank, time.perf_counter() - t0)
+                failures.append((rank, f"leaning {math.degrees(sign * angle):+.0f} deg: "
+                                       f"{outcome}"))
     return PlanResult(None, failures, None, time.perf_counter() - t0)

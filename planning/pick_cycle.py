@@ -217,7 +217,8 @@ class PickCycle(LeafSystem):
         if not result.success:
             return self._fail(dataclasses.replace(s, status=status), t, result.reason)
         rank = s.next_rank + result.chosen
-        status = dataclasses.replace(status, candidate_rank=s.ranks[rank])
+        status = dataclasses.replace(status, candidate_rank=s.ranks[rank],
+                                     grasp_source=result.plan.candidate.source)
         opening = result.plan.candidate.opening or self._config.open_width
         return s.to(Mode.APPROACH, t, plan=result.plan, traj=result.plan.approach, traj_t0=t,
                     next_rank=rank + 1, status=status, gripper=opening)

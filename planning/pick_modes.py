@@ -94,6 +94,7 @@ class PickStatus:
     plan_wall_s: float = 0.0  # wall seconds spent planning (all PLAN entries)
     misses: list[str] = field(default_factory=list)
     candidate_rank: int | None = None  # index (source rank order) of the candidate executed
+    grasp_source: str | None = None  # its source ("ours", "ours+lean15": leaned, see planner)
     n_candidates: int = 0  # how many candidates PERCEIVE received
     perceive_wall_s: float = 0.0  # wall seconds spent evaluating the candidates input
     perceived: list[GraspCandidate] = field(default_factory=list)  # as received (world frame)

@@ -165,7 +165,8 @@ def _attempt(judged: dict, status, target: str | None, wall: float, sim: float) 
     return {"object": judged["picked"] or target, "target": target, "executed": executed,
             "success": bool(judged["success"]), "reason": None if judged["success"] else reason,
             "collateral": judged["collateral"], "final_mode": status.mode,
-            "retries": int(status.retries), "candidates": int(status.n_candidates),
+            "grasp_source": status.grasp_source, "retries": int(status.retries),
+            "candidates": int(status.n_candidates),
             "perceive_wall_s": float(status.perceive_wall_s),
             "plan_wall_s": float(status.plan_wall_s), "wall_s": wall, "sim_s": sim}
 
