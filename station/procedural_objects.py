@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from pydrake.math import RollPitchYaw, RotationMatrix
 
 from perception.compound_primitive import CompoundPrimitive, primitive_volume
 from perception.labeler import Primitive
@@ -45,11 +46,8 @@ NAME_PREFIX = "proc_"  # z.txt names: proc_<family>_<index>; a family's images s
 
 
 def rpy_matrix(rpy: Vec3) -> np.ndarray:
-    """Rotation matrix of URDF/Drake roll-pitch-yaw angles: Rz(yaw) Ry(pitch) Rx(roll)."""
-    (cr, cp, cy), (sr, sp, sy) = np.cos(rpy), np.sin(rpy)
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
+    """Rotation matrix of URDF/Drake roll-pitch-yaw angles."""
+    return RotationMatrix(RollPitchYaw(*rpy)).matrix()
 
 
 @dataclass(frozen=True)
