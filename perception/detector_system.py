@@ -6,7 +6,9 @@ and the optional abstract ``target`` (object name; when unconnected the construc
 is used). With ``any_target=True`` and no name given, every template of the library is
 matched against one shared scene SIFT pass and the best-supported detection is output
 (``perception.detect_any``; ``diagnostics["target"]`` names the template), leaving out the
-templates named in the optional abstract ``exclude`` input (a list of names). Outputs:
+templates named in the optional abstract ``exclude`` input (a list of names); with an
+``UnknownObjects`` grasper, what no template explains is grasped model-free
+(``perception.unknown_objects``, ``diagnostics["target"] == "unknown"``). Outputs:
 ``candidates`` (GraspDetections, best first) and ``best_X_WG`` (abstract RigidTransform;
 identity when there is no candidate — the reason is in ``candidates``).
 The detection is cached on the inputs only, so the scene's SIFT runs once per new image.
@@ -25,11 +27,12 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import CameraConfig, ImageDepth32F, ImageRgba8U
 
 from perception.detect_any import detect_any
-from perception.detection import NO_TEMPLATE, detect_candidates
+from perception.detection import DEPTH_INVALID, NO_TEMPLATE, detect_candidates
 from perception.errors import InputError
 from perception.grasp import GraspDetections
 from perception.matching import MATCHERS, make_matcher
 from perception.templates import TemplateLibrary
+from perception.unknown_objects import UNKNOWN, UnknownObjects
 
 log = logging.getLogger(__name__)
 DETECTOR_ERROR = "detector_error"
@@ -54,10 +57,12 @@ class GraspDetector(LeafSystem):
 
     def __init__(self, library: TemplateLibrary | str | Path, matcher: str = "ours",
                  target: str | None = None, intrinsics=None, any_target: bool = False,
-                 **matcher_params) -> None:
+                 unknown: UnknownObjects | None = None, **matcher_params) -> None:
         """``intrinsics``: the camera's 3x3 K, or the ``CameraConfig`` it is made from (the
         scenario's camera: ``Station.intrinsics()`` or ``scenario.camera``). ``any_target``:
-        with no target named, detect the best-supported template of the library."""
+        with no target named, detect the best-supported template of the library, and when
+        none is, grasp the largest unknown object with ``unknown``'s network (unless
+        ``"unknown"`` is in the ``exclude`` input)."""
         super().__init__()
         self._lib = library if isinstance(library, TemplateLibrary) else TemplateLibrary.load(
             library)
@@ -66,6 +71,7 @@ class GraspDetector(LeafSystem):
         self._matcher = make_matcher(matcher, **matcher_params)
         self._target = target or ""
         self._any_target = bool(any_target)
+        self._unknown = unknown
         if self._target:
             self._lib.get(self._target)  # InputError now, not inside the simulation
         self._K = camera_matrix(intrinsics)
@@ -106,8 +112,13 @@ class GraspDetector(LeafSystem):
             skip = set(self._exclude_port.Eval(context)) if self._exclude_port.HasValue(
                 context) else set()
             color, depth, X_WC = self._images(context)
-            return detect_any(self._lib, color, depth, self._K, X_WC, self._matcher,
-                              [n for n in self._lib.names() if n not in skip])
+            found = detect_any(self._lib, color, depth, self._K, X_WC, self._matcher,
+                               [n for n in self._lib.names() if n not in skip])
+            if found.candidates or self._unknown is None or UNKNOWN in skip \
+                    or found.reason == DEPTH_INVALID:
+                return found
+            return self._unknown.detect(color, depth, self._K, X_WC, found.reason,
+                                        found.diagnostics)
         if not name or name not in self._lib:
             return GraspDetections([], NO_TEMPLATE, {"target": name, "library": str(
                 self._lib.root)})

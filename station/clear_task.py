@@ -51,6 +51,8 @@ PILE_MIN = 5  # the families put at least 4 others around their anchor object
 MAX_OBJECTS = 9  # ... and at most 8
 CHUNK_S = 0.25  # sim seconds per AdvanceTo between status checks
 _ROUND_FN = re.compile(r"clear_round_([1-9]\d*)")
+UNKNOWN_REACH = 0.32  # m around the workspace centre where unknown objects are looked for
+_NET: dict = {}
 
 
 @dataclass
@@ -68,6 +70,7 @@ class EpisodeConfig:
     max_failures: int = 2  # consecutive failed attempts that end a round
     max_attempts: int | None = None  # None: 3 x objects
     pick: dict | None = None  # PickConfig overrides
+    unknown_objects: bool = True  # what no template explains: the network on depth blobs
 
 
 def episode_fn_spec(objects: int) -> str:
@@ -211,6 +214,21 @@ class _Round:
         return self.end is None
 
 
+def unknown_grasper(scenario: Scenario):
+    """The model-free fallback (``perception.unknown_objects``) with the shipped network,
+    loaded once per process, looking at the table within ``UNKNOWN_REACH`` of the
+    workspace centre (the bin lies beyond it)."""
+    from perception.network.grasp_net import GraspNet
+    from perception.unknown_objects import UnknownObjects
+    from station.paths import DEFAULT_WEIGHTS
+
+    if "net" not in _NET:
+        _NET["net"] = GraspNet.load_weights(DEFAULT_WEIGHTS)
+    cx, cy = scenario.scene.workspace_center
+    return UnknownObjects(_NET["net"], (cx - UNKNOWN_REACH, cx + UNKNOWN_REACH,
+                                        cy - UNKNOWN_REACH, cy + UNKNOWN_REACH))
+
+
 def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
                       book: _Round) -> Station:
     """Every attempt in one simulator: reset the cycle, look, pick, judge."""
@@ -224,7 +242,8 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
     station_system = builder.AddSystem(station.diagram)
     detector = builder.AddSystem(GraspDetector(
         worker_library(config.library or DEFAULT_LIBRARY), matcher=config.method,
-        intrinsics=station.intrinsics(), any_target=True))
+        intrinsics=station.intrinsics(), any_target=True,
+        unknown=unknown_grasper(scenario) if config.unknown_objects else None))
     for port in ("color_image", "depth_image", "X_WC"):
         builder.Connect(station_system.GetOutputPort(f"camera.{port}"),
                         detector.GetInputPort(port))

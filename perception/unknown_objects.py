@@ -1,0 +1,107 @@
+"""Model-free grasps on what no template explains: the grasp network on a depth blob.
+
+Clearing a table, a template library does not see everything: an object with no template
+view for the face it shows (a box on its end, a thin one on its side), or one whose texture
+the camera sees too obliquely. When no template is detected, the depth image still shows
+the objects left: pixels more than ``MIN_HEIGHT`` above the table inside the ``region``
+(world xy). Each connected blob of them is an unknown object. The largest one is cropped
+(a square ``CROP_FACTOR`` times its size), the grasp network predicts rectangles on the
+crop as on a single-object image (Cornell style, which is what it was trained on), and the
+rectangles whose centre lies on the blob become top-down 3D candidates like a detection's
+(``perception.grasp3d.image_grasp_to_candidate``). The blob's pixels are the target's
+points for the sensed planning scene (``target_outline`` and ``target_pixels``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from perception.grasp import GraspDetections
+from perception.grasp3d import image_grasp_to_candidate
+
+UNKNOWN = "unknown"  # the detections' target name
+MIN_HEIGHT = 0.012  # m above the table
+MAX_HEIGHT = 0.35  # m: above this it is not an object on the table (the arm)
+MIN_BLOB_PX = 400
+CROP_FACTOR = 2.0
+MAX_GRASPS = 10
+SEEDS = 300  # blob pixels handed on as the target's seed pixels
+
+
+@dataclass
+class UnknownObjects:
+    """The network and where to look: ``region`` = (x_min, x_max, y_min, y_max) in the
+    world, the table's top at ``table_z``."""
+
+    net: object  # perception.network.grasp_net.GraspNet
+    region: tuple[float, float, float, float]
+    table_z: float = 0.0
+
+    def blobs(self, depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> list[np.ndarray]:
+        """Boolean masks of the unknown objects in view, largest first."""
+        h, w = depth.shape
+        v, u = np.mgrid[0:h, 0:w]
+        z = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
+        rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(z)])
+        p_W = np.einsum("ij,jhw->ihw", X_WC[:3, :3], rays * z) + X_WC[:3, 3, None, None]
+        x0, x1, y0, y1 = self.region
+        with np.errstate(invalid="ignore"):
+            height = p_W[2] - self.table_z
+            above = ((height > MIN_HEIGHT) & (height < MAX_HEIGHT) & (p_W[0] > x0)
+                     & (p_W[0] < x1) & (p_W[1] > y0) & (p_W[1] < y1))
+        above = cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(above, connectivity=8)
+        order = sorted(range(1, n), key=lambda k: -stats[k, cv2.CC_STAT_AREA])
+        return [labels == k for k in order if stats[k, cv2.CC_STAT_AREA] >= MIN_BLOB_PX]
+
+    def detect(self, color: np.ndarray, depth: np.ndarray, K: np.ndarray,
+               X_WC: np.ndarray, reason: str, diagnostics: dict | None = None
+               ) -> GraspDetections:
+        """Candidates on the largest unknown object; with none, an empty result that keeps
+        ``reason`` (the template detection's) and ``diagnostics``."""
+        t0 = time.perf_counter()
+        base = dict(diagnostics or {})
+        depth = np.asarray(depth, dtype=np.float32)
+        for mask in self.blobs(depth, K, X_WC)[:1]:
+            candidates = self._grasps(color, depth, K, X_WC, mask)
+            if candidates:
+                ys, xs = np.nonzero(mask)
+                pick = np.linspace(0, len(xs) - 1, min(SEEDS, len(xs))).astype(int)
+                hull = cv2.convexHull(np.column_stack([xs, ys]).astype(np.int32))[:, 0]
+                return GraspDetections(candidates, None, {
+                    **base, "target": UNKNOWN, "fallback": "network",
+                    "template_reason": reason, "blob_px": int(mask.sum()),
+                    "target_outline": hull.astype(float).tolist(),
+                    "target_pixels": np.column_stack([xs[pick], ys[pick]]).astype(float).tolist(),
+                    "wall_s": base.get("wall_s", 0.0) + time.perf_counter() - t0})
+        return GraspDetections([], reason, base)
+
+    def _grasps(self, color, depth, K, X_WC, mask) -> list:
+        ys, xs = np.nonzero(mask)
+        h, w = mask.shape
+        side = int(CROP_FACTOR * max(np.ptp(xs), np.ptp(ys)) + 32)
+        cx, cy = int(xs.mean()), int(ys.mean())
+        x0, y0 = max(0, cx - side // 2), max(0, cy - side // 2)
+        x1, y1 = min(w, x0 + side), min(h, y0 + side)
+        crop_depth = np.where(np.isfinite(depth[y0:y1, x0:x1]), depth[y0:y1, x0:x1], 0.0)
+        grasps = self.net.predict(np.ascontiguousarray(color[y0:y1, x0:x1]),
+                                  crop_depth.astype(np.float32))
+        near = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+        out = []
+        for g in grasps:
+            g = dataclasses.replace(g, x=g.x + x0, y=g.y + y0)
+            u, v = int(round(g.x)), int(round(g.y))
+            if not (0 <= u < w and 0 <= v < h and near[v, u]):
+                continue
+            cand = image_grasp_to_candidate(g, depth, K, X_WC, source="network",
+                                            table_z=self.table_z)
+            if cand is not None:
+                out.append(cand)
+            if len(out) >= MAX_GRASPS:
+                break
+        return out
