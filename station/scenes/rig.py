@@ -26,7 +26,6 @@ from pydrake.systems.framework import DiagramBuilder
 
 from station.camera_io import render_label
 from station.catalog import load_catalog
-from station.occlusion import visible_fraction
 from station.scenario import Scenario
 from station.scene_spec import PlacedObject
 
@@ -53,6 +52,7 @@ class SceneRig:
     camera: object
     scenario: Scenario
     objects: list[str]
+    _alone: object = None  # the context of the "alone" renders (see visible_fraction)
 
     def object_body(self, name: str):
         return self.plant.GetBodyByName(OBJECT_BODY, self.plant.GetModelInstanceByName(name))
@@ -109,9 +109,22 @@ class SceneRig:
 
     def visible_fraction(self, target: str, context) -> tuple[float, int, int, np.ndarray]:
         """(fraction, target pixels in the scene, target pixels alone, scene label image):
-        ``station.occlusion.visible_fraction`` on the rig, plus the label image."""
-        fraction, seen, alone = visible_fraction(self, context, target)
-        return fraction, seen, alone, self.label(context)
+        the measure of ``station.occlusion.visible_fraction``, with the "alone" render made
+        in one context the rig keeps (the target at its pose there, every other object
+        parked out of view) instead of a copy of ``context`` per call."""
+        label = self.label(context)
+        label_id = self.object_label(target)
+        if self._alone is None:
+            self._alone = self.diagram.CreateDefaultContext()
+        plant, plant_ctx = self.plant, self.plant.GetMyMutableContextFromRoot(self._alone)
+        X_WT = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context),
+                                         self.object_body(target))
+        for k, name in enumerate(self.objects):
+            plant.SetFreeBodyPose(plant_ctx, self.object_body(name), X_WT if name == target
+                                  else RigidTransform([float(k), 0.0, PARK_Z]))
+        seen = int(np.count_nonzero(label == label_id))
+        alone = int(np.count_nonzero(self.label(self._alone) == label_id))
+        return (seen / alone if alone > 0 else 0.0), seen, alone, label
 
 
 _RIGS: dict[str, SceneRig] = {}
