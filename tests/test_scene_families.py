@@ -109,3 +109,21 @@ def test_family_comes_from_the_scenario_and_is_checked():
 
     with pytest.raises(InputError, match="scene family"):
         generate_scene(scenario, 1, family="heap")
+
+
+def test_rig_visible_fraction_equals_the_station_measure():
+    """The rig's kept "alone" context gives the measure of ``station.occlusion`` (a copy of
+    the scene context per call), for each object in turn (the last target parked again)."""
+    from station.occlusion import visible_fraction
+    from station.scenes.rig import scene_rig
+
+    scene = _scene("pile", PILE_SEEDS[0])
+    rig = scene_rig(load_scenario())
+    context = rig.context_with(scene.objects)
+    measured = []
+    for obj in scene.objects:
+        fraction, seen, alone, label = rig.visible_fraction(obj.name, context)
+        assert (fraction, seen, alone) == visible_fraction(rig, context, obj.name)
+        assert np.array_equal(label, rig.label(context))
+        measured.append(fraction)
+    assert 0.0 < min(measured) < 1.0
