@@ -20,6 +20,7 @@ from station.builder import Station, build_station
 from station.outcome import pick_outcome
 from station.recording import start_recording, write_recording
 from station.scenario import Scenario, load_scenario
+from station.scene_cache import cached_scene
 from station.scene_generator import generate_scene
 from station.scene_spec import SceneSpec
 
@@ -40,6 +41,7 @@ class EpisodeConfig:
     visible_tolerance: float = 0.05
     pick: dict | None = None  # PickConfig field overrides ("planner": PlannerConfig fields)
     scene_family: str | None = None  # lean | pile | packed (None: the scenario's)
+    scene_cache: str | None = None  # folder shared by a batch's methods (station.scene_cache)
 
 
 def visible_range(config: EpisodeConfig, scenario: Scenario) -> tuple[float, float]:
@@ -144,7 +146,10 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
     scenario = load_scenario(config.scenario)
     if config.method not in METHODS:
         raise InputError(f"unknown method {config.method!r}; choose from {', '.join(METHODS)}")
-    if scene is None:
+    if scene is None and config.scene_cache:
+        scene = cached_scene(config.scene_cache, scenario, seed, visible_range(config, scenario),
+                             config.target, config.scene_family)
+    elif scene is None:
         scene = generate_scene(scenario, seed, visible_range(config, scenario), config.target,
                                config.scene_family)
     scene_wall = time.perf_counter() - wall0

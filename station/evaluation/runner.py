@@ -13,6 +13,7 @@ batch goes on. Only the driver writes the file, one fsync'd line per finished ep
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import multiprocessing as mp
 import os
@@ -48,6 +49,7 @@ from station.evaluation.records import (
 )
 from station.evaluation.seeds import Job, episode_seed, job_list, seed_table
 
+SCENE_CACHE = "scene_cache"  # under the output folder: scenes shared by the methods
 STARTUP_TIMEOUT_S = 300.0  # spawning + importing the episode module (pydrake, torch)
 MAX_STARTUP_FAILURES = 3  # consecutive workers that die before becoming ready
 _KILL_GRACE_S = 2.0
@@ -115,9 +117,11 @@ def run_job(fn: Callable[[Any, int], Any], config_cls: type, job: dict[str, Any]
     """Run one job in this process; returns its record (status ``ok`` or ``error``)."""
     start = time.perf_counter()
     try:
-        family = {"scene_family": job["scene_family"]} if job.get("scene_family") else {}
+        extra = {"scene_family": job["scene_family"]} if job.get("scene_family") else {}
+        if job.get("scene_cache") and "scene_cache" in _fields(config_cls):
+            extra["scene_cache"] = job["scene_cache"]
         config = config_cls(method=job["method"], visible_fraction=job["visible_target"],
-                            scenario=scenario, **family)
+                            scenario=scenario, **extra)
         result = fn(config, job["seed"])
         return episode_record(job, result, time.perf_counter() - start)
     except (Exception, SystemExit) as err:
@@ -128,6 +132,11 @@ def run_job(fn: Callable[[Any, int], Any], config_cls: type, job: dict[str, Any]
         reason = f"error: {type(err).__name__}: {err}"[:500]
         return failure_record(job, "error", reason, time.perf_counter() - start,
                               traceback.format_exc()[-4000:])
+
+
+def _fields(config_cls: type) -> set[str]:
+    return {f.name for f in dataclasses.fields(config_cls)} if dataclasses.is_dataclass(
+        config_cls) else set()
 
 
 def timeout_record(job: dict[str, Any], timeout_s: float, elapsed_s: float) -> dict[str, Any]:
@@ -348,8 +357,9 @@ def run_batch(config: EvaluationConfig, out_dir: str | os.PathLike, *,
     different batch, a bad backend or an episode function that cannot be loaded.
     """
     out = Path(out_dir)
-    jobs = job_list(config.seed, config.episodes, config.methods, config.visible, config.split,
-                    config.scenes)
+    jobs = [dataclasses.replace(j, scene_cache=str((out / SCENE_CACHE).resolve()))
+            for j in job_list(config.seed, config.episodes, config.methods, config.visible,
+                              config.split, config.scenes)]
     log_path = out / EPISODES_NAME
     check_directory(config, out)
     _check_seeds(read_records(log_path), config.seed, log_path, config.split)

@@ -38,6 +38,7 @@ class Job:
     seed: int
     visible_target: float
     scene_family: str | None = None  # None: the scenario's scene family
+    scene_cache: str | None = None  # folder of scenes shared by the methods (scene_cache.py)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain-dict form (what is sent to a worker)."""
