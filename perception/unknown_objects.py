@@ -67,19 +67,18 @@ class UnknownObjects:
         t0 = time.perf_counter()
         base = dict(diagnostics or {})
         depth = np.asarray(depth, dtype=np.float32)
-        for mask in self.blobs(depth, K, X_WC)[:1]:
-            candidates = self._grasps(color, depth, K, X_WC, mask)
-            if candidates:
-                ys, xs = np.nonzero(mask)
-                pick = np.linspace(0, len(xs) - 1, min(SEEDS, len(xs))).astype(int)
-                hull = cv2.convexHull(np.column_stack([xs, ys]).astype(np.int32))[:, 0]
-                return GraspDetections(candidates, None, {
-                    **base, "target": UNKNOWN, "fallback": "network",
-                    "template_reason": reason, "blob_px": int(mask.sum()),
-                    "target_outline": hull.astype(float).tolist(),
-                    "target_pixels": np.column_stack([xs[pick], ys[pick]]).astype(float).tolist(),
-                    "wall_s": base.get("wall_s", 0.0) + time.perf_counter() - t0})
-        return GraspDetections([], reason, base)
+        blobs = self.blobs(depth, K, X_WC)
+        candidates = self._grasps(color, depth, K, X_WC, blobs[0]) if blobs else []
+        if not candidates:
+            return GraspDetections([], reason, base)
+        ys, xs = np.nonzero(blobs[0])
+        pick = np.linspace(0, len(xs) - 1, min(SEEDS, len(xs))).astype(int)
+        hull = cv2.convexHull(np.column_stack([xs, ys]).astype(np.int32))[:, 0]
+        return GraspDetections(candidates, None, {
+            **base, "target": UNKNOWN, "fallback": "network", "template_reason": reason,
+            "blob_px": int(len(xs)), "target_outline": hull.astype(float).tolist(),
+            "target_pixels": np.column_stack([xs[pick], ys[pick]]).astype(float).tolist(),
+            "wall_s": base.get("wall_s", 0.0) + time.perf_counter() - t0})
 
     def _grasps(self, color, depth, K, X_WC, mask) -> list:
         ys, xs = np.nonzero(mask)

@@ -26,7 +26,8 @@ JAW_CLEARANCE = 0.01  # m on each side of the object across the jaws (for the ra
 
 
 def arm_base_xy(plant, plant_context, arm) -> np.ndarray:
-    """The world xy of the arm's base link."""
+    """The world xy of the arm's base link: part of the static cell (welded to the world,
+    the same in every context), not of the simulated scene's state."""
     body = plant.get_body(plant.GetBodyIndices(arm)[0])
     return np.asarray(plant.EvalBodyPoseInWorld(plant_context, body).translation()[:2])
 

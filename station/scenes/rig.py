@@ -70,15 +70,15 @@ class SceneRig:
     def context_with(self, placed: list[PlacedObject]):
         """A fresh root context with ``placed`` at their poses and every other object parked."""
         context = self.diagram.CreateDefaultContext()
-        plant_ctx = self.plant.GetMyMutableContextFromRoot(context)
-        used = {o.name for o in placed}
-        for k, name in enumerate(self.objects):
-            if name not in used:
-                self.plant.SetFreeBodyPose(plant_ctx, self.object_body(name),
-                                           RigidTransform([float(k), 0.0, PARK_Z]))
-        for obj in placed:
-            self.plant.SetFreeBodyPose(plant_ctx, self.object_body(obj.name), obj.pose())
+        self._set_poses(context, {o.name: o.pose() for o in placed})
         return context
+
+    def _set_poses(self, context, poses: dict[str, RigidTransform]) -> None:
+        """Objects named in ``poses`` at those poses, every other one parked, in ``context``."""
+        plant_ctx = self.plant.GetMyMutableContextFromRoot(context)
+        for k, name in enumerate(self.objects):
+            self.plant.SetFreeBodyPose(plant_ctx, self.object_body(name), poses.get(
+                name, RigidTransform([float(k), 0.0, PARK_Z])))
 
     def settle(self, placed: list[PlacedObject], seconds: float):
         """Simulate from ``placed`` until they are still (checked every ``SETTLE_CHECK`` s after
@@ -116,12 +116,9 @@ class SceneRig:
         label_id = self.object_label(target)
         if self._alone is None:
             self._alone = self.diagram.CreateDefaultContext()
-        plant, plant_ctx = self.plant, self.plant.GetMyMutableContextFromRoot(self._alone)
-        X_WT = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(context),
-                                         self.object_body(target))
-        for k, name in enumerate(self.objects):
-            plant.SetFreeBodyPose(plant_ctx, self.object_body(name), X_WT if name == target
-                                  else RigidTransform([float(k), 0.0, PARK_Z]))
+        X_WT = self.plant.EvalBodyPoseInWorld(self.plant.GetMyContextFromRoot(context),
+                                              self.object_body(target))
+        self._set_poses(self._alone, {target: X_WT})
         seen = int(np.count_nonzero(label == label_id))
         alone = int(np.count_nonzero(self.label(self._alone) == label_id))
         return (seen / alone if alone > 0 else 0.0), seen, alone, label
