@@ -19,6 +19,9 @@ The score of a template's detection (0 when it failed or transferred no grasp)::
   goes into the bin with it, so the object on top is picked first.
 
 Templates are tried best score first; the first whose grasps lift to 3D (valid depth) wins.
+With a ``near`` mask (retrieving a named object: the image region around it), the first
+liftable template whose mapped outline touches the mask wins, and only when none does the
+first liftable one anywhere (``diagnostics["near"]`` says which).
 Its ``GraspDetections`` is that of ``detect_candidates`` with ``diagnostics["target"]`` the
 chosen template, ``score`` and ``ranking`` (the best few: name, score, inliers, clear).
 Plain perception code: no pydrake.
@@ -37,6 +40,7 @@ from perception.features import extract
 from perception.grasp import GraspDetections
 from perception.matching import NO_FEATURES, make_matcher
 from perception.matching.base import Matcher
+from perception.scene_cloud import outline_mask
 from perception.templates import TemplateLibrary
 from perception.transfer import Detection, covered_fraction, detect, matched_view
 
@@ -84,10 +88,12 @@ def score_detection(name: str, det: Detection, mask: np.ndarray | None = None,
 
 def detect_any(library: TemplateLibrary, color: np.ndarray, depth: np.ndarray | None,
                K: np.ndarray, X_WC: np.ndarray, matcher: str | Matcher = "ours",
-               names: Sequence[str] | None = None) -> GraspDetections:
+               names: Sequence[str] | None = None,
+               near: np.ndarray | None = None) -> GraspDetections:
     """The best-supported detection among the templates ``names`` (default: all of
     ``library``) in one scene, as ranked 3D grasps; an empty result with a reason
-    (``depth_invalid``, ``no_features``, ``nothing_detected``) otherwise."""
+    (``depth_invalid``, ``no_features``, ``nothing_detected``) otherwise. ``near``: a
+    boolean image; detections whose outline touches it come first (module docstring)."""
     t0 = time.perf_counter()
     m = make_matcher(matcher) if isinstance(matcher, str) else matcher
     names = list(names if names is not None else library.names())
@@ -102,14 +108,29 @@ def detect_any(library: TemplateLibrary, color: np.ndarray, depth: np.ndarray | 
     ranking = sorted((score_detection(n, d, matched_view(library.get(n), d).mask, depth)
                       for n, d in detections.items()), key=lambda s: (-s.score, s.name))
     shown = [asdict(s) for s in ranking[:RANKING_SHOWN]]
+    fallback = None
     for row in ranking:
         if row.score <= 0.0:
             break
         out = lift_detection(detections[row.name], library.get(row.name), np.asarray(depth),
                              K, X_WC, m.name, t0)
-        if out.candidates:
-            out.diagnostics.update(target=row.name, score=row.score, ranking=shown,
-                                   templates=len(names), wall_s=time.perf_counter() - t0)
+        if not out.candidates:
+            continue
+        out.diagnostics.update(target=row.name, score=row.score, ranking=shown,
+                               templates=len(names))
+        if near is None or _touches(out.diagnostics.get("target_outline"), near):
+            out.diagnostics.update(near=near is not None, wall_s=time.perf_counter() - t0)
             return out
+        fallback = fallback or out
+    if fallback is not None:
+        fallback.diagnostics.update(near=False, wall_s=time.perf_counter() - t0)
+        return fallback
     return GraspDetections([], NOTHING_DETECTED,
                            {**base, "ranking": shown, "wall_s": time.perf_counter() - t0})
+
+
+def _touches(outline: Sequence | None, near: np.ndarray) -> bool:
+    """Whether the filled polygon ``outline`` (scene pixels) overlaps the mask ``near``."""
+    if outline is None:
+        return False
+    return bool(np.any(outline_mask(np.asarray(outline, float), near.shape) & near))

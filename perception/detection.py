@@ -61,6 +61,8 @@ def _diagnostics(det: Detection | None, template: Template, matcher: str,
         diag["homography"] = None if res.M is None else np.asarray(res.M).tolist()
         diag["transferred"] = len(det.grasps)
         diag["template_indices"] = [sg.template_index for sg in det.grasps]
+        outline = target_outline(det, template)  # also when no grasp transferred
+        diag["target_outline"] = None if outline is None else outline.round(1).tolist()
     diag["wall_s"] = time.perf_counter() - t0
     return diag
 
@@ -100,8 +102,6 @@ def lift_detection(det: Detection, template: Template, depth: np.ndarray, K: np.
             kept.append(sg.template_index)
     diag = _diagnostics(det, template, matcher, t0)
     diag["template_indices"] = kept
-    outline = target_outline(det, template)
-    diag["target_outline"] = None if outline is None else outline.round(1).tolist()
     pairs = det.match.pairs
     diag["target_depth"] = (target_surface_depth(np.asarray(depth), fs.pts[pairs[:, 1]])
                             if len(pairs) else None)

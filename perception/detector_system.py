@@ -6,7 +6,9 @@ and the optional abstract ``target`` (object name; when unconnected the construc
 is used). With ``any_target=True`` and no name given, every template of the library is
 matched against one shared scene SIFT pass and the best-supported detection is output
 (``perception.detect_any``; ``diagnostics["target"]`` names the template), leaving out the
-templates named in the optional abstract ``exclude`` input (a list of names); with an
+templates named in the optional abstract ``exclude`` input (a list of names) and preferring
+those within ``NEAR_PX`` of the optional abstract ``near`` input (a scene-pixel outline,
+(P, 2) as a list: the object being retrieved, ``station.retrieve_task``); with an
 ``UnknownObjects`` grasper, what no template explains is grasped model-free
 (``perception.unknown_objects``, ``diagnostics["target"] == "unknown"``). Outputs:
 ``candidates`` (GraspDetections, best first) and ``best_X_WG`` (abstract RigidTransform;
@@ -20,6 +22,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+import cv2
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
@@ -31,11 +34,23 @@ from perception.detection import DEPTH_INVALID, NO_TEMPLATE, detect_candidates
 from perception.errors import InputError
 from perception.grasp import GraspDetections
 from perception.matching import MATCHERS, make_matcher
+from perception.scene_cloud import outline_mask
 from perception.templates import TemplateLibrary
 from perception.unknown_objects import UNKNOWN, UnknownObjects
 
 log = logging.getLogger(__name__)
 DETECTOR_ERROR = "detector_error"
+NEAR_PX = 40  # px (about 5 cm on the table) around the ``near`` outline
+
+
+def near_mask(outline, shape: tuple[int, int], grow_px: int = NEAR_PX) -> np.ndarray | None:
+    """The filled ``outline`` (scene pixels) grown by ``grow_px``, as a boolean image; None
+    for an empty or missing outline."""
+    if outline is None or len(outline) < 3:
+        return None
+    mask = outline_mask(np.asarray(outline, float), shape).astype(np.uint8)
+    k = 2 * int(grow_px) + 1
+    return cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
 
 
 def camera_matrix(intrinsics) -> np.ndarray:
@@ -82,6 +97,7 @@ class GraspDetector(LeafSystem):
         self._pose = self.DeclareAbstractInputPort("X_WC", AbstractValue.Make(RigidTransform()))
         self._target_port = self.DeclareAbstractInputPort("target", AbstractValue.Make(""))
         self._exclude_port = self.DeclareAbstractInputPort("exclude", AbstractValue.Make([]))
+        self._near_port = self.DeclareAbstractInputPort("near", AbstractValue.Make([]))
         inputs = {self.all_input_ports_ticket()}
         self._candidates = self.DeclareAbstractOutputPort(
             "candidates", lambda: AbstractValue.Make(GraspDetections([])),
@@ -112,8 +128,10 @@ class GraspDetector(LeafSystem):
             skip = set(self._exclude_port.Eval(context)) if self._exclude_port.HasValue(
                 context) else set()
             color, depth, X_WC = self._images(context)
+            near = near_mask(self._near_port.Eval(context), depth.shape) \
+                if self._near_port.HasValue(context) else None
             found = detect_any(self._lib, color, depth, self._K, X_WC, self._matcher,
-                               [n for n in self._lib.names() if n not in skip])
+                               [n for n in self._lib.names() if n not in skip], near=near)
             if found.candidates or self._unknown is None or UNKNOWN in skip \
                     or found.reason == DEPTH_INVALID:
                 return found

@@ -37,6 +37,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from perception.errors import InputError
 from planning.cell_model import bin_box
+from station.attempts import SimulationDiverged, advance_attempt, attempt_entry, nothing_detected
 from station.builder import Station, build_station
 from station.clear_judge import in_bin, judge_attempt, object_positions, on_table
 from station.episode import METHODS, build_episode_diagram, worker_library
@@ -49,7 +50,6 @@ FAMILIES = ("pile", "packed")
 VISIBLE = (0.05, 1.0)  # no target is named: any visibility of the generator's anchor object
 PILE_MIN = 5  # the families put at least 4 others around their anchor object
 MAX_OBJECTS = 9  # ... and at most 8
-CHUNK_S = 0.25  # sim seconds per AdvanceTo between status checks
 _ROUND_FN = re.compile(r"clear_round_([1-9]\d*)")
 UNKNOWN_REACH = 0.32  # m around the workspace centre where unknown objects are looked for
 _NET: dict = {}
@@ -127,57 +127,10 @@ def round_scene(config: EpisodeConfig, scenario: Scenario, seed: int) -> SceneSp
                           None, family)
 
 
-class SimulationDiverged(RuntimeError):
-    """The plant's state became non-finite during an attempt: the round ends there, keeping
-    the attempts before it (what they put in the bin still counts)."""
-
-
-def _advance(simulator: Simulator, cycle, until: float):
-    """Advance ``simulator`` until ``cycle`` is DONE/FAILED or sim time ``until``; returns
-    the cycle's status. A non-finite state is ``SimulationDiverged``."""
-    context = simulator.get_mutable_context()
-    cycle_ctx = cycle.GetMyContextFromRoot(context)
-    status = cycle.GetOutputPort("status").Eval(cycle_ctx)
-    while not status.done and context.get_time() < until:
-        try:
-            simulator.AdvanceTo(min(until, context.get_time() + CHUNK_S))
-        except RuntimeError as err:
-            if "non-finite" not in str(err):
-                raise
-            raise SimulationDiverged(f"at {context.get_time():.2f} s simulated: "
-                                     f"{str(err).splitlines()[0]}") from err
-        status = cycle.GetOutputPort("status").Eval(cycle_ctx)
-    return status
-
-
 def _diverged(book: _Round, err: SimulationDiverged) -> None:
     book.end = f"simulation diverged ({err})"
     log.error("clear-the-table round: %s; the round ends after %d attempts", book.end,
               len(book.attempts))
-
-
-def _attempt(judged: dict, status, target: str | None, wall: float, sim: float) -> dict:
-    """One attempt's entry of the record."""
-    reason = judged["reason"]
-    if not judged["success"] and status.reason:
-        reason = status.reason if reason == "nothing went into the bin" else \
-            f"{status.reason}; {reason}"
-    if not status.done:
-        reason = f"sim time limit in {status.mode}" + (f"; {reason}" if reason else "")
-    executed = any(mode == "APPROACH" for mode, _ in status.history)
-    return {"object": judged["picked"] or target, "target": target, "executed": executed,
-            "success": bool(judged["success"]), "reason": None if judged["success"] else reason,
-            "collateral": judged["collateral"], "final_mode": status.mode,
-            "grasp_source": status.grasp_source, "retries": int(status.retries),
-            "candidates": int(status.n_candidates),
-            "perceive_wall_s": float(status.perceive_wall_s),
-            "plan_wall_s": float(status.plan_wall_s), "wall_s": wall, "sim_s": sim}
-
-
-def _nothing_detected(status) -> bool:
-    """The cycle stopped because the first look found nothing to pick."""
-    return status.mode == "FAILED" and status.n_candidates == 0 and status.retries == 0 \
-        and (status.reason or "").startswith("perception:")
 
 
 class _Round:
@@ -266,17 +219,17 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
         wall0, t0 = time.perf_counter(), context.get_time()
         start = object_positions(station, plant_ctx)
         try:
-            status = _advance(simulator, cycle, t0 + config.max_sim_seconds)
+            status = advance_attempt(simulator, cycle, t0 + config.max_sim_seconds)
         except SimulationDiverged as err:
             _diverged(book, err)
             break
-        if _nothing_detected(status):
+        if nothing_detected(status):
             book.end = f"nothing detected ({status.reason})"
             break
         book.final = object_positions(station, plant_ctx)
         judged = judge_attempt(start, book.final, box)
         target = (status.perceive_diagnostics or {}).get("target") or None
-        book.add(_attempt(judged, status, target, time.perf_counter() - wall0,
+        book.add(attempt_entry(judged, status, target, time.perf_counter() - wall0,
                           context.get_time() - t0))
     return station
 
@@ -295,6 +248,8 @@ def oracle_choice(station: Station, context, failures: dict[str, int],
     plant_ctx = plant.GetMyContextFromRoot(context)
     box = bin_box(plant, station.scene_graph, plant_ctx)
     label = render_label(station, context)
+    depth = np.asarray(station.diagram.GetOutputPort("camera.depth_image").Eval(context)
+                       .data)[:, :, 0]
     K, X_WC = station.intrinsics(), station.camera_pose().GetAsMatrix4()
     options = []
     for name in on_table(object_positions(station, plant_ctx), box):
@@ -306,7 +261,7 @@ def oracle_choice(station: Station, context, failures: dict[str, int],
         X_WO = plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(name))
         grasps = oracle_candidates(get_object(name), X_WO, label, mine,
                                    station.obstacle_labels(name), K, X_WC,
-                                   fingertip_below=FINGERTIP_BELOW)
+                                   fingertip_below=FINGERTIP_BELOW, depth=depth)
         if grasps:
             options.append((failures.get(name, 0), -grasps[0].score, name))
     if not options:
@@ -340,7 +295,7 @@ def _oracle_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
         ApplySimulatorConfig(scenario.simulator_config, simulator)
         simulator.Initialize()
         try:
-            status = _advance(simulator, cycle, config.max_sim_seconds)
+            status = advance_attempt(simulator, cycle, config.max_sim_seconds)
         except SimulationDiverged as err:
             _diverged(book, err)
             break
@@ -352,7 +307,7 @@ def _oracle_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
         judged = judge_attempt(start, book.final, box)
         if not judged["success"]:
             failed[target] = failed.get(target, 0) + 1
-        book.add(_attempt(judged, status, target, time.perf_counter() - wall0,
+        book.add(attempt_entry(judged, status, target, time.perf_counter() - wall0,
                           context.get_time()))
     return station
 

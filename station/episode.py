@@ -55,6 +55,16 @@ def visible_range(config: EpisodeConfig, scenario: Scenario) -> tuple[float, flo
     return max(0.05, v - config.visible_tolerance), min(1.0, v + config.visible_tolerance)
 
 
+def episode_scene(config: EpisodeConfig, scenario: Scenario, seed: int) -> SceneSpec:
+    """The seed's settled single-target scene: from the batch's scene cache when the config
+    names one (``station.scene_cache``), else generated."""
+    if config.scene_cache:
+        return cached_scene(config.scene_cache, scenario, seed, visible_range(config, scenario),
+                            config.target, config.scene_family)
+    return generate_scene(scenario, seed, visible_range(config, scenario), config.target,
+                          config.scene_family)
+
+
 def add_grasp_source(builder: DiagramBuilder, station: Station, station_system, method: str,
                      target: str, library: str | None):
     """Add the method's grasp source wired to the station camera; returns the system."""
@@ -66,6 +76,8 @@ def add_grasp_source(builder: DiagramBuilder, station: Station, station_system, 
                         source.GetInputPort("label_image"))
         builder.Connect(station_system.GetOutputPort("body_poses"),
                         source.GetInputPort("body_poses"))
+        builder.Connect(station_system.GetOutputPort("camera.depth_image"),
+                        source.GetInputPort("depth_image"))
         return source
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
@@ -146,12 +158,8 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
     scenario = load_scenario(config.scenario)
     if config.method not in METHODS:
         raise InputError(f"unknown method {config.method!r}; choose from {', '.join(METHODS)}")
-    if scene is None and config.scene_cache:
-        scene = cached_scene(config.scene_cache, scenario, seed, visible_range(config, scenario),
-                             config.target, config.scene_family)
-    elif scene is None:
-        scene = generate_scene(scenario, seed, visible_range(config, scenario), config.target,
-                               config.scene_family)
+    if scene is None:
+        scene = episode_scene(config, scenario, seed)
     scene_wall = time.perf_counter() - wall0
     station = build_station(scenario, scene, meshcat=meshcat)
     library = config.library or scenario.templates or None

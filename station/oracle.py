@@ -4,7 +4,10 @@ It reads the target's true pose from the plant and its primitive from the catalo
 top-down parallel-jaw grasps across every horizontal extent that fits the gripper, at several
 points along the object, and ranks them by how much of the gripper's footprint in the label
 image is the target itself (free) rather than another object (blocked); a grasp with
-something lying between its fingers is dropped (that object would come along). It is the upper
+something lying between its fingers is dropped (that object would come along). Given the
+rendered depth, another object's pixel blocks a finger only where its surface rises above
+the fingertips' lowest reach (``FINGER_CLEARANCE``): a target lying on a larger object, or
+beside a lower one, is not blocked by it. It is the upper
 bound in evaluations: perception is replaced by ground truth, planning and execution are not.
 """
 
@@ -28,6 +31,7 @@ FINGER_THICKNESS = default_gripper().finger_thickness  # finger + pad, along the
 MAX_BLOCKED = 0.35  # drop grasps with a finger region covered more than this ...
 MAX_COVERED = 0.05  # ... or the object's span between the fingers covered more than this
 END_MARGIN = 0.005  # m: the fingers' edge stays this far inside the object's end
+FINGER_CLEARANCE = 0.005  # m: an obstacle surface this far below the fingertips is passed
 
 
 def pregrasp_opening(width: float) -> float:
@@ -78,16 +82,21 @@ def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
                       target_label: int, obstacle_labels: list[int], K: np.ndarray,
                       X_WC: np.ndarray,
                       fingertip_below: float, finger_width: float = 0.025,
-                      samples_along: int = 9) -> list[GraspCandidate]:
+                      samples_along: int = 9,
+                      depth: np.ndarray | None = None) -> list[GraspCandidate]:
     """Ranked top-down grasps on the target (best first).
 
     Grasps are dropped when either finger's path is mostly covered by another object or
     when something lies on the part between the fingers (it would be squeezed or lifted
     with the target); partly covered finger paths are kept but ranked down (the planner's
-    collision checks decide).
+    collision checks decide). With the camera's ``depth`` (metres, the label image's
+    pixels), an obstacle pixel lower than the fingertips' reach is no cover for a finger.
     """
     p_O = X_WO.translation()
     z = grasp_height(info, X_WO, fingertip_below)
+    blocking = obstacle_pixels(label, obstacle_labels)
+    if depth is not None:
+        blocking &= pixel_heights(depth, K, X_WC) > z - fingertip_below + FINGER_CLEARANCE
     candidates = []
     for closing, width, along, length in _closing_options(info, X_WO):
         usable = max(0.0, 0.5 * length - 0.5 * finger_width - END_MARGIN)
@@ -96,7 +105,7 @@ def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
             xy = p_O[:2] + s * along
             free, blocked, covered = _footprint_visibility(
                 xy, closing, width, pregrasp_opening(width), finger_width, label,
-                target_label, obstacle_labels, K, X_WC)
+                target_label, obstacle_labels, K, X_WC, blocking)
             if blocked > MAX_BLOCKED or covered > MAX_COVERED:
                 continue
             centred = 1.0 - (abs(s) / (0.5 * length) if length > 0 else 0.0)
@@ -110,11 +119,29 @@ def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
     return candidates
 
 
+def obstacle_pixels(label: np.ndarray, obstacle_labels: list[int]) -> np.ndarray:
+    """Boolean image: the pixels that show one of ``obstacle_labels``."""
+    return np.isin(label, np.asarray(obstacle_labels, dtype=label.dtype))
+
+
+def pixel_heights(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> np.ndarray:
+    """World z of every pixel's surface (-inf where the depth is missing)."""
+    h, w = depth.shape
+    v, u = np.mgrid[0:h, 0:w]
+    d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
+    R, t = np.asarray(X_WC, float)[:3, :3], np.asarray(X_WC, float)[:3, 3]
+    z = R[2, 0] * (u - K[0, 2]) / K[0, 0] * d + R[2, 1] * (v - K[1, 2]) / K[1, 1] * d \
+        + R[2, 2] * d + t[2]
+    return np.where(np.isfinite(z), z, -np.inf)
+
+
 def _footprint_visibility(xy, closing, width, opening, finger_width, label, target_label,
-                          obstacle_labels, K, X_WC) -> tuple[float, float, float]:
+                          obstacle_labels, K, X_WC,
+                          blocking: np.ndarray | None = None) -> tuple[float, float, float]:
     """In the label image: (fraction of the grasp's central strip that is target, the larger
-    fraction of a finger's region covered by other objects, fraction of the span between
-    the fingers -- the object's width -- covered by other objects)."""
+    fraction of a finger's region covered by other objects -- by ``blocking`` pixels when
+    given --, fraction of the span between the fingers -- the object's width -- covered by
+    other objects)."""
     import cv2
 
     u = np.array([closing[0], closing[1], 0.0])
@@ -130,13 +157,15 @@ def _footprint_visibility(xy, closing, width, opening, finger_width, label, targ
         cv2.fillConvexPoly(mask, np.round(project(pts, K, X_WC)).astype(np.int32), 1)
         return mask.astype(bool)
 
-    def covered(mask: np.ndarray) -> float:
+    def covered(mask: np.ndarray, by: np.ndarray | None = None) -> float:
+        if by is not None:
+            return float(np.mean(by[mask])) if np.any(mask) else 1.0
         values = label[mask]
         return float(np.mean(np.isin(values, obstacles))) if values.size else 1.0
 
     centre = label[rect_mask(-0.01, 0.01)]
     free = float(np.mean(centre == target_label)) if centre.size else 0.0
     outer = 0.5 * opening + FINGER_THICKNESS
-    blocked = max(covered(rect_mask(0.5 * opening, outer)),
-                  covered(rect_mask(-outer, -0.5 * opening)))
+    blocked = max(covered(rect_mask(0.5 * opening, outer), blocking),
+                  covered(rect_mask(-outer, -0.5 * opening), blocking))
     return free, blocked, covered(rect_mask(-0.5 * width, 0.5 * width))

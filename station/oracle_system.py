@@ -2,7 +2,8 @@
 
 Same output type as the GraspDetector (``GraspDetections``), so the pick cycle cannot tell
 them apart; only the source of the grasps differs (the plant's true target pose and the
-label image instead of SIFT matching).
+label image -- and, when its ``depth_image`` input is connected, the rendered depth, so that
+an object lower than the fingertips does not block them -- instead of SIFT matching).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
-from pydrake.systems.sensors import ImageLabel16I
+from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I
 
 from perception.grasp import GraspDetections
 from perception.grasp3d import FINGERTIP_BELOW
@@ -22,7 +23,8 @@ from station.oracle import oracle_candidates
 
 
 class OracleGraspSource(LeafSystem):
-    """Inputs ``label_image`` and ``body_poses``; output ``candidates`` (GraspDetections)."""
+    """Inputs ``label_image``, ``body_poses`` and the optional ``depth_image``; output
+    ``candidates`` (GraspDetections)."""
 
     def __init__(self, station, target: str, fingertip_below: float = FINGERTIP_BELOW) -> None:
         super().__init__()
@@ -35,6 +37,8 @@ class OracleGraspSource(LeafSystem):
         self._fingertip_below = fingertip_below
         self.DeclareAbstractInputPort("label_image", AbstractValue.Make(ImageLabel16I()))
         self.DeclareAbstractInputPort("body_poses", AbstractValue.Make([RigidTransform()]))
+        self._depth = self.DeclareAbstractInputPort("depth_image",
+                                                    AbstractValue.Make(ImageDepth32F()))
         self.DeclareAbstractOutputPort("candidates", lambda: AbstractValue.Make(
             GraspDetections([])), self._calc_candidates)
 
@@ -45,8 +49,10 @@ class OracleGraspSource(LeafSystem):
         if not np.any(label == self._target_label):
             output.set_value(GraspDetections([], "target_absent"))
             return
+        depth = np.asarray(self._depth.Eval(context).data)[:, :, 0] \
+            if self._depth.HasValue(context) else None
         candidates = oracle_candidates(self._info, X_WO, label, self._target_label,
                                        self._obstacles, self._K, self._X_WC,
-                                       fingertip_below=self._fingertip_below)
+                                       fingertip_below=self._fingertip_below, depth=depth)
         output.set_value(GraspDetections(candidates, None if candidates else "all_blocked",
                                          {"wall_s": time.perf_counter() - start}))

@@ -277,7 +277,8 @@ def test_a_diverging_simulation_ends_the_round_and_keeps_its_attempts(scenario):
     context) is ``SimulationDiverged``, which ends a round with the reason, not an error."""
     from pydrake.systems.analysis import Simulator
 
-    from station.clear_task import EpisodeConfig, SimulationDiverged, _advance, _diverged, _Round
+    from station.attempts import SimulationDiverged, advance_attempt
+    from station.clear_task import EpisodeConfig, _diverged, _Round
     from station.episode import build_episode_diagram
 
     station, _ = _rendered(scenario, [("cracker_box", (0.6, 0.0), 0.3),
@@ -290,11 +291,11 @@ def test_a_diverging_simulation_ends_the_round_and_keeps_its_attempts(scenario):
     state = plant_ctx.get_mutable_discrete_state_vector()  # (SetPositions refuses a NaN)
     state.SetAtIndex(body.floating_positions_start() + 4, float("nan"))  # the can's x
     with pytest.raises(SimulationDiverged, match="non-finite"):
-        _advance(simulator, cycle, 1.0)
+        advance_attempt(simulator, cycle, 1.0)
     book = _Round(EpisodeConfig(objects=2))
     book.add({"success": True, "executed": True, "target": "soda_can"})
     try:
-        _advance(simulator, cycle, 1.0)
+        advance_attempt(simulator, cycle, 1.0)
     except SimulationDiverged as err:
         _diverged(book, err)
     assert book.end.startswith("simulation diverged (at ") and len(book.attempts) == 1

@@ -14,9 +14,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "evaluate", help="run seeded pick episodes over methods and occlusion levels",
         description="Headless batch evaluation; rerunning the same command resumes.")
     p.add_argument("--episodes", default="20", help="scenes per method (default 20)")
-    p.add_argument("--task", choices=("single", "clear"), default="single",
-                   help="single: one named target per episode (default); clear: clear-the-table "
-                        "rounds, no target named (station.clear_task)")
+    p.add_argument("--task", choices=("single", "retrieve", "clear"), default="single",
+                   help="single: one named target per episode (default); retrieve: the same "
+                        "target, moving up to --declutter objects off it first "
+                        "(station.retrieve_task); clear: clear-the-table rounds, no target "
+                        "named (station.clear_task)")
+    p.add_argument("--declutter", default=None,
+                   help="--task retrieve: removal grasps allowed before the target (4)")
     p.add_argument("--objects", default="5", help="objects per clear-the-table round (5)")
     p.add_argument("--rounds", default=None, help="--task clear: rounds per method (= --episodes)")
     p.add_argument("--methods", default=",".join(KNOWN_METHODS),
@@ -75,15 +79,23 @@ def parse_methods(text: str) -> tuple[str, ...]:
 
 
 def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]:
-    """(episodes, episode function, scene family, timeout) for ``--task``: ``clear`` runs
+    """(episodes, episode function, scene family, timeout) for ``--task``: ``retrieve`` runs
+    ``station.retrieve_task`` with ``--declutter`` removals; ``clear`` runs
     ``station.clear_task``'s round of ``--objects`` objects, ``--rounds`` times, on ``pile``
     unless ``--scenes`` says ``packed``."""
-    if args.task != "clear":
-        if args.rounds is not None:
-            raise InputError("--rounds needs --task clear (use --episodes)")
+    if args.task != "clear" and args.rounds is not None:
+        raise InputError("--rounds needs --task clear (use --episodes)")
+    if args.task != "retrieve" and args.declutter is not None:
+        raise InputError("--declutter needs --task retrieve")
+    if args.task == "single":
         return args.episodes, args.episode_fn, args.scenes, args.timeout or "120"
     if args.episode_fn != DEFAULT_EPISODE_FN:
-        raise InputError("--task clear sets the episode function; drop --episode-fn")
+        raise InputError(f"--task {args.task} sets the episode function; drop --episode-fn")
+    if args.task == "retrieve":
+        from station.retrieve_task import episode_fn_spec as retrieve_spec
+
+        return (args.episodes, retrieve_spec(_number(args.declutter or "4", "declutter")),
+                args.scenes, args.timeout or "300")
     if args.scenes == "lean":
         raise InputError("--task clear takes --scenes pile or packed")
     from station.clear_task import episode_fn_spec

@@ -91,6 +91,8 @@ def summarize_method(records: Sequence[Mapping[str, Any]], *, workers: int = 1,
         "occluder_disturbed": _mean_flag(records, "occluder_disturbed"),
         "occluder_lifted": _mean_flag(records, "occluder_lifted"),
         "mean_retries": _round(mean(r.get("retries") for r in records)),
+        # retrieval (station.retrieve_task): grasps that moved other objects off the target
+        "mean_removal_grasps": _round(mean(r.get("removal_grasps") for r in records)),
         "mean_wall_s": _round(wall),
         "mean_sim_s": _round(mean(r.get("sim_seconds") for r in records)),
         "status": {s: sum(r.get("status") == s for r in every) for s in STATUSES},
@@ -137,6 +139,10 @@ def format_table(summary: Mapping[str, Any]) -> str:
             lines.append(f"{name}: {m['graspable']} of {m['episodes']} scenes graspable (the "
                          f"oracle has a collision-free top-down grasp); pick success on them "
                          f"{_fmt(m['pick_success_graspable'])}")
+    for name, m in methods.items():
+        if m.get("mean_removal_grasps") is not None:
+            lines.append(f"{name}: {m['mean_removal_grasps']:.2f} removal grasps per episode "
+                         f"before the target (retrieval)")
     unscored = {name: sum(m["status"].get(s, 0) for s in UNSCORED) for name, m in methods.items()}
     if any(unscored.values()):
         lines.append(f"seeds without a scene (no_scene, scored for no method): "

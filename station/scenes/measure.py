@@ -70,11 +70,13 @@ def clear_grasps(rig: SceneRig, context, settled: list[PlacedObject], target: st
     K, X_WC = rig.intrinsics(), rig.camera_pose().GetAsMatrix4()
     X_WO = next(o for o in settled if o.name == target).pose()
     obstacles = [rig.object_label(o.name) for o in settled if o.name != target]
+    depth = rig.depth(context)
     candidates = oracle_candidates(get_object(target), X_WO, label, rig.object_label(target),
-                                   obstacles, K, X_WC, fingertip_below=FINGERTIP_BELOW)
+                                   obstacles, K, X_WC, fingertip_below=FINGERTIP_BELOW,
+                                   depth=depth)
     if not candidates:
         return 0
-    points = _cloud(rig.depth(context), K, X_WC)
+    points = _cloud(depth, K, X_WC)
     near = np.linalg.norm(points[:, :2] - X_WO.translation()[:2], axis=1) < NEAR
     points = points[near & (points[:, 2] > 1e-3)]
     return sum(_clear(np.asarray(c.X_WG), c.width, points) for c in candidates)

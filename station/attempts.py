@@ -1,0 +1,60 @@
+"""One pick attempt in a running simulator: advance until the cycle ends, and its record entry.
+
+Shared by the multi-attempt tasks (``station.clear_task``, ``station.retrieve_task``): an
+attempt advances the simulator in ``CHUNK_S`` steps until the ``PickCycle`` is DONE/FAILED
+(a non-finite plant state is ``SimulationDiverged``), then the judge's verdict
+(``station.clear_judge.judge_attempt``) and the cycle's status make one ``attempt_entry``.
+"""
+
+from __future__ import annotations
+
+from pydrake.systems.analysis import Simulator
+
+CHUNK_S = 0.25  # sim seconds per AdvanceTo between status checks
+
+
+class SimulationDiverged(RuntimeError):
+    """The plant's state became non-finite during an attempt: the round ends there, keeping
+    the attempts before it (what they put in the bin still counts)."""
+
+
+def advance_attempt(simulator: Simulator, cycle, until: float):
+    """Advance ``simulator`` until ``cycle`` is DONE/FAILED or sim time ``until``; returns
+    the cycle's status. A non-finite state is ``SimulationDiverged``."""
+    context = simulator.get_mutable_context()
+    cycle_ctx = cycle.GetMyContextFromRoot(context)
+    status = cycle.GetOutputPort("status").Eval(cycle_ctx)
+    while not status.done and context.get_time() < until:
+        try:
+            simulator.AdvanceTo(min(until, context.get_time() + CHUNK_S))
+        except RuntimeError as err:
+            if "non-finite" not in str(err):
+                raise
+            raise SimulationDiverged(f"at {context.get_time():.2f} s simulated: "
+                                     f"{str(err).splitlines()[0]}") from err
+        status = cycle.GetOutputPort("status").Eval(cycle_ctx)
+    return status
+
+
+def attempt_entry(judged: dict, status, target: str | None, wall: float, sim: float) -> dict:
+    """One attempt's entry of the record."""
+    reason = judged["reason"]
+    if not judged["success"] and status.reason:
+        reason = status.reason if reason == "nothing went into the bin" else \
+            f"{status.reason}; {reason}"
+    if not status.done:
+        reason = f"sim time limit in {status.mode}" + (f"; {reason}" if reason else "")
+    executed = any(mode == "APPROACH" for mode, _ in status.history)
+    return {"object": judged["picked"] or target, "target": target, "executed": executed,
+            "success": bool(judged["success"]), "reason": None if judged["success"] else reason,
+            "collateral": judged["collateral"], "final_mode": status.mode,
+            "grasp_source": status.grasp_source, "retries": int(status.retries),
+            "candidates": int(status.n_candidates),
+            "perceive_wall_s": float(status.perceive_wall_s),
+            "plan_wall_s": float(status.plan_wall_s), "wall_s": wall, "sim_s": sim}
+
+
+def nothing_detected(status) -> bool:
+    """The cycle stopped because the first look found nothing to pick."""
+    return status.mode == "FAILED" and status.n_candidates == 0 and status.retries == 0 \
+        and (status.reason or "").startswith("perception:")

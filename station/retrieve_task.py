@@ -1,0 +1,314 @@
+"""Retrieving a named object from a pile (mechanical search) as an episode function.
+
+In a pile the named target is often buried: what lies on and against it leaves no
+collision-free grasp (the scene's ``graspable`` is False). A person moves those objects
+first, and so does a retrieval episode, with at most ``declutter`` removal grasps:
+
+1. look for the target and try to pick it (the single-target pick cycle);
+2. when no grasp on it is executed (perception or planning found every grasp blocked, or the
+   target is not seen), pick one of the objects next to it instead:
+
+   * perception methods: any other template of the library (``GraspDetector`` with no target
+     and the target excluded), preferring those whose outline lies within ``NEAR_PX`` of
+     the target's last seen outline (the detector's ``near`` input);
+   * ``oracle``: the most graspable object (ground truth, ``clear_task.oracle_choice``) of
+     those whose label pixels lie within ``NEAR_PX`` of the target's;
+
+   either takes any other object when none near it can be grasped;
+3. look again and repeat, until the target is in the bin, ``max_failures`` consecutive
+   executed grasps failed, the removal budget is spent, or nothing is left to pick.
+
+The record is a single-target episode's (``pick_success``: the target went into the bin by
+its own grasp, alone) plus ``attempts`` (``role``: ``target`` or ``remove``), ``removed``
+(objects binned before the target), ``declutter`` (the budget) and ``end_reason``.
+``occgrasp evaluate --task retrieve --declutter N`` runs ``retrieve_N`` of this module.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from perception.detector_system import NEAR_PX
+from perception.errors import InputError
+from planning.cell_model import bin_box
+from station import episode
+from station.attempts import SimulationDiverged, advance_attempt, attempt_entry
+from station.builder import Station, build_station
+from station.clear_judge import in_bin, judge_attempt, object_positions
+from station.scenario import Scenario, load_scenario
+from station.scene_spec import PlacedObject, SceneSpec
+
+MAX_DECLUTTER = 8
+_RETRIEVE_FN = re.compile(r"retrieve_(\d+)")
+
+
+@dataclass
+class EpisodeConfig(episode.EpisodeConfig):
+    """A single-target episode's config plus the removal budget and the stop rule."""
+
+    declutter: int = 4  # removal grasps at most (executed ones)
+    max_failures: int = 2  # consecutive failed executed grasps that end the episode
+
+
+def episode_fn_spec(declutter: int) -> str:
+    """The ``--episode-fn`` of retrieval with ``declutter`` removals (InputError outside
+    0..MAX_DECLUTTER)."""
+    if isinstance(declutter, bool) or not isinstance(declutter, int) or \
+            not 0 <= declutter <= MAX_DECLUTTER:
+        raise InputError(f"--declutter takes 0..{MAX_DECLUTTER} removal grasps, got "
+                         f"{declutter!r}")
+    return f"{__name__}:retrieve_{declutter}"
+
+
+def __getattr__(name: str) -> Callable[[EpisodeConfig, int], dict]:
+    """``retrieve_N``: ``run_retrieval`` with ``declutter=N`` (the runner's episode function)."""
+    match = _RETRIEVE_FN.fullmatch(name)
+    if match is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+    def retrieve_n(config: EpisodeConfig, seed: int) -> dict:
+        return run_retrieval(dataclasses.replace(config, declutter=int(match.group(1))), seed)
+
+    retrieve_n.__name__ = name
+    return retrieve_n
+
+
+class _Retrieval:
+    """Bookkeeping: the attempts, whose turn it is (the target or a removal), the end."""
+
+    def __init__(self, config: EpisodeConfig, target: str) -> None:
+        self.config, self.target = config, target
+        self.attempts: list[dict] = []
+        self.removed: list[str] = []
+        self.removals = self.failures = 0
+        self.skip: list[str] = []  # objects whose removal could not be planned
+        self.near: list | None = None  # the target's last seen outline (scene pixels)
+        self.remove_next = False
+        self.end: str | None = None
+        self.first: dict = {}  # the first look's detection_success
+        self.limit = 2 * config.declutter + 2 * config.max_failures + 2
+
+    def add(self, attempt: dict, binned: list[str]) -> None:
+        """Record ``attempt`` (its ``role`` set) given what is in the bin after it."""
+        role = "remove" if self.remove_next else "target"
+        attempt["role"] = role
+        self.attempts.append(attempt)
+        if self.target in binned:
+            self.end = "target picked" if attempt["success"] and role == "target" else \
+                f"target went into the bin with a {role} grasp: {attempt['reason']}"
+            return
+        if attempt["executed"]:
+            self.removals += role == "remove"
+            self.failures = 0 if attempt["success"] else self.failures + 1
+            if attempt["success"]:
+                self.removed.append(attempt["object"])
+                self.skip = []
+            self.remove_next = False  # the scene changed: look at the target again
+        elif role == "target":
+            self.remove_next = True
+        elif attempt["target"]:
+            self.skip.append(attempt["target"])
+
+    def go_on(self) -> bool:
+        """Whether to attempt again (sets ``end`` when not)."""
+        if self.end is None:
+            if self.failures >= self.config.max_failures:
+                self.end = f"{self.failures} consecutive failed grasps"
+            elif self.remove_next and self.removals >= self.config.declutter:
+                self.end = f"target still not graspable after {self.removals} removal grasps"
+            elif len(self.attempts) >= self.limit:
+                self.end = f"attempt limit ({self.limit})"
+        return self.end is None
+
+
+def _perception_retrieval(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
+                          book: _Retrieval) -> tuple[Station, dict]:
+    """Every attempt in one simulator; the detector's ``target``, ``exclude`` and ``near``
+    inputs say what to look for. Returns the station and the final object positions."""
+    from perception.detector_system import GraspDetector
+    from planning.pick_modes import pick_config
+    from planning.run_pick import add_pick_cycle
+    from station.paths import DEFAULT_LIBRARY
+
+    station = build_station(scenario, scene)
+    builder = DiagramBuilder()
+    station_system = builder.AddSystem(station.diagram)
+    detector = builder.AddSystem(GraspDetector(
+        episode.worker_library(config.library or scenario.templates or DEFAULT_LIBRARY),
+        matcher=config.method, intrinsics=station.intrinsics(), any_target=True))
+    for port in ("color_image", "depth_image", "X_WC"):
+        builder.Connect(station_system.GetOutputPort(f"camera.{port}"),
+                        detector.GetInputPort(port))
+    cycle = add_pick_cycle(builder, station, station_system=station_system,
+                           config=pick_config(config.pick))
+    builder.Connect(detector.GetOutputPort("candidates"), cycle.GetInputPort("candidates"))
+    simulator = Simulator(builder.Build())
+    ApplySimulatorConfig(scenario.simulator_config, simulator)
+    simulator.Initialize()
+    context = simulator.get_mutable_context()
+    plant_ctx = station.plant.GetMyContextFromRoot(context)
+    detector_ctx = detector.GetMyContextFromRoot(context)
+    box = bin_box(station.plant, station.scene_graph, plant_ctx)
+    final = object_positions(station, plant_ctx)
+    while book.go_on():
+        if book.attempts:
+            cycle.reset(cycle.GetMyContextFromRoot(context))
+        removing = book.remove_next
+        detector.GetInputPort("target").FixValue(detector_ctx, "" if removing else book.target)
+        detector.GetInputPort("exclude").FixValue(detector_ctx, [book.target, *book.skip])
+        detector.GetInputPort("near").FixValue(detector_ctx, (book.near or []) if removing
+                                               else [])
+        wall0, t0 = time.perf_counter(), context.get_time()
+        start = final
+        try:
+            status = advance_attempt(simulator, cycle, t0 + config.max_sim_seconds)
+        except SimulationDiverged as err:
+            book.end = f"simulation diverged ({err})"
+            break
+        final = object_positions(station, plant_ctx)
+        diag = status.perceive_diagnostics or {}
+        name = diag.get("target") or None
+        if not removing:
+            if diag.get("target_outline"):
+                book.near = diag["target_outline"]
+            if not book.attempts:
+                book.first = {"status": status}
+        elif name is None:
+            book.end = f"nothing to remove ({status.reason})"
+        book.add(attempt_entry(judge_attempt(start, final, box), status, name,
+                               time.perf_counter() - wall0, context.get_time() - t0),
+                 in_bin(final, box))
+    return station, final
+
+
+def near_objects(station: Station, label: np.ndarray, target: str) -> list[str] | None:
+    """The objects whose label pixels lie within ``NEAR_PX`` of the target's; None when the
+    target shows no pixel."""
+    mine = label == station.object_label(target)
+    if not np.any(mine):
+        return None
+    k = 2 * NEAR_PX + 1
+    grown = cv2.dilate(mine.astype(np.uint8),
+                       cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
+    return [n for n in station.objects
+            if n != target and np.any(grown & (label == station.object_label(n)))]
+
+
+def _oracle_removal(station: Station, context, book: _Retrieval,
+                    failed: dict[str, int]) -> str | None:
+    """The object the oracle removes next: the most graspable one near the target, else
+    the most graspable other one; None when no object has a ground-truth grasp."""
+    from station.camera_io import render_label
+    from station.clear_task import oracle_choice
+
+    near = near_objects(station, render_label(station, context), book.target)
+    skip = [book.target, *book.skip]
+    if near:
+        choice = oracle_choice(station, context, failed,
+                               skip + [n for n in station.objects if n not in near])
+        if choice is not None:
+            return choice[0]
+    choice = oracle_choice(station, context, failed, skip)
+    return None if choice is None else choice[0]
+
+
+def _oracle_retrieval(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
+                      book: _Retrieval) -> tuple[Station, dict]:
+    """Per attempt: a station from the current poses and the truth cycle on the target or
+    on the oracle's removal choice."""
+    station = build_station(scenario, scene)
+    box = bin_box(station.plant, station.scene_graph)
+    final = object_positions(station, station.plant.CreateDefaultContext())
+    failed: dict[str, int] = {}
+    placed = list(scene.objects)
+    while book.go_on():
+        wall0 = time.perf_counter()
+        if book.attempts:  # the objects where the last attempt left them
+            station = build_station(scenario, dataclasses.replace(scene, objects=placed))
+        default = station.diagram.CreateDefaultContext()
+        name = book.target
+        if book.remove_next:
+            name = _oracle_removal(station, default, book, failed)
+            if name is None:
+                book.end = "nothing to remove (no other object has a ground-truth grasp)"
+                break
+        diagram, _, _, cycle = episode.build_episode_diagram(station, "oracle", name,
+                                                             config.library, config.pick)
+        simulator = Simulator(diagram)
+        ApplySimulatorConfig(scenario.simulator_config, simulator)
+        simulator.Initialize()
+        start = final
+        try:
+            status = advance_attempt(simulator, cycle, config.max_sim_seconds)
+        except SimulationDiverged as err:
+            book.end = f"simulation diverged ({err})"
+            break
+        context = simulator.get_context()
+        plant_ctx = station.plant.GetMyContextFromRoot(context)
+        final = object_positions(station, plant_ctx)
+        placed = [PlacedObject.from_pose(n, station.plant.EvalBodyPoseInWorld(
+            plant_ctx, station.object_body(n))) for n in station.objects]
+        judged = judge_attempt(start, final, box)
+        if not judged["success"]:
+            failed[name] = failed.get(name, 0) + 1
+        if not book.attempts:
+            book.first = {"status": status, "station": station}
+        book.add(attempt_entry(judged, status, name, time.perf_counter() - wall0,
+                               context.get_time()), in_bin(final, box))
+    return station, final
+
+
+def run_retrieval(config: EpisodeConfig, seed: int) -> dict:
+    """Run one seeded retrieval episode and return its record (module docstring)."""
+    wall0 = time.perf_counter()
+    if config.method not in episode.METHODS:
+        raise InputError(f"unknown method {config.method!r}; choose from "
+                         f"{', '.join(episode.METHODS)}")
+    episode_fn_spec(config.declutter)
+    scenario = load_scenario(config.scenario)
+    scene = episode.episode_scene(config, scenario, seed)
+    scene_wall = time.perf_counter() - wall0
+    book = _Retrieval(config, scene.target)
+    run = _oracle_retrieval if config.method == "oracle" else _perception_retrieval
+    station, final = run(config, scenario, scene, book)
+    first = book.first.get("status")
+    detected = None if first is None else episode.detection_success(
+        book.first.get("station") or station, first, scene)
+    attempts = book.attempts
+    last = next((a for a in reversed(attempts) if a["role"] == "target"), attempts[-1] if
+                attempts else None)
+    box = bin_box(station.plant, station.scene_graph)
+    success = book.end == "target picked"
+    perceive = sum(a["perceive_wall_s"] for a in attempts)
+    plan = sum(a["plan_wall_s"] for a in attempts)
+    sim_wall = sum(a["wall_s"] for a in attempts)
+    return {
+        "task": "retrieve", "method": config.method, "seed": seed, "target": scene.target,
+        "visible_fraction": scene.visible_fraction, "occluders": scene.occluders,
+        "scene_family": scene.family, "graspable": scene.graspable,
+        "touching": list(scene.touching), "pick_success": success,
+        "target_in_bin": scene.target in in_bin(final, box),
+        "collateral": None if last is None else last["collateral"],
+        "detection_success": detected,
+        "occluder_disturbed": None, "occluder_lifted": None,  # removing them is the point
+        "retries": sum(a["retries"] for a in attempts),
+        "reason": None if success else book.end,
+        "final_mode": None if last is None else last["final_mode"],
+        "grasp_source": None if last is None else last["grasp_source"],
+        "declutter": config.declutter, "removed": list(book.removed),
+        "removal_grasps": book.removals, "attempts": attempts, "end_reason": book.end,
+        "stages": {"scene": {"wall_s": scene_wall}, "perceive": {"wall_s": perceive},
+                   "plan": {"wall_s": plan},
+                   "execute": {"wall_s": max(0.0, sim_wall - perceive - plan)}},
+        "sim_seconds": sum(a["sim_s"] for a in attempts),
+        "wall_seconds": time.perf_counter() - wall0,
+    }

@@ -1,0 +1,188 @@
+"""Retrieving a buried target (``station.retrieve_task``): the detector's ``near`` preference on
+a real render, the bookkeeping's stop rules, whole episodes on a pile scene and the CLI."""
+
+from __future__ import annotations
+
+import pytest
+
+# dev seed 8719 at 0.49 requested: a pile whose tea box lies under a pair of scissors
+# (the scene has no collision-free top-down grasp on it: ``graspable`` False)
+SEED, VISIBLE = 8719, 0.49226262417821776
+
+
+def _near_scene(scenario):
+    from station.builder import build_station
+    from station.camera_io import capture
+    from station.catalog import get_object
+    from station.scene_spec import SceneSpec
+    from station.scenes.geometry import resting
+
+    objects = [("jello_box", (0.60, 0.10), 0.0), ("soup_can", (0.60, 0.175), 0.0),
+               ("cracker_box", (0.62, -0.10), 0.3)]
+    placed = [resting(get_object(n), xy, yaw) for n, xy, yaw in objects]
+    station = build_station(scenario, SceneSpec(seed=0, target="jello_box", objects=placed))
+    return station, capture(station, station.diagram.CreateDefaultContext())
+
+
+def test_detector_prefers_the_objects_next_to_the_named_one(scenario):
+    """A jello box with a soup can beside it and a cracker box 20 cm away: with the jello box
+    excluded the detector's best-supported object is the cracker box; given the jello box's
+    outline on its ``near`` input it names the soup can."""
+    from pydrake.math import RigidTransform
+    from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
+
+    from perception.detection import detect_candidates
+    from perception.detector_system import GraspDetector
+    from station.paths import DEFAULT_LIBRARY
+
+    station, frame = _near_scene(scenario)
+    detector = GraspDetector(DEFAULT_LIBRARY, intrinsics=station.intrinsics(), any_target=True)
+    ctx = detector.CreateDefaultContext()
+
+    color = ImageRgba8U(frame.color.shape[1], frame.color.shape[0])
+    color.mutable_data[:, :, :3] = frame.color
+    color.mutable_data[:, :, 3] = 255
+    depth = ImageDepth32F(frame.depth.shape[1], frame.depth.shape[0])
+    depth.mutable_data[:, :, 0] = frame.depth
+    detector.GetInputPort("color_image").FixValue(ctx, color)
+    detector.GetInputPort("depth_image").FixValue(ctx, depth)
+    detector.GetInputPort("X_WC").FixValue(ctx, RigidTransform(frame.X_WC))
+    detector.GetInputPort("exclude").FixValue(ctx, ["jello_box", "unknown"])
+    anywhere = detector.GetOutputPort("candidates").Eval(ctx)
+    assert anywhere.diagnostics["target"] == "cracker_box", anywhere.diagnostics["ranking"]
+
+    jello = detect_candidates(detector.library.get("jello_box"), frame.color, frame.depth,
+                              frame.K, frame.X_WC)
+    assert jello.candidates and jello.diagnostics["target_outline"]
+    detector.GetInputPort("near").FixValue(ctx, jello.diagnostics["target_outline"])
+    near = detector.GetOutputPort("candidates").Eval(ctx)
+    assert near.diagnostics["target"] == "soup_can" and near.diagnostics["near"] is True
+    assert near.candidates
+
+
+def test_the_oracle_is_not_blocked_by_what_lies_below_its_fingertips(scenario):
+    """A soda can standing between a book and a pair of scissors: the finger regions of the
+    grasps closing towards them show them in the label image, so label-only checks drop
+    those grasps; with the rendered depth their tops lie below the fingertips' reach and
+    every grasp of the can is kept."""
+    from pydrake.math import RigidTransform
+
+    from perception.grasp3d import FINGERTIP_BELOW
+    from station.builder import build_station
+    from station.camera_io import capture
+    from station.catalog import get_object
+    from station.oracle import oracle_candidates
+    from station.scene_spec import PlacedObject, SceneSpec
+    from station.scenes.geometry import resting
+
+    can = get_object("soda_can")
+    standing = PlacedObject.from_pose(can.name, RigidTransform(
+        [0.6, 0.0, 0.5 * can.extents()[2] + 1e-3]))
+    low = [resting(get_object("book"), (0.6, -0.078), 0.0),
+           resting(get_object("scissors"), (0.6, 0.073), 0.0)]
+    station = build_station(scenario, SceneSpec(seed=0, target=can.name,
+                                                objects=[standing, *low]))
+    frame = capture(station, station.diagram.CreateDefaultContext())
+    args = (can, standing.pose(), frame.label, station.object_label(can.name),
+            station.obstacle_labels(can.name), frame.K, frame.X_WC)
+    label_only = oracle_candidates(*args, fingertip_below=FINGERTIP_BELOW)
+    with_depth = oracle_candidates(*args, fingertip_below=FINGERTIP_BELOW, depth=frame.depth)
+    assert len(label_only) < len(with_depth) == 8, (len(label_only), len(with_depth))
+
+
+def _book(declutter=2, max_failures=2):
+    from station.retrieve_task import EpisodeConfig, _Retrieval
+
+    return _Retrieval(EpisodeConfig(declutter=declutter, max_failures=max_failures), "tea_box")
+
+
+def _try(name, executed, success):
+    return {"object": name, "target": name, "executed": executed, "success": success,
+            "reason": None if success else "why"}
+
+
+def test_retrieval_bookkeeping_alternates_and_stops():
+    """A blocked target hands the turn to a removal; a removal whose plan fails is skipped
+    next time; the budget counts executed removals only; the target binned by its own grasp
+    ends the episode as picked, binned along with a removal as not."""
+    book = _book(declutter=2)
+    assert book.go_on()
+    book.add(_try("tea_box", False, False), [])
+    assert book.remove_next
+    book.add(_try("book", False, False), [])  # its plan failed: skipped, still removing
+    assert book.remove_next and book.skip == ["book"] and book.removals == 0
+    book.add(_try("sponge", True, True), ["sponge"])
+    assert not book.remove_next and book.removed == ["sponge"] and book.skip == []
+    book.add(_try("tea_box", False, False), ["sponge"])
+    book.add(_try("jello_box", True, False), ["sponge"])  # a failed removal grasp
+    assert book.removals == 2 and book.failures == 1 and book.go_on()
+    book.add(_try("tea_box", False, False), ["sponge"])
+    assert not book.go_on() and "after 2 removal grasps" in book.end
+    assert [a["role"] for a in book.attempts] == ["target", "remove", "remove", "target",
+                                                 "remove", "target"]
+
+    picked = _book()
+    picked.add(_try("tea_box", True, True), ["tea_box"])
+    assert picked.end == "target picked" and not picked.go_on()
+    along = _book()
+    along.add(_try("tea_box", False, False), [])
+    along.add({**_try("book", True, False), "reason": "collateral"}, ["book", "tea_box"])
+    assert along.end.startswith("target went into the bin with a remove grasp")
+
+    failing = _book(max_failures=2)
+    failing.add(_try("tea_box", True, False), [])
+    failing.add(_try("tea_box", True, False), [])
+    assert not failing.go_on() and failing.end == "2 consecutive failed grasps"
+
+
+def _attempts(record):
+    return [(a["role"], a["object"], a["executed"], a["success"]) for a in record["attempts"]]
+
+
+def test_ours_moves_the_scissors_off_the_tea_box_then_picks_it():
+    """Camera only: the tea box's grasps are blocked (nothing executed), the detector names
+    the scissors lying on it, they go into the bin, and the next look picks the tea box."""
+    from station.retrieve_task import EpisodeConfig, run_retrieval
+
+    record = run_retrieval(EpisodeConfig(method="ours", visible_fraction=VISIBLE,
+                                         scene_family="pile", declutter=3), SEED)
+    assert record["graspable"] is False and record["target"] == "tea_box"
+    assert record["pick_success"] and record["target_in_bin"], record["attempts"]
+    assert record["removed"] == ["scissors"] and record["removal_grasps"] == 1
+    assert _attempts(record) == [("target", "tea_box", False, False),
+                                 ("remove", "scissors", True, True),
+                                 ("target", "tea_box", True, True)]
+
+    none = run_retrieval(EpisodeConfig(method="ours", visible_fraction=VISIBLE,
+                                       scene_family="pile", declutter=0), SEED)
+    assert not none["pick_success"] and none["removed"] == []
+    assert none["end_reason"] == "target still not graspable after 0 removal grasps"
+
+
+@pytest.mark.slow
+def test_oracle_retrieves_the_tea_box_on_ground_truth():
+    """The oracle on the same scene: its target grasps are all blocked, it removes the
+    most graspable object touching the tea box's pixels and then picks the tea box."""
+    from station.retrieve_task import EpisodeConfig, run_retrieval
+
+    record = run_retrieval(EpisodeConfig(method="oracle", visible_fraction=VISIBLE,
+                                         scene_family="pile"), SEED)
+    first = record["attempts"][0]
+    assert first["role"] == "target" and "all_blocked" in first["reason"]
+    assert record["attempts"][1]["role"] == "remove"
+    assert record["pick_success"], record["attempts"]
+
+
+@pytest.mark.parametrize("extra, match", [
+    ("--declutter 2", "--declutter needs --task retrieve"),
+    ("--task retrieve --declutter 99", "--declutter takes 0..8"),
+    ("--task retrieve --declutter x", "--declutter must be an integer"),
+    ("--task retrieve --rounds 3", "--rounds needs --task clear"),
+])
+def test_retrieve_flags_are_checked(tmp_path, capsys, extra, match):
+    from station.cli import main
+
+    out = tmp_path / "out"
+    assert main(["evaluate", "--episodes", "1", "--methods", "ours", "--out", str(out),
+                 *extra.split()]) == 2
+    assert match in capsys.readouterr().err and not out.exists()
