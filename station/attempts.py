@@ -8,7 +8,8 @@ attempt advances the simulator in ``CHUNK_S`` steps until the ``PickCycle`` is D
 
 from __future__ import annotations
 
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import DiagramBuilder
 
 CHUNK_S = 0.25  # sim seconds per AdvanceTo between status checks
 
@@ -16,6 +17,29 @@ CHUNK_S = 0.25  # sim seconds per AdvanceTo between status checks
 class SimulationDiverged(RuntimeError):
     """The plant's state became non-finite during an attempt: the round ends there, keeping
     the attempts before it (what they put in the bin still counts)."""
+
+
+def sensed_simulator(scenario, station, detector, pick: dict | None = None):
+    """(initialized simulator, cycle) of ``station`` with ``detector`` (a ``GraspDetector``
+    not yet in a diagram, fed by the station camera) and a sensed ``PickCycle`` on its
+    candidates (``pick``: ``PickConfig`` overrides): the one simulator of a multi-attempt
+    task's perception methods."""
+    from planning.pick_modes import pick_config
+    from planning.run_pick import add_pick_cycle
+
+    builder = DiagramBuilder()
+    station_system = builder.AddSystem(station.diagram)
+    builder.AddSystem(detector)
+    for port in ("color_image", "depth_image", "X_WC"):
+        builder.Connect(station_system.GetOutputPort(f"camera.{port}"),
+                        detector.GetInputPort(port))
+    cycle = add_pick_cycle(builder, station, station_system=station_system,
+                           config=pick_config(pick))
+    builder.Connect(detector.GetOutputPort("candidates"), cycle.GetInputPort("candidates"))
+    simulator = Simulator(builder.Build())
+    ApplySimulatorConfig(scenario.simulator_config, simulator)
+    simulator.Initialize()
+    return simulator, cycle
 
 
 def advance_attempt(simulator: Simulator, cycle, until: float):

@@ -33,11 +33,16 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-from pydrake.systems.framework import DiagramBuilder
 
 from perception.errors import InputError
 from planning.cell_model import bin_box
-from station.attempts import SimulationDiverged, advance_attempt, attempt_entry, nothing_detected
+from station.attempts import (
+    SimulationDiverged,
+    advance_attempt,
+    attempt_entry,
+    nothing_detected,
+    sensed_simulator,
+)
 from station.builder import Station, build_station
 from station.clear_judge import in_bin, judge_attempt, object_positions, on_table
 from station.episode import METHODS, build_episode_diagram, worker_library
@@ -186,27 +191,14 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
                       book: _Round) -> Station:
     """Every attempt in one simulator: reset the cycle, look, pick, judge."""
     from perception.detector_system import GraspDetector
-    from planning.pick_modes import pick_config
-    from planning.run_pick import add_pick_cycle
     from station.paths import DEFAULT_LIBRARY
 
     station = build_station(scenario, scene)
-    builder = DiagramBuilder()
-    station_system = builder.AddSystem(station.diagram)
-    detector = builder.AddSystem(GraspDetector(
-        worker_library(config.library or DEFAULT_LIBRARY), matcher=config.method,
-        intrinsics=station.intrinsics(), any_target=True,
-        unknown=unknown_grasper(scenario) if config.unknown_objects else None))
-    for port in ("color_image", "depth_image", "X_WC"):
-        builder.Connect(station_system.GetOutputPort(f"camera.{port}"),
-                        detector.GetInputPort(port))
-    cycle = add_pick_cycle(builder, station, station_system=station_system,
-                           config=pick_config(config.pick))
-    builder.Connect(detector.GetOutputPort("candidates"), cycle.GetInputPort("candidates"))
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
-    ApplySimulatorConfig(scenario.simulator_config, simulator)
-    simulator.Initialize()
+    detector = GraspDetector(
+        worker_library(config.library or scenario.templates or DEFAULT_LIBRARY),
+        matcher=config.method, intrinsics=station.intrinsics(), any_target=True,
+        unknown=unknown_grasper(scenario) if config.unknown_objects else None)
+    simulator, cycle = sensed_simulator(scenario, station, detector, config.pick)
     context = simulator.get_mutable_context()
     plant_ctx = station.plant.GetMyContextFromRoot(context)
     box = bin_box(station.plant, station.scene_graph, plant_ctx)

@@ -35,13 +35,12 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-from pydrake.systems.framework import DiagramBuilder
 
 from perception.detector_system import NEAR_PX
 from perception.errors import InputError
 from planning.cell_model import bin_box
 from station import episode
-from station.attempts import SimulationDiverged, advance_attempt, attempt_entry
+from station.attempts import SimulationDiverged, advance_attempt, attempt_entry, sensed_simulator
 from station.builder import Station, build_station
 from station.clear_judge import in_bin, judge_attempt, object_positions
 from station.scenario import Scenario, load_scenario
@@ -135,25 +134,13 @@ def _perception_retrieval(config: EpisodeConfig, scenario: Scenario, scene: Scen
     """Every attempt in one simulator; the detector's ``target``, ``exclude`` and ``near``
     inputs say what to look for. Returns the station and the final object positions."""
     from perception.detector_system import GraspDetector
-    from planning.pick_modes import pick_config
-    from planning.run_pick import add_pick_cycle
     from station.paths import DEFAULT_LIBRARY
 
     station = build_station(scenario, scene)
-    builder = DiagramBuilder()
-    station_system = builder.AddSystem(station.diagram)
-    detector = builder.AddSystem(GraspDetector(
+    detector = GraspDetector(
         episode.worker_library(config.library or scenario.templates or DEFAULT_LIBRARY),
-        matcher=config.method, intrinsics=station.intrinsics(), any_target=True))
-    for port in ("color_image", "depth_image", "X_WC"):
-        builder.Connect(station_system.GetOutputPort(f"camera.{port}"),
-                        detector.GetInputPort(port))
-    cycle = add_pick_cycle(builder, station, station_system=station_system,
-                           config=pick_config(config.pick))
-    builder.Connect(detector.GetOutputPort("candidates"), cycle.GetInputPort("candidates"))
-    simulator = Simulator(builder.Build())
-    ApplySimulatorConfig(scenario.simulator_config, simulator)
-    simulator.Initialize()
+        matcher=config.method, intrinsics=station.intrinsics(), any_target=True)
+    simulator, cycle = sensed_simulator(scenario, station, detector, config.pick)
     context = simulator.get_mutable_context()
     plant_ctx = station.plant.GetMyContextFromRoot(context)
     detector_ctx = detector.GetMyContextFromRoot(context)

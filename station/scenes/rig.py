@@ -26,6 +26,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from station.camera_io import render_label
 from station.catalog import load_catalog
+from station.occlusion import visible_counts
 from station.scenario import Scenario
 from station.scene_spec import PlacedObject
 
@@ -113,15 +114,13 @@ class SceneRig:
         in one context the rig keeps (the target at its pose there, every other object
         parked out of view) instead of a copy of ``context`` per call."""
         label = self.label(context)
-        label_id = self.object_label(target)
         if self._alone is None:
             self._alone = self.diagram.CreateDefaultContext()
         X_WT = self.plant.EvalBodyPoseInWorld(self.plant.GetMyContextFromRoot(context),
                                               self.object_body(target))
         self._set_poses(self._alone, {target: X_WT})
-        seen = int(np.count_nonzero(label == label_id))
-        alone = int(np.count_nonzero(self.label(self._alone) == label_id))
-        return (seen / alone if alone > 0 else 0.0), seen, alone, label
+        return (*visible_counts(label, self.label(self._alone), self.object_label(target)),
+                label)
 
 
 _RIGS: dict[str, SceneRig] = {}
