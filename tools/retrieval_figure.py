@@ -1,0 +1,69 @@
+"""The README's retrieval figure: what the camera sees before each attempt of one episode.
+
+    python tools/retrieval_figure.py [--seed 8719] [--out docs/images/retrieval.png]
+
+Runs ``station.retrieve_task.run_retrieval`` (method ``ours``, a ``pile`` scene of the
+``dev`` split) and saves the colour image at the start of each attempt, side by side, each
+captioned with the attempt's role, object and outcome, and the image after the last one.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import cv2
+import numpy as np
+
+from perception.atomic_io import write_image
+from station import attempts, retrieve_task
+from station.camera_io import capture
+
+PANEL_W = 320
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seed", type=int, default=8719)
+    p.add_argument("--visible", type=float, default=0.49226262417821776)
+    p.add_argument("--out", default="docs/images/retrieval.png")
+    args = p.parse_args()
+
+    frames: list[np.ndarray] = []
+    stations: list = []
+    last: list[np.ndarray] = []  # the image after the latest attempt
+    build, advance = retrieve_task.build_station, attempts.advance_attempt
+
+    def keep(*a, **k):  # the episode's station (its diagram is in the simulator's)
+        stations.append(build(*a, **k))
+        return stations[-1]
+
+    def looking(simulator, cycle, until):  # the camera image before the attempt
+        station = stations[-1]
+        root = simulator.get_context()
+        frames.append(capture(station, station.diagram.GetMyContextFromRoot(root)).color)
+        status = advance(simulator, cycle, until)
+        last[:] = [capture(station, station.diagram.GetMyContextFromRoot(root)).color]
+        return status
+
+    retrieve_task.advance_attempt, retrieve_task.build_station = looking, keep
+    record = retrieve_task.run_retrieval(retrieve_task.EpisodeConfig(
+        method="ours", visible_fraction=args.visible, scene_family="pile"), args.seed)
+    panels = []
+    captions = []
+    for attempt in record["attempts"]:
+        verdict = "picked" if attempt["success"] else (
+            "failed" if attempt["executed"] else "no grasp executable")
+        captions.append(f"{attempt['role']}: {attempt['object']} - {verdict}")
+    for frame, text in zip(frames + last, [*captions, "after"], strict=True):
+        img = cv2.resize(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR), (PANEL_W, PANEL_W * 3 // 4))
+        cv2.rectangle(img, (0, 0), (PANEL_W, 22), (255, 255, 255), -1)
+        cv2.putText(img, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1,
+                    cv2.LINE_AA)
+        panels.append(img)
+    write_image(args.out, np.hstack(panels))
+    print(f"{args.out}: {len(panels)} attempts, target {record['target']}, "
+          f"{record['end_reason']}")
+
+
+if __name__ == "__main__":
+    main()
