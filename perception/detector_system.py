@@ -22,7 +22,6 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-import cv2
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
@@ -34,7 +33,7 @@ from perception.detection import DEPTH_INVALID, NO_TEMPLATE, detect_candidates
 from perception.errors import InputError
 from perception.grasp import GraspDetections
 from perception.matching import MATCHERS, make_matcher
-from perception.scene_cloud import outline_mask
+from perception.scene_cloud import grown_mask, outline_mask
 from perception.templates import TemplateLibrary
 from perception.unknown_objects import UNKNOWN, UnknownObjects
 
@@ -48,9 +47,7 @@ def near_mask(outline, shape: tuple[int, int], grow_px: int = NEAR_PX) -> np.nda
     for an empty or missing outline."""
     if outline is None or len(outline) < 3:
         return None
-    mask = outline_mask(np.asarray(outline, float), shape).astype(np.uint8)
-    k = 2 * int(grow_px) + 1
-    return cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
+    return grown_mask(outline_mask(np.asarray(outline, float), shape), grow_px)
 
 
 def camera_matrix(intrinsics) -> np.ndarray:

@@ -72,6 +72,15 @@ def depth_to_points(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
     return p_W, cols[ok], rows[ok]
 
 
+def world_image(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> np.ndarray:
+    """(3, H, W): the world point of every pixel of ``depth`` (NaN where it has none)."""
+    h, w = depth.shape
+    v, u = np.mgrid[0:h, 0:w]
+    z = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(z)])
+    return np.einsum("ij,jhw->ihw", X_WC[:3, :3], rays * z) + X_WC[:3, 3, None, None]
+
+
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     """One point (the mean) per occupied ``voxel``-sized cube."""
     if not len(points):
@@ -89,6 +98,13 @@ def outline_mask(outline: np.ndarray | None, shape: tuple[int, int]) -> np.ndarr
     if outline is not None and len(outline) >= 3:
         cv2.fillPoly(mask, [np.round(np.asarray(outline)).astype(np.int32)], 1)
     return mask.astype(bool)
+
+
+def grown_mask(mask: np.ndarray, grow_px: int) -> np.ndarray:
+    """Boolean ``mask`` grown by ``grow_px`` pixels (a round structuring element)."""
+    k = 2 * int(grow_px) + 1
+    return cv2.dilate(np.asarray(mask).astype(np.uint8),
+                      cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
 
 
 def grown_target(depth: np.ndarray, outline: np.ndarray | None,

@@ -23,6 +23,7 @@ import numpy as np
 
 from perception.grasp import GraspDetections
 from perception.grasp3d import image_grasp_to_candidate
+from perception.scene_cloud import world_image
 
 UNKNOWN = "unknown"  # the detections' target name
 MIN_HEIGHT = 0.012  # m above the table
@@ -44,11 +45,7 @@ class UnknownObjects:
 
     def blobs(self, depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> list[np.ndarray]:
         """Boolean masks of the unknown objects in view, largest first."""
-        h, w = depth.shape
-        v, u = np.mgrid[0:h, 0:w]
-        z = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
-        rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(z)])
-        p_W = np.einsum("ij,jhw->ihw", X_WC[:3, :3], rays * z) + X_WC[:3, 3, None, None]
+        p_W = world_image(depth, K, X_WC)
         x0, x1, y0, y1 = self.region
         with np.errstate(invalid="ignore"):
             height = p_W[2] - self.table_z

@@ -42,6 +42,29 @@ def sensed_simulator(scenario, station, detector, pick: dict | None = None):
     return simulator, cycle
 
 
+def truth_attempt(scenario, station, target: str, library: str | None,
+                  pick: dict | None, until: float):
+    """The oracle's attempt on ``target``: a fresh simulator of ``station`` (built from the
+    objects' current poses) with the truth ``PickCycle``, advanced to its end or sim time
+    ``until``. Returns (status, root context); ``SimulationDiverged`` as ``advance_attempt``."""
+    from station.episode import build_episode_diagram
+
+    diagram, _, _, cycle = build_episode_diagram(station, "oracle", target, library, pick)
+    simulator = Simulator(diagram)
+    ApplySimulatorConfig(scenario.simulator_config, simulator)
+    simulator.Initialize()
+    return advance_attempt(simulator, cycle, until), simulator.get_context()
+
+
+def placed_objects(station, plant_context) -> list:
+    """Every object of ``station`` as a ``PlacedObject`` at its pose in ``plant_context``
+    (the scene the next attempt's station is built from)."""
+    from station.scene_spec import PlacedObject
+
+    return [PlacedObject.from_pose(n, station.plant.EvalBodyPoseInWorld(
+        plant_context, station.object_body(n))) for n in station.objects]
+
+
 def advance_attempt(simulator: Simulator, cycle, until: float):
     """Advance ``simulator`` until ``cycle`` is DONE/FAILED or sim time ``until``; returns
     the cycle's status. A non-finite state is ``SimulationDiverged``."""

@@ -32,7 +32,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from perception.errors import InputError
 from planning.cell_model import bin_box
@@ -41,14 +40,16 @@ from station.attempts import (
     advance_attempt,
     attempt_entry,
     nothing_detected,
+    placed_objects,
     sensed_simulator,
+    truth_attempt,
 )
 from station.builder import Station, build_station
 from station.clear_judge import in_bin, judge_attempt, object_positions, on_table
-from station.episode import METHODS, build_episode_diagram, worker_library
+from station.episode import METHODS, worker_library
 from station.scenario import Scenario, load_scenario, replace_scene
 from station.scene_generator import generate_scene
-from station.scene_spec import PlacedObject, SceneSpec
+from station.scene_spec import SceneSpec
 
 log = logging.getLogger(__name__)
 FAMILIES = ("pile", "packed")
@@ -234,15 +235,15 @@ def oracle_choice(station: Station, context, failures: dict[str, int],
     from perception.grasp3d import FINGERTIP_BELOW
     from station.camera_io import render_label
     from station.catalog import get_object
-    from station.oracle import oracle_candidates
+    from station.oracle import oracle_candidates, pixel_heights
 
     plant = station.plant
     plant_ctx = plant.GetMyContextFromRoot(context)
     box = bin_box(plant, station.scene_graph, plant_ctx)
     label = render_label(station, context)
-    depth = np.asarray(station.diagram.GetOutputPort("camera.depth_image").Eval(context)
-                       .data)[:, :, 0]
     K, X_WC = station.intrinsics(), station.camera_pose().GetAsMatrix4()
+    heights = pixel_heights(np.asarray(station.diagram.GetOutputPort("camera.depth_image")
+                                       .Eval(context).data)[:, :, 0], K, X_WC)
     options = []
     for name in on_table(object_positions(station, plant_ctx), box):
         if name in skip:
@@ -253,7 +254,7 @@ def oracle_choice(station: Station, context, failures: dict[str, int],
         X_WO = plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(name))
         grasps = oracle_candidates(get_object(name), X_WO, label, mine,
                                    station.obstacle_labels(name), K, X_WC,
-                                   fingertip_below=FINGERTIP_BELOW, depth=depth)
+                                   fingertip_below=FINGERTIP_BELOW, heights=heights)
         if grasps:
             options.append((failures.get(name, 0), -grasps[0].score, name))
     if not options:
@@ -281,21 +282,15 @@ def _oracle_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
             book.end = "nothing detected (no object has a ground-truth grasp)"
             break
         target = choice[0]
-        diagram, _, _, cycle = build_episode_diagram(station, "oracle", target, config.library,
-                                                     config.pick)
-        simulator = Simulator(diagram)
-        ApplySimulatorConfig(scenario.simulator_config, simulator)
-        simulator.Initialize()
         try:
-            status = advance_attempt(simulator, cycle, config.max_sim_seconds)
+            status, context = truth_attempt(scenario, station, target, config.library,
+                                            config.pick, config.max_sim_seconds)
         except SimulationDiverged as err:
             _diverged(book, err)
             break
-        context = simulator.get_context()
         plant_ctx = station.plant.GetMyContextFromRoot(context)
         book.final = object_positions(station, plant_ctx)
-        placed = [PlacedObject.from_pose(n, station.plant.EvalBodyPoseInWorld(
-            plant_ctx, station.object_body(n))) for n in station.objects]
+        placed = placed_objects(station, plant_ctx)
         judged = judge_attempt(start, book.final, box)
         if not judged["success"]:
             failed[target] = failed.get(target, 0) + 1

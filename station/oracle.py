@@ -22,6 +22,7 @@ from perception.grasp import GraspCandidate
 from perception.grasp3d import grasp_point_height
 from perception.gripper_model import default_gripper
 from perception.labeler import project
+from perception.scene_cloud import world_image
 from station.catalog import ObjectInfo
 
 MAX_OPENING = default_gripper().max_opening
@@ -83,20 +84,20 @@ def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
                       X_WC: np.ndarray,
                       fingertip_below: float, finger_width: float = 0.025,
                       samples_along: int = 9,
-                      depth: np.ndarray | None = None) -> list[GraspCandidate]:
+                      heights: np.ndarray | None = None) -> list[GraspCandidate]:
     """Ranked top-down grasps on the target (best first).
 
     Grasps are dropped when either finger's path is mostly covered by another object or
     when something lies on the part between the fingers (it would be squeezed or lifted
     with the target); partly covered finger paths are kept but ranked down (the planner's
-    collision checks decide). With the camera's ``depth`` (metres, the label image's
-    pixels), an obstacle pixel lower than the fingertips' reach is no cover for a finger.
+    collision checks decide). With ``heights`` (``pixel_heights`` of the camera's depth),
+    an obstacle pixel lower than the fingertips' reach is no cover for a finger.
     """
     p_O = X_WO.translation()
     z = grasp_height(info, X_WO, fingertip_below)
-    blocking = obstacle_pixels(label, obstacle_labels)
-    if depth is not None:
-        blocking &= pixel_heights(depth, K, X_WC) > z - fingertip_below + FINGER_CLEARANCE
+    obstacles = np.isin(label, np.asarray(obstacle_labels, dtype=label.dtype))
+    blocking = obstacles if heights is None else \
+        obstacles & (heights > z - fingertip_below + FINGER_CLEARANCE)
     candidates = []
     for closing, width, along, length in _closing_options(info, X_WO):
         usable = max(0.0, 0.5 * length - 0.5 * finger_width - END_MARGIN)
@@ -105,7 +106,7 @@ def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
             xy = p_O[:2] + s * along
             free, blocked, covered = _footprint_visibility(
                 xy, closing, width, pregrasp_opening(width), finger_width, label,
-                target_label, obstacle_labels, K, X_WC, blocking)
+                target_label, K, X_WC, obstacles, blocking)
             if blocked > MAX_BLOCKED or covered > MAX_COVERED:
                 continue
             centred = 1.0 - (abs(s) / (0.5 * length) if length > 0 else 0.0)
@@ -119,35 +120,24 @@ def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
     return candidates
 
 
-def obstacle_pixels(label: np.ndarray, obstacle_labels: list[int]) -> np.ndarray:
-    """Boolean image: the pixels that show one of ``obstacle_labels``."""
-    return np.isin(label, np.asarray(obstacle_labels, dtype=label.dtype))
-
-
 def pixel_heights(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> np.ndarray:
-    """World z of every pixel's surface (-inf where the depth is missing)."""
-    h, w = depth.shape
-    v, u = np.mgrid[0:h, 0:w]
-    d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
-    R, t = np.asarray(X_WC, float)[:3, :3], np.asarray(X_WC, float)[:3, 3]
-    z = R[2, 0] * (u - K[0, 2]) / K[0, 0] * d + R[2, 1] * (v - K[1, 2]) / K[1, 1] * d \
-        + R[2, 2] * d + t[2]
+    """World z of every pixel's surface (-inf where the depth is missing): the
+    ``heights`` of ``oracle_candidates``."""
+    z = world_image(depth, K, np.asarray(X_WC, float))[2]
     return np.where(np.isfinite(z), z, -np.inf)
 
 
 def _footprint_visibility(xy, closing, width, opening, finger_width, label, target_label,
-                          obstacle_labels, K, X_WC,
-                          blocking: np.ndarray | None = None) -> tuple[float, float, float]:
+                          K, X_WC, obstacles: np.ndarray,
+                          blocking: np.ndarray) -> tuple[float, float, float]:
     """In the label image: (fraction of the grasp's central strip that is target, the larger
-    fraction of a finger's region covered by other objects -- by ``blocking`` pixels when
-    given --, fraction of the span between the fingers -- the object's width -- covered by
-    other objects)."""
+    fraction of a finger's region that is ``blocking`` pixels, fraction of the span between
+    the fingers -- the object's width -- that is ``obstacles`` pixels, i.e. other objects)."""
     import cv2
 
     u = np.array([closing[0], closing[1], 0.0])
     v = np.array([-closing[1], closing[0], 0.0])
     c = np.array([xy[0], xy[1], 0.0])
-    obstacles = np.asarray(obstacle_labels, dtype=label.dtype)
 
     def rect_mask(u0: float, u1: float) -> np.ndarray:
         half_v = 0.5 * finger_width
@@ -157,15 +147,12 @@ def _footprint_visibility(xy, closing, width, opening, finger_width, label, targ
         cv2.fillConvexPoly(mask, np.round(project(pts, K, X_WC)).astype(np.int32), 1)
         return mask.astype(bool)
 
-    def covered(mask: np.ndarray, by: np.ndarray | None = None) -> float:
-        if by is not None:
-            return float(np.mean(by[mask])) if np.any(mask) else 1.0
-        values = label[mask]
-        return float(np.mean(np.isin(values, obstacles))) if values.size else 1.0
+    def covered(mask: np.ndarray, by: np.ndarray) -> float:
+        return float(np.mean(by[mask])) if np.any(mask) else 1.0
 
     centre = label[rect_mask(-0.01, 0.01)]
     free = float(np.mean(centre == target_label)) if centre.size else 0.0
     outer = 0.5 * opening + FINGER_THICKNESS
     blocked = max(covered(rect_mask(0.5 * opening, outer), blocking),
                   covered(rect_mask(-outer, -0.5 * opening), blocking))
-    return free, blocked, covered(rect_mask(-0.5 * width, 0.5 * width))
+    return free, blocked, covered(rect_mask(-0.5 * width, 0.5 * width), obstacles)

@@ -19,7 +19,7 @@ from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I
 from perception.grasp import GraspDetections
 from perception.grasp3d import FINGERTIP_BELOW
 from station.catalog import get_object
-from station.oracle import oracle_candidates
+from station.oracle import oracle_candidates, pixel_heights
 
 
 class OracleGraspSource(LeafSystem):
@@ -49,10 +49,10 @@ class OracleGraspSource(LeafSystem):
         if not np.any(label == self._target_label):
             output.set_value(GraspDetections([], "target_absent"))
             return
-        depth = np.asarray(self._depth.Eval(context).data)[:, :, 0] \
-            if self._depth.HasValue(context) else None
+        heights = pixel_heights(np.asarray(self._depth.Eval(context).data)[:, :, 0], self._K,
+                                self._X_WC) if self._depth.HasValue(context) else None
         candidates = oracle_candidates(self._info, X_WO, label, self._target_label,
                                        self._obstacles, self._K, self._X_WC,
-                                       fingertip_below=self._fingertip_below, depth=depth)
+                                       fingertip_below=self._fingertip_below, heights=heights)
         output.set_value(GraspDetections(candidates, None if candidates else "all_blocked",
                                          {"wall_s": time.perf_counter() - start}))

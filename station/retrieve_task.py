@@ -32,19 +32,25 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
-from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from perception.detector_system import NEAR_PX
 from perception.errors import InputError
+from perception.scene_cloud import grown_mask
 from planning.cell_model import bin_box
 from station import episode
-from station.attempts import SimulationDiverged, advance_attempt, attempt_entry, sensed_simulator
+from station.attempts import (
+    SimulationDiverged,
+    advance_attempt,
+    attempt_entry,
+    placed_objects,
+    sensed_simulator,
+    truth_attempt,
+)
 from station.builder import Station, build_station
 from station.clear_judge import in_bin, judge_attempt, object_positions
 from station.scenario import Scenario, load_scenario
-from station.scene_spec import PlacedObject, SceneSpec
+from station.scene_spec import SceneSpec
 
 MAX_DECLUTTER = 8
 _RETRIEVE_FN = re.compile(r"retrieve_(\d+)")
@@ -93,7 +99,7 @@ class _Retrieval:
         self.near: list | None = None  # the target's last seen outline (scene pixels)
         self.remove_next = False
         self.end: str | None = None
-        self.first: dict = {}  # the first look's detection_success
+        self.first: tuple | None = None  # (status, station) of the first look
         self.limit = 2 * config.declutter + 2 * config.max_failures + 2
 
     def add(self, attempt: dict, binned: list[str]) -> None:
@@ -168,7 +174,7 @@ def _perception_retrieval(config: EpisodeConfig, scenario: Scenario, scene: Scen
             if diag.get("target_outline"):
                 book.near = diag["target_outline"]
             if not book.attempts:
-                book.first = {"status": status}
+                book.first = (status, station)
         elif name is None:
             book.end = f"nothing to remove ({status.reason})"
         book.add(attempt_entry(judge_attempt(start, final, box), status, name,
@@ -183,9 +189,7 @@ def near_objects(station: Station, label: np.ndarray, target: str) -> list[str] 
     mine = label == station.object_label(target)
     if not np.any(mine):
         return None
-    k = 2 * NEAR_PX + 1
-    grown = cv2.dilate(mine.astype(np.uint8),
-                       cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
+    grown = grown_mask(mine, NEAR_PX)
     return [n for n in station.objects
             if n != target and np.any(grown & (label == station.object_label(n)))]
 
@@ -228,27 +232,21 @@ def _oracle_retrieval(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
             if name is None:
                 book.end = "nothing to remove (no other object has a ground-truth grasp)"
                 break
-        diagram, _, _, cycle = episode.build_episode_diagram(station, "oracle", name,
-                                                             config.library, config.pick)
-        simulator = Simulator(diagram)
-        ApplySimulatorConfig(scenario.simulator_config, simulator)
-        simulator.Initialize()
         start = final
         try:
-            status = advance_attempt(simulator, cycle, config.max_sim_seconds)
+            status, context = truth_attempt(scenario, station, name, config.library,
+                                            config.pick, config.max_sim_seconds)
         except SimulationDiverged as err:
             book.end = f"simulation diverged ({err})"
             break
-        context = simulator.get_context()
         plant_ctx = station.plant.GetMyContextFromRoot(context)
         final = object_positions(station, plant_ctx)
-        placed = [PlacedObject.from_pose(n, station.plant.EvalBodyPoseInWorld(
-            plant_ctx, station.object_body(n))) for n in station.objects]
+        placed = placed_objects(station, plant_ctx)
         judged = judge_attempt(start, final, box)
         if not judged["success"]:
             failed[name] = failed.get(name, 0) + 1
         if not book.attempts:
-            book.first = {"status": status, "station": station}
+            book.first = (status, station)
         book.add(attempt_entry(judged, status, name, time.perf_counter() - wall0,
                                context.get_time()), in_bin(final, box))
     return station, final
@@ -267,9 +265,8 @@ def run_retrieval(config: EpisodeConfig, seed: int) -> dict:
     book = _Retrieval(config, scene.target)
     run = _oracle_retrieval if config.method == "oracle" else _perception_retrieval
     station, final = run(config, scenario, scene, book)
-    first = book.first.get("status")
-    detected = None if first is None else episode.detection_success(
-        book.first.get("station") or station, first, scene)
+    detected = None if book.first is None else episode.detection_success(
+        book.first[1], book.first[0], scene)
     attempts = book.attempts
     last = next((a for a in reversed(attempts) if a["role"] == "target"), attempts[-1] if
                 attempts else None)

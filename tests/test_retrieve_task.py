@@ -71,7 +71,7 @@ def test_the_oracle_is_not_blocked_by_what_lies_below_its_fingertips(scenario):
     from station.builder import build_station
     from station.camera_io import capture
     from station.catalog import get_object
-    from station.oracle import oracle_candidates
+    from station.oracle import oracle_candidates, pixel_heights
     from station.scene_spec import PlacedObject, SceneSpec
     from station.scenes.geometry import resting
 
@@ -86,7 +86,8 @@ def test_the_oracle_is_not_blocked_by_what_lies_below_its_fingertips(scenario):
     args = (can, standing.pose(), frame.label, station.object_label(can.name),
             station.obstacle_labels(can.name), frame.K, frame.X_WC)
     label_only = oracle_candidates(*args, fingertip_below=FINGERTIP_BELOW)
-    with_depth = oracle_candidates(*args, fingertip_below=FINGERTIP_BELOW, depth=frame.depth)
+    with_depth = oracle_candidates(*args, fingertip_below=FINGERTIP_BELOW,
+                                   heights=pixel_heights(frame.depth, frame.K, frame.X_WC))
     assert len(label_only) < len(with_depth) == 8, (len(label_only), len(with_depth))
 
 

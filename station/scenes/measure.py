@@ -13,7 +13,7 @@ import numpy as np
 from perception.grasp3d import FINGERTIP_BELOW
 from perception.gripper_model import default_gripper
 from station.catalog import get_object
-from station.oracle import oracle_candidates, pregrasp_opening
+from station.oracle import oracle_candidates, pixel_heights, pregrasp_opening
 from station.scene_spec import PlacedObject
 from station.scenes.rig import SceneRig
 
@@ -73,7 +73,7 @@ def clear_grasps(rig: SceneRig, context, settled: list[PlacedObject], target: st
     depth = rig.depth(context)
     candidates = oracle_candidates(get_object(target), X_WO, label, rig.object_label(target),
                                    obstacles, K, X_WC, fingertip_below=FINGERTIP_BELOW,
-                                   depth=depth)
+                                   heights=pixel_heights(depth, K, X_WC))
     if not candidates:
         return 0
     points = _cloud(depth, K, X_WC)
