@@ -1,8 +1,9 @@
 """Clear-the-table rounds (VGN / GIGA clutter removal) as an episode function of the runner.
 
-One round: a seeded scene of ``objects`` objects (family ``pile`` or ``packed``), picked
-until the table is clear, after ``max_failures`` consecutive failed attempts, or when nothing
-is detected. No target is named:
+One round: a seeded scene of ``objects`` objects (family ``pile`` or ``packed``, every
+object at rest inside the camera's view), picked until the table is clear, after
+``max_failures`` consecutive failed attempts, or when nothing is detected. No target is
+named:
 
 * perception methods (``sift``, ``paper``, ``ours``): one station diagram and one simulator
   for the whole round; a ``GraspDetector(any_target=True)`` picks the best-supported
@@ -17,7 +18,8 @@ skipped by the next looks until a pick succeeds. After each attempt the judge
 (``station.clear_judge``) reads the simulator. The record has ``task: "clear"``, ``family``,
 ``objects`` (names), ``attempts`` (one dict each: object, success, reason, collateral,
 executed, wall_s, sim_s, ...), ``cleared`` (fraction of the objects in the bin at the end),
-``grasp_success_rate`` (picks / executed grasps) and ``picks``; ``pick_success`` (the
+``grasp_success_rate`` (picks / executed grasps), ``picks`` and ``left_on_table`` (name:
+world position of each object neither in the bin nor fallen at the end); ``pick_success`` (the
 runner's required flag) is True when the table was cleared. ``--task clear --objects N``
 runs ``clear_round_N`` of this module (``episode_fn_spec``).
 """
@@ -125,12 +127,13 @@ def clear_scenario(scenario: Scenario, objects: int, seed: int) -> Scenario:
 
 
 def round_scene(config: EpisodeConfig, scenario: Scenario, seed: int) -> SceneSpec:
-    """The round's settled scene (deterministic for ``seed``)."""
+    """The round's settled scene (deterministic for ``seed``), every object in the camera's
+    view: no method can pick what it cannot see."""
     family = config.scene_family or "pile"
     if family not in FAMILIES:
         raise InputError(f"clear-the-table scenes are {' or '.join(FAMILIES)}, got {family!r}")
     return generate_scene(clear_scenario(scenario, config.objects, seed), seed, VISIBLE,
-                          None, family)
+                          None, family, in_view=True)
 
 
 def _diverged(book: _Round, err: SimulationDiverged) -> None:
@@ -318,11 +321,13 @@ def run_round(config: EpisodeConfig, seed: int) -> dict:
     perceive = sum(a["perceive_wall_s"] for a in attempts)
     plan = sum(a["plan_wall_s"] for a in attempts)
     sim_wall = sum(a["wall_s"] for a in attempts)
-    cleared = not on_table(book.final, box)
+    left = on_table(book.final, box)
+    cleared = not left
     return {
         "task": "clear", "method": config.method, "seed": seed, "family": scene.family,
         "objects": [o.name for o in scene.objects], "n_objects": len(scene.objects),
         "attempts": attempts, "picks": picks, "in_bin": binned,
+        "left_on_table": {n: [round(float(v), 4) for v in book.final[n]] for n in left},
         "cleared": len(binned) / len(scene.objects),
         "grasp_success_rate": picks / executed if executed else None,
         "executed": executed, "skipped": len(attempts) - executed,

@@ -217,6 +217,22 @@ def test_clear_summary(tmp_path):
     assert plot_clear(summary, tmp_path / "c.png").stat().st_size > 0
 
 
+def test_round_scenes_keep_every_object_in_view(scenario):
+    """dev seed 10: the pile generator alone lets the scissors come to rest outside the
+    camera's view; the round's scene (``in_view``) keeps every object's centre inside it."""
+    from station.clear_task import VISIBLE, EpisodeConfig, clear_scenario, round_scene
+    from station.scene_generator import generate_scene
+    from station.scenes.measure import out_of_view
+    from station.scenes.rig import scene_rig
+
+    rig = scene_rig(scenario)
+    free = generate_scene(clear_scenario(scenario, 5, 10), 10, VISIBLE, None, "pile")
+    assert out_of_view(rig, free.objects) == ["scissors"]
+    scene = round_scene(EpisodeConfig(method="ours", scene_family="pile"), scenario, 10)
+    assert len(scene.objects) == 5 and out_of_view(rig, scene.objects) == []
+    assert scene == round_scene(EpisodeConfig(method="ours", scene_family="pile"), scenario, 10)
+
+
 def test_oracle_round_runs_to_the_end_and_resumes(tmp_path):
     """A 2-object round with the oracle through the runner; a torn last line (kill -9 in a
     write) is repaired and the finished round is not run again; the report summarises it."""
@@ -239,6 +255,8 @@ def test_oracle_round_runs_to_the_end_and_resumes(tmp_path):
     for attempt in record["attempts"]:
         assert {"object", "success", "reason", "collateral", "wall_s", "sim_s"} <= set(attempt)
     assert record["cleared"] == len(record["in_bin"]) / 2
+    assert set(record["left_on_table"]) <= set(record["objects"]) - set(record["in_bin"])
+    assert record["table_clear"] == (not record["left_on_table"])
     assert record["grasp_success_rate"] == pytest.approx(
         sum(a["success"] for a in record["attempts"]) / len(record["attempts"]))
 

@@ -20,7 +20,7 @@ from station.scenario import Scenario
 from station.scene_spec import SceneSpec
 from station.scenes.geometry import on_table
 from station.scenes.lean import Lean
-from station.scenes.measure import clear_grasps, touching
+from station.scenes.measure import clear_grasps, out_of_view, touching
 from station.scenes.pile import Packed, Pile
 from station.scenes.rig import scene_rig
 
@@ -95,10 +95,13 @@ class _Bracket:
 
 
 def _attempt_failure(rig, fam, comp, scenario, settled, label, frac, alone,
-                     d) -> str | None:
+                     d, in_view: bool) -> str | None:
     radius = TABLE_RADIUS.get(fam.name, WIDE_TABLE_RADIUS)
     if not on_table(settled, scenario, radius):
         return "an object fell off the table or out of the workspace"
+    outside = out_of_view(rig, settled) if in_view else []
+    if outside:
+        return f"{', '.join(outside)} came to rest outside the camera's view"
     if alone <= MIN_ALONE_PIXELS:
         return f"the target shows only {alone} px even alone"
     if d is not None and frac > 1.0 - fam.min_cover:
@@ -115,9 +118,12 @@ class SceneUnreachable(RuntimeError):
 
 
 def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] | None = None,
-                   target: str | None = None, family: str | None = None) -> SceneSpec:
+                   target: str | None = None, family: str | None = None,
+                   in_view: bool = False) -> SceneSpec:
     """A settled scene of ``family`` (default: the scenario's ``scene.family``) whose
-    target's measured visible fraction lies in ``visible`` (+-tolerance).
+    target's measured visible fraction lies in ``visible`` (+-tolerance); with ``in_view``
+    every object's centre also comes to rest inside the camera image (``out_of_view``:
+    clear the table, where each object is to be picked, needs them all in sight).
 
     ``visible`` defaults to the scenario's range. Deterministic for a seed. Raises
     ``InputError`` for a bad range or family, ``RuntimeError`` (saying why) when no sub-seed
@@ -146,7 +152,7 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
             context, settled = rig.settle(fam.place(comp, scenario, d), cfg.settle_seconds)
             frac, seen, alone, label = rig.visible_fraction(comp.target.name, context)
             failure = _attempt_failure(rig, fam, comp, scenario, settled, label, frac,
-                                       alone, d)
+                                       alone, d, in_view)
             log.debug("seed %d sub %d attempt %d d=%s visible=%.3f %s", seed, subseed,
                       attempt, d, frac, failure or "")
             if failure is None and lo - tol <= frac <= hi + tol:

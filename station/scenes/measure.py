@@ -20,6 +20,23 @@ from station.scenes.rig import SceneRig
 CLEARANCE = 0.002  # m: a point this far above the fingertips' lowest reach collides
 NEAR = 0.25  # m: only points within this of the target (horizontally) are checked
 TOUCH_DISTANCE = 0.002  # m: objects this close to the target count as touching it
+VIEW_MARGIN_PX = 30  # an object's centre must project at least this far inside the image
+
+
+def out_of_view(rig: SceneRig, settled: list[PlacedObject],
+                margin_px: int = VIEW_MARGIN_PX) -> list[str]:
+    """Those of ``settled`` whose centre projects outside the camera image shrunk by
+    ``margin_px`` (or lies behind the camera): objects no camera-only method can see."""
+    from perception.labeler import project
+
+    intrinsics = rig.camera.default_color_render_camera().core().intrinsics()
+    X_WC = rig.camera_pose().GetAsMatrix4()
+    p_W = np.array([o.position for o in settled], dtype=float)
+    in_front = (p_W - X_WC[:3, 3]) @ X_WC[:3, 2] > 0.0
+    uv = project(p_W, intrinsics.intrinsic_matrix(), X_WC)
+    inside = in_front & np.all((uv >= margin_px) & (uv <= np.array(
+        [intrinsics.width(), intrinsics.height()]) - margin_px), axis=1)
+    return sorted(o.name for o, ok in zip(settled, inside, strict=True) if not ok)
 
 
 def touching(rig: SceneRig, context, target: str, names: list[str]) -> list[str]:
