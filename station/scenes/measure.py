@@ -12,6 +12,7 @@ import numpy as np
 
 from perception.grasp3d import FINGERTIP_BELOW
 from perception.gripper_model import default_gripper
+from perception.scene_cloud import depth_to_points
 from station.catalog import get_object
 from station.oracle import oracle_candidates, pixel_heights, pregrasp_opening
 from station.scene_spec import PlacedObject
@@ -56,16 +57,6 @@ def touching(rig: SceneRig, context, target: str, names: list[str]) -> list[str]
     return sorted(out)
 
 
-def _cloud(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> np.ndarray:
-    """(N, 3) world points of every pixel with a finite depth."""
-    h, w = depth.shape
-    vv, uu = np.nonzero(np.isfinite(depth))
-    z = depth[vv, uu].astype(float)
-    p_C = np.stack([(uu - K[0, 2]) / K[0, 0] * z, (vv - K[1, 2]) / K[1, 1] * z, z], -1)
-    X = np.asarray(X_WC, float)
-    return p_C @ X[:3, :3].T + X[:3, 3]
-
-
 def _clear(X_WG: np.ndarray, width: float, points: np.ndarray) -> bool:
     """Whether no point lies in either finger's column (from the palm down to the tips)
     or under the palm, for a vertical approach with the pregrasp opening."""
@@ -93,7 +84,7 @@ def clear_grasps(rig: SceneRig, context, settled: list[PlacedObject], target: st
                                    heights=pixel_heights(depth, K, X_WC))
     if not candidates:
         return 0
-    points = _cloud(depth, K, X_WC)
+    points = depth_to_points(depth, K, X_WC)[0]
     near = np.linalg.norm(points[:, :2] - X_WO.translation()[:2], axis=1) < NEAR
     points = points[near & (points[:, 2] > 1e-3)]
     return sum(_clear(np.asarray(c.X_WG), c.width, points) for c in candidates)
