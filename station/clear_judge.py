@@ -1,6 +1,7 @@
 """Judging clear-the-table attempts from the simulator (the judge may read the truth).
 
-An attempt succeeds when exactly one object that was not in the bin before is in it after,
+An attempt succeeds when exactly one object that was not in the bin before is in it after
+(resting on the bin's floor or on what lies in it already, above the rim when it is full),
 and no other object was lifted. ``collateral`` lists what else the attempt did: objects
 moved, lifted, or carried into the bin beside the one picked. An object is off the table
 once it is in the bin or has fallen below the table top; the table is clear when every
@@ -17,6 +18,8 @@ from planning.cell_model import BinBox
 from station.outcome import DISTURB_M, LIFT_M
 
 FALLEN_Z = -0.05  # m: an object below this (the table top is z = 0) fell off the table
+PILED_ABOVE_RIM = 0.15  # m: an object this far above the bin's rim, within its walls, rests
+# on what is already in the bin (the arm's home pose is far from the bin: nothing held there)
 
 
 def object_positions(station, plant_context) -> dict[str, np.ndarray]:
@@ -27,8 +30,9 @@ def object_positions(station, plant_context) -> dict[str, np.ndarray]:
 
 
 def in_bin(positions: Mapping[str, np.ndarray], box: BinBox) -> list[str]:
-    """The objects (sorted) whose positions lie in the bin."""
-    return sorted(n for n, p in positions.items() if box.contains(p))
+    """The objects (sorted) whose positions lie in the bin, those piled on its contents above
+    the rim included (up to ``PILED_ABOVE_RIM``)."""
+    return sorted(n for n, p in positions.items() if box.contains(p, PILED_ABOVE_RIM))
 
 
 def on_table(positions: Mapping[str, np.ndarray], box: BinBox) -> list[str]:

@@ -26,6 +26,10 @@ def test_judge_attempt():
     ok = judge_attempt(start, {**start, "a": np.array([0.12, -0.62, 0.05])}, box)
     assert ok["success"] and ok["picked"] == "a" and ok["reason"] is None
     assert on_table({**start, "a": np.array([0.12, -0.62, 0.05])}, box) == ["b"]
+    piled = judge_attempt(start, {**start, "a": np.array([0.12, -0.62, 0.32])}, box)
+    assert piled["success"] and piled["picked"] == "a"  # on the bin's contents, above its rim
+    held = judge_attempt(start, {**start, "a": np.array([0.12, -0.62, 0.4])}, box)
+    assert not held["success"] and held["collateral"]["lifted"] == ["a"]
     both = judge_attempt(start, {"a": np.array([0.12, -0.62, 0.05]),
                                  "b": np.array([0.08, -0.58, 0.08]), "c": start["c"]}, box)
     assert not both["success"] and both["picked"] is None
