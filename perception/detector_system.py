@@ -10,7 +10,8 @@ templates named in the optional abstract ``exclude`` input (a list of names) and
 those within ``NEAR_PX`` of the optional abstract ``near`` input (a scene-pixel outline,
 (P, 2) as a list: the object being retrieved, ``station.retrieve_task``); with an
 ``UnknownObjects`` grasper, what no template explains is grasped model-free
-(``perception.unknown_objects``, ``diagnostics["target"] == "unknown"``). Outputs:
+(``perception.unknown_objects``, ``diagnostics["target"] == "unknown"``), and so is what
+lies on the detected object (``perception.on_top``: it is picked first). Outputs:
 ``candidates`` (GraspDetections, best first) and ``best_X_WG`` (abstract RigidTransform;
 identity when there is no candidate — the reason is in ``candidates``).
 The detection is cached on the inputs only, so the scene's SIFT runs once per new image.
@@ -33,6 +34,7 @@ from perception.detection import DEPTH_INVALID, NO_TEMPLATE, detect_candidates
 from perception.errors import InputError
 from perception.grasp import GraspDetections
 from perception.matching import MATCHERS, make_matcher
+from perception.on_top import covering_blob
 from perception.scene_cloud import grown_mask, outline_mask
 from perception.templates import TemplateLibrary
 from perception.unknown_objects import UNKNOWN, UnknownObjects
@@ -69,12 +71,14 @@ class GraspDetector(LeafSystem):
 
     def __init__(self, library: TemplateLibrary | str | Path, matcher: str = "ours",
                  target: str | None = None, intrinsics=None, any_target: bool = False,
-                 unknown: UnknownObjects | None = None, **matcher_params) -> None:
+                 unknown: UnknownObjects | None = None, on_top_first: bool = True,
+                 **matcher_params) -> None:
         """``intrinsics``: the camera's 3x3 K, or the ``CameraConfig`` it is made from (the
         scenario's camera: ``Station.intrinsics()`` or ``scenario.camera``). ``any_target``:
         with no target named, detect the best-supported template of the library, and when
         none is, grasp the largest unknown object with ``unknown``'s network (unless
-        ``"unknown"`` is in the ``exclude`` input)."""
+        ``"unknown"`` is in the ``exclude`` input), and with ``on_top_first`` what lies on
+        the detected object, with the same network, before it."""
         super().__init__()
         self._lib = library if isinstance(library, TemplateLibrary) else TemplateLibrary.load(
             library)
@@ -84,6 +88,7 @@ class GraspDetector(LeafSystem):
         self._target = target or ""
         self._any_target = bool(any_target)
         self._unknown = unknown
+        self._on_top_first = bool(on_top_first)
         if self._target:
             self._lib.get(self._target)  # InputError now, not inside the simulation
         self._K = camera_matrix(intrinsics)
@@ -129,9 +134,11 @@ class GraspDetector(LeafSystem):
                 if self._near_port.HasValue(context) else None
             found = detect_any(self._lib, color, depth, self._K, X_WC, self._matcher,
                                [n for n in self._lib.names() if n not in skip], near=near)
-            if found.candidates or self._unknown is None or UNKNOWN in skip \
-                    or found.reason == DEPTH_INVALID:
+            if self._unknown is None or UNKNOWN in skip or found.reason == DEPTH_INVALID:
                 return found
+            if found.candidates:
+                return self._lift_on_top(found, color, depth, X_WC) if self._on_top_first \
+                    else found
             return self._unknown.detect(color, depth, self._K, X_WC, found.reason,
                                         found.diagnostics)
         if not name or name not in self._lib:
@@ -140,6 +147,20 @@ class GraspDetector(LeafSystem):
         color, depth, X_WC = self._images(context)
         return detect_candidates(self._lib.get(name), color, depth,
                                  self.intrinsics(color.shape), X_WC, self._matcher)
+
+    def _lift_on_top(self, found: GraspDetections, color: np.ndarray, depth: np.ndarray,
+                      X_WC: np.ndarray) -> GraspDetections:
+        """``found``, or the unknown-object grasps of what lies on its object when something
+        does (``perception.on_top``; ``diagnostics["on_top_of"]`` names the object under)."""
+        diag = found.diagnostics
+        blob = covering_blob(depth, self._K, X_WC, diag.get("target_outline"),
+                             diag.get("target_pixels"), self._unknown.table_z)
+        if blob is None:
+            return found
+        on_top = self._unknown.detect_blob(color, depth, self._K, X_WC, blob, None, {
+            "matcher": diag.get("matcher"), "templates": diag.get("templates"),
+            "on_top_of": diag.get("target"), "ranking": diag.get("ranking")})
+        return on_top if on_top.candidates else found
 
     def _images(self, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(RGB image, depth in metres, X_WC 4x4) from the inputs."""

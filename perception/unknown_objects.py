@@ -61,14 +61,24 @@ class UnknownObjects:
                ) -> GraspDetections:
         """Candidates on the largest unknown object; with none, an empty result that keeps
         ``reason`` (the template detection's) and ``diagnostics``."""
+        depth = np.asarray(depth, dtype=np.float32)
+        blobs = self.blobs(depth, K, X_WC)
+        if not blobs:
+            return GraspDetections([], reason, dict(diagnostics or {}))
+        return self.detect_blob(color, depth, K, X_WC, blobs[0], reason, diagnostics)
+
+    def detect_blob(self, color: np.ndarray, depth: np.ndarray, K: np.ndarray,
+                    X_WC: np.ndarray, blob: np.ndarray, reason: str | None,
+                    diagnostics: dict | None = None) -> GraspDetections:
+        """Candidates on the object whose pixels are ``blob``; with none, an empty result
+        that keeps ``reason`` and ``diagnostics``."""
         t0 = time.perf_counter()
         base = dict(diagnostics or {})
         depth = np.asarray(depth, dtype=np.float32)
-        blobs = self.blobs(depth, K, X_WC)
-        candidates = self._grasps(color, depth, K, X_WC, blobs[0]) if blobs else []
+        candidates = self._grasps(color, depth, K, X_WC, blob)
         if not candidates:
             return GraspDetections([], reason, base)
-        ys, xs = np.nonzero(blobs[0])
+        ys, xs = np.nonzero(blob)
         pick = np.linspace(0, len(xs) - 1, min(SEEDS, len(xs))).astype(int)
         hull = cv2.convexHull(np.column_stack([xs, ys]).astype(np.int32))[:, 0]
         return GraspDetections(candidates, None, {

@@ -79,6 +79,7 @@ class EpisodeConfig:
     max_attempts: int | None = None  # None: 3 x objects
     pick: dict | None = None  # PickConfig overrides
     unknown_objects: bool = True  # what no template explains: the network on depth blobs
+    on_top_first: bool = True  # ... and on what lies on the detected object, picked first
 
 
 def episode_fn_spec(objects: int) -> str:
@@ -201,7 +202,8 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
     detector = GraspDetector(
         worker_library(config.library or scenario.templates or DEFAULT_LIBRARY),
         matcher=config.method, intrinsics=station.intrinsics(), any_target=True,
-        unknown=unknown_grasper(scenario) if config.unknown_objects else None)
+        unknown=unknown_grasper(scenario) if config.unknown_objects else None,
+        on_top_first=config.on_top_first)
     simulator, cycle = sensed_simulator(scenario, station, detector, config.pick)
     context = simulator.get_mutable_context()
     plant_ctx = station.plant.GetMyContextFromRoot(context)

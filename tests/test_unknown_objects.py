@@ -96,6 +96,53 @@ def test_detector_falls_back_only_when_no_template_is_detected(rendered, grasper
     assert det.GetOutputPort("candidates").Eval(ctx).candidates == []
 
 
+def test_what_lies_on_the_detected_object_is_picked_first(scenario, grasper):
+    """A jello box on its side lying on a book: the book is detected (the jello box's face has
+    no template view); the pixels inside its outline that rise over its top are the jello
+    box, whose network grasps come first: lifting the book would carry it into the bin."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from perception.detector_system import GraspDetector
+    from perception.on_top import covering_blob
+    from perception.templates import TemplateLibrary
+    from station.builder import build_station
+    from station.camera_io import capture
+    from station.paths import DEFAULT_LIBRARY
+    from station.scenes.geometry import resting
+
+    book = resting(get_object("book"), (0.6, 0.0), 0.3)
+    half = 0.5 * get_object(ON_SIDE[0]).extents()[1]
+    on = PlacedObject.from_pose(ON_SIDE[0], RigidTransform(
+        RollPitchYaw(math.pi / 2, 0, 0.3), [0.6, 0.0, 2 * book.position[2] + half + 1e-3]))
+    station = build_station(scenario, SceneSpec(0, "book", [book, on]))
+    frame = capture(station, station.diagram.CreateDefaultContext())
+    library = TemplateLibrary.load(DEFAULT_LIBRARY)
+    builder = DiagramBuilder()
+    st = builder.AddSystem(station.diagram)
+    dets = [builder.AddSystem(GraspDetector(library, intrinsics=station.intrinsics(),
+                                            any_target=True, unknown=grasper,
+                                            on_top_first=flag)) for flag in (True, False)]
+    for det in dets:
+        for port in ("color_image", "depth_image", "X_WC"):
+            builder.Connect(st.GetOutputPort(f"camera.{port}"), det.GetInputPort(port))
+    context = builder.Build().CreateDefaultContext()
+    first, plain = (d.GetOutputPort("candidates").Eval(d.GetMyContextFromRoot(context))
+                    for d in dets)
+    assert plain.candidates and plain.diagnostics["target"] == "book"
+    jello = frame.label == station.object_label(ON_SIDE[0])
+    blob = covering_blob(frame.depth, frame.K, frame.X_WC, plain.diagnostics["target_outline"],
+                         plain.diagnostics["target_pixels"])
+    assert blob is not None and (blob & jello).sum() / (blob | jello).sum() > 0.6
+    assert first.candidates and first.diagnostics["target"] == "unknown"
+    assert first.diagnostics["on_top_of"] == "book"
+    g = first.candidates[0]
+    assert jello[int(round(g.image_grasp.y)), int(round(g.image_grasp.x))]
+    assert np.linalg.norm(g.X_WG[:2, 3] - [0.6, 0.0]) < 0.06
+    alone = covering_blob(frame.depth, frame.K, frame.X_WC, plain.diagnostics["target_outline"],
+                          plain.diagnostics["target_pixels"][:3])
+    assert alone is None  # too few features to know the book's top
+
+
 @pytest.mark.slow  # ~30 s: a whole simulated round
 def test_clear_round_picks_an_object_no_template_explains(scenario):
     from station.clear_task import EpisodeConfig, _perception_round, _Round
