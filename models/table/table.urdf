@@ -21,5 +21,16 @@
         <drake:rigid_hydroelastic/>
       </drake:proximity_properties>
     </collision>
+    <collision name="floor">
+      <origin xyz="0.35 0 -0.8" rpy="0 0 0"/>
+      <geometry><box size="8 8 0.1"/></geometry>
+      <drake:proximity_properties>
+        <drake:mu_static value="0.6"/>
+        <drake:mu_dynamic value="0.5"/>
+        <drake:hunt_crossley_dissipation value="5"/>
+        <drake:point_contact_stiffness value="1000000"/>
+        <drake:rigid_hydroelastic/>
+      </drake:proximity_properties>
+    </collision>
   </link>
 </robot>

@@ -6,6 +6,8 @@ from . import sdf, urdf
 
 TABLE_SIZE = (1.4, 1.4, 0.05)
 TABLE_CENTRE_XY = (0.35, 0.0)  # covers the arm base (origin) and the workspace at x = 0.6
+FLOOR_TOP = -0.75  # m: the floor under the table (a table top 75 cm high)
+FLOOR_SIZE = (8.0, 8.0, 0.1)
 BIN_INNER = (0.35, 0.45)
 BIN_WALL = (0.01, 0.12)  # thickness, height
 BIN_FLOOR = 0.01
@@ -34,15 +36,20 @@ def package_xml() -> str:
 
 
 def table_urdf() -> str:
-    """Table slab (welded by the directives) whose top surface is z = 0 of the model frame.
+    """Table slab (welded by the directives) whose top surface is z = 0 of the model frame,
+    and the floor it stands on (``FLOOR_TOP``, collision only: the camera does not see it),
+    so that an object knocked off the table comes to rest instead of falling for ever (a body
+    in free fall for tens of seconds spins up numerically until the simulation diverges).
 
     The visual is table.obj, a wood-textured box already baked at the slab's pose.
     """
     centre = (TABLE_CENTRE_XY[0], TABLE_CENTRE_XY[1], -TABLE_SIZE[2] / 2)
+    floor = (TABLE_CENTRE_XY[0], TABLE_CENTRE_XY[1], FLOOR_TOP - FLOOR_SIZE[2] / 2)
     return urdf.robot("table", "table_link", [
         urdf.inertial(50.0, sdf.box_inertia(50.0, TABLE_SIZE), centre),
         urdf.visual("visual", urdf.mesh("table.obj")),
         urdf.collision("collision", urdf.box(TABLE_SIZE), SURFACE, urdf.origin(centre)),
+        urdf.collision("floor", urdf.box(FLOOR_SIZE), SURFACE, urdf.origin(floor)),
     ])
 
 
