@@ -268,6 +268,26 @@ def test_objects_rest_stable_on_table() -> None:
         assert np.linalg.norm(p - xyz) < 0.02, name
 
 
+def test_an_object_off_the_table_comes_to_rest_on_the_floor() -> None:
+    """A can dropped beside the table lands on the floor 75 cm down and stays there (with no
+    floor it fell for ever, spinning up until the simulation diverged)."""
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.005), builder)
+    parser = make_parser(plant)
+    (table,) = parser.AddModels(url="package://occgrasp/table/table.urdf")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table_link", table))
+    (mi,) = parser.AddModels(url="package://occgrasp/objects/soda_can/soda_can.urdf")
+    body = plant.GetBodyByName("base_link", mi)
+    plant.SetDefaultFloatingBaseBodyPose(body, RigidTransform([0.35, -0.9, 0.1]))
+    plant.Finalize()
+    sim = Simulator(builder.Build())
+    sim.AdvanceTo(5.0)
+    pctx = plant.GetMyContextFromRoot(sim.get_context())
+    p = body.EvalPoseInWorld(pctx).translation()
+    assert -0.75 < p[2] < -0.6 and np.all(np.isfinite(plant.GetPositions(pctx)))
+    assert np.linalg.norm(body.EvalSpatialVelocityInWorld(pctx).translational()) < 0.01
+
+
 def test_rendered_texture_is_sift_rich() -> None:
     """RenderEngineVtk shows the texture: plenty of SIFT keypoints from 0.8 m."""
     builder = DiagramBuilder()
