@@ -1,0 +1,90 @@
+"""The README's "on top first" figure: a jello box on its side lying on a book.
+
+    python tools/on_top_figure.py [--out docs/images/on_top.png]
+
+Left: what the clear-the-table detector picked before (the book: its template outline mapped
+into the scene, and its best grasp). Right: what it picks now (``perception.on_top``): the
+pixels rising over the book's top inside that outline (tinted), and the network's best grasp
+on them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import cv2
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.systems.framework import DiagramBuilder
+
+from perception.atomic_io import write_image
+from perception.detector_system import GraspDetector
+from perception.figures import draw_grasp
+from perception.on_top import covering_blob
+from perception.templates import TemplateLibrary
+from station.builder import build_station
+from station.camera_io import capture
+from station.catalog import get_object
+from station.clear_task import unknown_grasper
+from station.paths import DEFAULT_LIBRARY
+from station.scenario import load_scenario
+from station.scene_spec import PlacedObject, SceneSpec
+from station.scenes.geometry import resting
+
+CROP = (slice(120, 360), slice(160, 480))  # rows, columns around the two objects
+
+
+def _panel(color: np.ndarray, detections, text: str, blob: np.ndarray | None) -> np.ndarray:
+    img = cv2.cvtColor(np.ascontiguousarray(color[:, :, :3]), cv2.COLOR_RGB2BGR)
+    if blob is not None:
+        img[blob] = (0.5 * img[blob] + 0.5 * np.array([255, 0, 255])).astype(np.uint8)
+    outline = detections.diagnostics.get("target_outline")
+    if outline is not None and blob is None:
+        cv2.polylines(img, [np.round(np.asarray(outline)).astype(np.int32)], True,
+                      (0, 200, 0), 2, cv2.LINE_AA)
+    draw_grasp(img, detections.candidates[0].image_grasp, thickness=2)
+    img = cv2.resize(img[CROP], None, fx=1.5, fy=1.5)
+    cv2.rectangle(img, (0, 0), (img.shape[1], 24), (255, 255, 255), -1)
+    cv2.putText(img, text, (6, 17), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="docs/images/on_top.png")
+    args = p.parse_args()
+    scenario = load_scenario(None)
+    book = resting(get_object("book"), (0.6, 0.0), 0.3)
+    jello = get_object("jello_box")
+    z = 2 * book.position[2] + 0.5 * jello.extents()[1] + 1e-3
+    on = PlacedObject.from_pose(jello.name, RigidTransform(RollPitchYaw(math.pi / 2, 0, 0.3),
+                                                           [0.6, 0.0, z]))
+    station = build_station(scenario, SceneSpec(0, "book", [book, on]))
+    frame = capture(station, station.diagram.CreateDefaultContext())
+    library, grasper = TemplateLibrary.load(DEFAULT_LIBRARY), unknown_grasper(scenario)
+    builder = DiagramBuilder()
+    st = builder.AddSystem(station.diagram)
+    detectors = [builder.AddSystem(GraspDetector(library, intrinsics=station.intrinsics(),
+                                                 any_target=True, unknown=grasper,
+                                                 on_top_first=first)) for first in (False, True)]
+    for det in detectors:
+        for port in ("color_image", "depth_image", "X_WC"):
+            builder.Connect(st.GetOutputPort(f"camera.{port}"), det.GetInputPort(port))
+    context = builder.Build().CreateDefaultContext()
+    before, now = (d.GetOutputPort("candidates").Eval(d.GetMyContextFromRoot(context))
+                   for d in detectors)
+    diag = before.diagnostics
+    blob = covering_blob(frame.depth, frame.K, frame.X_WC, diag["target_outline"],
+                         diag["target_pixels"])
+    figure = np.hstack([
+        _panel(frame.color, before, f"before: {diag['target']} (outline) and its grasp", None),
+        _panel(frame.color, now, f"now: what lies on the {now.diagnostics['on_top_of']} first",
+               blob)])
+    write_image(args.out, figure)
+    print(f"{args.out}: before {diag['target']}, now {now.diagnostics['target']} "
+          f"on top of {now.diagnostics['on_top_of']}")
+
+
+if __name__ == "__main__":
+    main()
