@@ -141,6 +141,9 @@ def test_what_lies_on_the_detected_object_is_picked_first(scenario, grasper):
     alone = covering_blob(frame.depth, frame.K, frame.X_WC, plain.diagnostics["target_outline"],
                           plain.diagnostics["target_pixels"][:3])
     assert alone is None  # too few features to know the book's top
+    holes = np.full_like(frame.depth, np.nan)  # no valid depth at all: nothing lies on it
+    assert covering_blob(holes, frame.K, frame.X_WC, plain.diagnostics["target_outline"],
+                         plain.diagnostics["target_pixels"]) is None
 
 
 @pytest.mark.slow  # ~30 s: a whole simulated round
