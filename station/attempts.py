@@ -11,6 +11,8 @@ from __future__ import annotations
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from station.camera_io import connect_camera
+
 CHUNK_S = 0.25  # sim seconds per AdvanceTo between status checks
 
 
@@ -30,9 +32,7 @@ def sensed_simulator(scenario, station, detector, pick: dict | None = None):
     builder = DiagramBuilder()
     station_system = builder.AddSystem(station.diagram)
     builder.AddSystem(detector)
-    for port in ("color_image", "depth_image", "X_WC"):
-        builder.Connect(station_system.GetOutputPort(f"camera.{port}"),
-                        detector.GetInputPort(port))
+    connect_camera(builder, station_system, detector)
     cycle = add_pick_cycle(builder, station, station_system=station_system,
                            config=pick_config(pick))
     builder.Connect(detector.GetOutputPort("candidates"), cycle.GetInputPort("candidates"))

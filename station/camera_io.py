@@ -1,4 +1,5 @@
-"""Reading the station camera's images out of a Context as numpy arrays."""
+"""Reading the station camera's images out of a Context as numpy arrays, and wiring the
+camera into a grasp source."""
 
 from __future__ import annotations
 
@@ -6,6 +7,17 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.math import RigidTransform
+
+DETECTOR_PORTS = ("color_image", "depth_image", "X_WC")  # what a GraspDetector reads
+
+
+def connect_camera(builder, station_system, system) -> None:
+    """Connect the station camera's ``camera.<port>`` outputs (``station_system``: the
+    station diagram added to ``builder``) to ``system``'s inputs of the same names
+    (``DETECTOR_PORTS``)."""
+    for port in DETECTOR_PORTS:
+        builder.Connect(station_system.GetOutputPort(f"camera.{port}"),
+                        system.GetInputPort(port))
 
 
 @dataclass

@@ -17,6 +17,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from perception.errors import InputError
 from station.builder import Station, build_station
+from station.camera_io import connect_camera
 from station.outcome import pick_outcome
 from station.recording import start_recording, write_recording
 from station.scenario import Scenario, load_scenario
@@ -87,11 +88,7 @@ def add_grasp_source(builder: DiagramBuilder, station: Station, station_system, 
     lib = worker_library(library or DEFAULT_LIBRARY)
     source = builder.AddSystem(GraspDetector(lib, matcher=method, target=target,
                                              intrinsics=station.intrinsics()))
-    builder.Connect(station_system.GetOutputPort("camera.color_image"),
-                    source.GetInputPort("color_image"))
-    builder.Connect(station_system.GetOutputPort("camera.depth_image"),
-                    source.GetInputPort("depth_image"))
-    builder.Connect(station_system.GetOutputPort("camera.X_WC"), source.GetInputPort("X_WC"))
+    connect_camera(builder, station_system, source)
     return source
 
 

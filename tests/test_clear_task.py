@@ -160,6 +160,7 @@ def test_grasp_detector_any_target(scenario, library):
     from pydrake.systems.framework import DiagramBuilder
 
     from perception.detector_system import GraspDetector
+    from station.camera_io import connect_camera
 
     station, _ = _rendered(scenario, [("tea_box_mint", (0.6, -0.06), 0.4),
                                       ("soda_can", (0.62, 0.1), 0.0)])
@@ -168,8 +169,7 @@ def test_grasp_detector_any_target(scenario, library):
     detectors = [builder.AddSystem(GraspDetector(library, intrinsics=station.intrinsics(),
                                                  any_target=flag)) for flag in (True, False)]
     for det in detectors:
-        for port in ("color_image", "depth_image", "X_WC"):
-            builder.Connect(st.GetOutputPort(f"camera.{port}"), det.GetInputPort(port))
+        connect_camera(builder, st, det)
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     any_out, none_out = (d.GetOutputPort("candidates").Eval(d.GetMyContextFromRoot(context))

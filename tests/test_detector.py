@@ -77,14 +77,14 @@ def _detector_diagram(scenario, scene, library):
 
     from perception.detector_system import GraspDetector
     from station.builder import build_station
+    from station.camera_io import connect_camera
 
     station = build_station(scenario, scene)
     builder = DiagramBuilder()
     st = builder.AddSystem(station.diagram)
     det = builder.AddSystem(GraspDetector(library, matcher="ours", target=scene.target,
                                           intrinsics=station.intrinsics()))
-    for port in ("color_image", "depth_image", "X_WC"):
-        builder.Connect(st.GetOutputPort(f"camera.{port}"), det.GetInputPort(port))
+    connect_camera(builder, st, det)
     builder.ExportInput(det.GetInputPort("target"), "target")
     builder.ExportOutput(det.GetOutputPort("candidates"), "candidates")
     builder.ExportOutput(det.GetOutputPort("best_X_WG"), "best_X_WG")

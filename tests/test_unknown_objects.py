@@ -74,6 +74,7 @@ def test_detector_falls_back_only_when_no_template_is_detected(rendered, grasper
 
     from perception.detector_system import GraspDetector
     from perception.templates import TemplateLibrary
+    from station.camera_io import connect_camera
     from station.paths import DEFAULT_LIBRARY
 
     station, _ = rendered
@@ -82,8 +83,7 @@ def test_detector_falls_back_only_when_no_template_is_detected(rendered, grasper
     st = builder.AddSystem(station.diagram)
     det = builder.AddSystem(GraspDetector(library, intrinsics=station.intrinsics(),
                                           any_target=True, unknown=grasper))
-    for port in ("color_image", "depth_image", "X_WC"):
-        builder.Connect(st.GetOutputPort(f"camera.{port}"), det.GetInputPort(port))
+    connect_camera(builder, st, det)
     context = builder.Build().CreateDefaultContext()
     ctx = det.GetMyContextFromRoot(context)
     found = det.GetOutputPort("candidates").Eval(ctx)
@@ -106,7 +106,7 @@ def test_what_lies_on_the_detected_object_is_picked_first(scenario, grasper):
     from perception.on_top import covering_blob
     from perception.templates import TemplateLibrary
     from station.builder import build_station
-    from station.camera_io import capture
+    from station.camera_io import capture, connect_camera
     from station.paths import DEFAULT_LIBRARY
     from station.scenes.geometry import resting
 
@@ -123,8 +123,7 @@ def test_what_lies_on_the_detected_object_is_picked_first(scenario, grasper):
                                             any_target=True, unknown=grasper,
                                             on_top_first=flag)) for flag in (True, False)]
     for det in dets:
-        for port in ("color_image", "depth_image", "X_WC"):
-            builder.Connect(st.GetOutputPort(f"camera.{port}"), det.GetInputPort(port))
+        connect_camera(builder, st, det)
     context = builder.Build().CreateDefaultContext()
     first, plain = (d.GetOutputPort("candidates").Eval(d.GetMyContextFromRoot(context))
                     for d in dets)

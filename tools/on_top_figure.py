@@ -24,7 +24,7 @@ from perception.figures import draw_grasp
 from perception.on_top import covering_blob
 from perception.templates import TemplateLibrary
 from station.builder import build_station
-from station.camera_io import capture
+from station.camera_io import capture, connect_camera
 from station.catalog import get_object
 from station.clear_task import unknown_grasper
 from station.paths import DEFAULT_LIBRARY
@@ -69,8 +69,7 @@ def main() -> None:
                                                  any_target=True, unknown=grasper,
                                                  on_top_first=first)) for first in (False, True)]
     for det in detectors:
-        for port in ("color_image", "depth_image", "X_WC"):
-            builder.Connect(st.GetOutputPort(f"camera.{port}"), det.GetInputPort(port))
+        connect_camera(builder, st, det)
     context = builder.Build().CreateDefaultContext()
     before, now = (d.GetOutputPort("candidates").Eval(d.GetMyContextFromRoot(context))
                    for d in detectors)
