@@ -30,7 +30,7 @@ Plain perception code: no pydrake.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -89,11 +89,16 @@ def score_detection(name: str, det: Detection, mask: np.ndarray | None = None,
 def detect_any(library: TemplateLibrary, color: np.ndarray, depth: np.ndarray | None,
                K: np.ndarray, X_WC: np.ndarray, matcher: str | Matcher = "ours",
                names: Sequence[str] | None = None,
-               near: np.ndarray | None = None) -> GraspDetections:
+               near: np.ndarray | None = None,
+               accept: Callable[[GraspDetections], GraspDetections | None] | None = None,
+               ) -> GraspDetections:
     """The best-supported detection among the templates ``names`` (default: all of
     ``library``) in one scene, as ranked 3D grasps; an empty result with a reason
     (``depth_invalid``, ``no_features``, ``nothing_detected``) otherwise. ``near``: a
-    boolean image; detections whose outline touches it come first (module docstring)."""
+    boolean image; detections whose outline touches it come first (module docstring).
+    ``accept``: called on each lifted detection in rank order; it returns what to output
+    for it (the detection itself or a replacement), or None to pass on to the next one
+    (when it passes on every one, the first lifted detection is output as it is)."""
     t0 = time.perf_counter()
     m = make_matcher(matcher) if isinstance(matcher, str) else matcher
     names = list(names if names is not None else library.names())
@@ -108,7 +113,7 @@ def detect_any(library: TemplateLibrary, color: np.ndarray, depth: np.ndarray | 
     ranking = sorted((score_detection(n, d, matched_view(library.get(n), d).mask, depth)
                       for n, d in detections.items()), key=lambda s: (-s.score, s.name))
     shown = [asdict(s) for s in ranking[:RANKING_SHOWN]]
-    fallback = None
+    fallback = first = None
     for row in ranking:
         if row.score <= 0.0:
             break
@@ -118,10 +123,15 @@ def detect_any(library: TemplateLibrary, color: np.ndarray, depth: np.ndarray | 
             continue
         out.diagnostics.update(target=row.name, score=row.score, ranking=shown,
                                templates=len(names))
+        first = first or out
+        chosen = out if accept is None else accept(out)
+        if chosen is None:
+            continue
         if near is None or _touches(out.diagnostics.get("target_outline"), near):
-            out.diagnostics.update(near=near is not None, wall_s=time.perf_counter() - t0)
-            return out
-        fallback = fallback or out
+            chosen.diagnostics.update(near=near is not None, wall_s=time.perf_counter() - t0)
+            return chosen
+        fallback = fallback or chosen
+    fallback = fallback or first
     if fallback is not None:
         fallback.diagnostics.update(near=False, wall_s=time.perf_counter() - t0)
         return fallback

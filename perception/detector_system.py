@@ -11,7 +11,8 @@ those within ``NEAR_PX`` of the optional abstract ``near`` input (a scene-pixel 
 (P, 2) as a list: the object being retrieved, ``station.retrieve_task``); with an
 ``UnknownObjects`` grasper, what no template explains is grasped model-free
 (``perception.unknown_objects``, ``diagnostics["target"] == "unknown"``), and so is what
-lies on the detected object (``perception.on_top``: it is picked first). Outputs:
+lies on the detected object (``perception.on_top``: it is picked first; when it has no
+grasp, or ``"unknown"`` is excluded, the next detection with nothing on it is). Outputs:
 ``candidates`` (GraspDetections, best first) and ``best_X_WG`` (abstract RigidTransform;
 identity when there is no candidate — the reason is in ``candidates``).
 The detection is cached on the inputs only, so the scene's SIFT runs once per new image.
@@ -132,13 +133,16 @@ class GraspDetector(LeafSystem):
             color, depth, X_WC = self._images(context)
             near = near_mask(self._near_port.Eval(context), depth.shape) \
                 if self._near_port.HasValue(context) else None
+            on_top = None
+            if self._unknown is not None and self._on_top_first:
+                def on_top(found: GraspDetections) -> GraspDetections | None:
+                    return self._lift_on_top(found, color, depth, X_WC, UNKNOWN not in skip)
             found = detect_any(self._lib, color, depth, self._K, X_WC, self._matcher,
-                               [n for n in self._lib.names() if n not in skip], near=near)
-            if self._unknown is None or UNKNOWN in skip or found.reason == DEPTH_INVALID:
+                               [n for n in self._lib.names() if n not in skip], near=near,
+                               accept=on_top)
+            if self._unknown is None or UNKNOWN in skip or found.reason == DEPTH_INVALID \
+                    or found.candidates:
                 return found
-            if found.candidates:
-                return self._lift_on_top(found, color, depth, X_WC) if self._on_top_first \
-                    else found
             return self._unknown.detect(color, depth, self._K, X_WC, found.reason,
                                         found.diagnostics)
         if not name or name not in self._lib:
@@ -149,18 +153,23 @@ class GraspDetector(LeafSystem):
                                  self.intrinsics(color.shape), X_WC, self._matcher)
 
     def _lift_on_top(self, found: GraspDetections, color: np.ndarray, depth: np.ndarray,
-                      X_WC: np.ndarray) -> GraspDetections:
-        """``found``, or the unknown-object grasps of what lies on its object when something
-        does (``perception.on_top``; ``diagnostics["on_top_of"]`` names the object under)."""
+                     X_WC: np.ndarray, grasp_it: bool = True) -> GraspDetections | None:
+        """``found`` when nothing lies on its object (``perception.on_top``); else, with
+        ``grasp_it``, the unknown-object grasps of what does (``diagnostics["on_top_of"]``
+        names the object under); None when what lies on it has no grasp (or ``grasp_it`` is
+        False): picking the object under would carry it along, so another detection is
+        taken (``detect_any``'s ``accept``)."""
         diag = found.diagnostics
         blob = covering_blob(depth, self._K, X_WC, diag.get("target_outline"),
                              diag.get("target_pixels"), self._unknown.table_z)
         if blob is None:
             return found
+        if not grasp_it:
+            return None
         on_top = self._unknown.detect_blob(color, depth, self._K, X_WC, blob, None, {
             "matcher": diag.get("matcher"), "templates": diag.get("templates"),
             "on_top_of": diag.get("target"), "ranking": diag.get("ranking")})
-        return on_top if on_top.candidates else found
+        return on_top if on_top.candidates else None
 
     def _images(self, context) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(RGB image, depth in metres, X_WC 4x4) from the inputs."""

@@ -96,37 +96,56 @@ def test_detector_falls_back_only_when_no_template_is_detected(rendered, grasper
     assert det.GetOutputPort("candidates").Eval(ctx).candidates == []
 
 
-def test_what_lies_on_the_detected_object_is_picked_first(scenario, grasper):
-    """A jello box on its side lying on a book: the book is detected (the jello box's face has
-    no template view); the pixels inside its outline that rise over its top are the jello
-    box, whose network grasps come first: lifting the book would carry it into the bin."""
-    from pydrake.systems.framework import DiagramBuilder
-
-    from perception.detector_system import GraspDetector
-    from perception.on_top import covering_blob
-    from perception.templates import TemplateLibrary
+def _jello_on_book(scenario, *others: PlacedObject):
+    """A station with a jello box on its side lying on a book (and ``others``), and its
+    camera frame."""
     from station.builder import build_station
-    from station.camera_io import capture, connect_camera
-    from station.paths import DEFAULT_LIBRARY
+    from station.camera_io import capture
     from station.scenes.geometry import resting
 
     book = resting(get_object("book"), (0.6, 0.0), 0.3)
     half = 0.5 * get_object(ON_SIDE[0]).extents()[1]
     on = PlacedObject.from_pose(ON_SIDE[0], RigidTransform(
         RollPitchYaw(math.pi / 2, 0, 0.3), [0.6, 0.0, 2 * book.position[2] + half + 1e-3]))
-    station = build_station(scenario, SceneSpec(0, "book", [book, on]))
-    frame = capture(station, station.diagram.CreateDefaultContext())
+    station = build_station(scenario, SceneSpec(0, "book", [book, on, *others]))
+    return station, capture(station, station.diagram.CreateDefaultContext())
+
+
+def _any_target_detections(station, grasper, *specs: tuple[bool, list[str]]):
+    """The candidates of one any-target ``GraspDetector`` per (``on_top_first``, its
+    ``exclude`` input) of ``specs``, in ``station``'s default context."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from perception.detector_system import GraspDetector
+    from perception.templates import TemplateLibrary
+    from station.camera_io import connect_camera
+    from station.paths import DEFAULT_LIBRARY
+
     library = TemplateLibrary.load(DEFAULT_LIBRARY)
     builder = DiagramBuilder()
     st = builder.AddSystem(station.diagram)
     dets = [builder.AddSystem(GraspDetector(library, intrinsics=station.intrinsics(),
                                             any_target=True, unknown=grasper,
-                                            on_top_first=flag)) for flag in (True, False)]
+                                            on_top_first=flag)) for flag, _ in specs]
     for det in dets:
         connect_camera(builder, st, det)
     context = builder.Build().CreateDefaultContext()
-    first, plain = (d.GetOutputPort("candidates").Eval(d.GetMyContextFromRoot(context))
-                    for d in dets)
+    out = []
+    for det, (_, exclude) in zip(dets, specs, strict=True):
+        ctx = det.GetMyContextFromRoot(context)
+        det.GetInputPort("exclude").FixValue(ctx, list(exclude))
+        out.append(det.GetOutputPort("candidates").Eval(ctx))
+    return out
+
+
+def test_what_lies_on_the_detected_object_is_picked_first(scenario, grasper):
+    """A jello box on its side lying on a book: the book is detected (the jello box's face has
+    no template view); the pixels inside its outline that rise over its top are the jello
+    box, whose network grasps come first: lifting the book would carry it into the bin."""
+    from perception.on_top import covering_blob
+
+    station, frame = _jello_on_book(scenario)
+    first, plain = _any_target_detections(station, grasper, (True, []), (False, []))
     assert plain.candidates and plain.diagnostics["target"] == "book"
     jello = frame.label == station.object_label(ON_SIDE[0])
     blob = covering_blob(frame.depth, frame.K, frame.X_WC, plain.diagnostics["target_outline"],
@@ -143,6 +162,22 @@ def test_what_lies_on_the_detected_object_is_picked_first(scenario, grasper):
     holes = np.full_like(frame.depth, np.nan)  # no valid depth at all: nothing lies on it
     assert covering_blob(holes, frame.K, frame.X_WC, plain.diagnostics["target_outline"],
                          plain.diagnostics["target_pixels"]) is None
+
+
+def test_an_object_under_one_that_cannot_be_grasped_is_left_for_another(scenario, grasper):
+    """With unknown objects excluded (the jello box's grasps were refused), the book under
+    it is not picked (the jello box would go along): the detector takes the soup can, whose
+    detection scores below the book's; with nothing else to take, the book is still output
+    (a grasp is better than none)."""
+    can = ("soup_can", CAN[1])
+    station, _ = _jello_on_book(scenario, _upright(*can))
+    plain, first = _any_target_detections(station, grasper, (False, []), (True, ["unknown"]))
+    assert plain.diagnostics["target"] == "book"  # the best-supported template
+    assert first.candidates and first.diagnostics["target"] == can[0]
+    assert np.linalg.norm(first.candidates[0].X_WG[:2, 3] - can[1]) < 0.04
+    alone, _ = _jello_on_book(scenario)
+    only, = _any_target_detections(alone, grasper, (True, ["unknown"]))
+    assert only.candidates and only.diagnostics["target"] == "book"
 
 
 @pytest.mark.slow  # ~30 s: a whole simulated round
