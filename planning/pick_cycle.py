@@ -120,12 +120,15 @@ class PickCycle(LeafSystem):
         """The ``CycleState`` in this system's ``context``."""
         return context.get_abstract_state(self._state).get_value()
 
-    def reset(self, context) -> None:
+    def reset(self, context, keep_missed: bool = False) -> None:
         """Start a new pick in ``context`` (this system's): a fresh ``CycleState`` that looks
-        again from HOME; an arm away from home (a failed cycle) first moves there (RESET)."""
+        again from HOME; an arm away from home (a failed cycle) first moves there (RESET).
+        ``keep_missed``: the grasps that missed so far stay remembered (not repeated)."""
         t = context.get_time()
-        q = self.cycle_state(context).command(t)
-        fresh = CycleState(q_hold=self._q_home.copy(), gripper=self._config.open_width)
+        old = self.cycle_state(context)
+        q = old.command(t)
+        fresh = CycleState(q_hold=self._q_home.copy(), gripper=self._config.open_width,
+                           missed=list(old.missed) if keep_missed else [])
         if q is not None and not np.allclose(q, self._q_home, atol=1e-3):
             fresh = fresh.to(Mode.RESET, t, traj=self._move(q, self._q_home), traj_t0=t)
         context.get_mutable_abstract_state(self._state).set_value(fresh)
@@ -173,7 +176,8 @@ class PickCycle(LeafSystem):
             perceived=list(candidates) if first else s.status.perceived,
             perceive_diagnostics=diagnostics if first else s.status.perceive_diagnostics,
             perceptions=s.status.perceptions + 1,
-            perceive_times=[*s.status.perceive_times, t])
+            perceive_times=[*s.status.perceive_times, t],
+            last_target=diagnostics.get("target") or None)
         ranks = untried(candidates, s.missed, self._config)
         candidates = [candidates[r] for r in ranks]
         if not candidates:

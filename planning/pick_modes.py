@@ -101,6 +101,7 @@ class PickStatus:
     perceive_diagnostics: dict = field(default_factory=dict)  # the source's own diagnostics
     perceptions: int = 0  # PERCEIVE entries (1 + one per re-perception after a miss)
     perceive_times: list[float] = field(default_factory=list)  # sim s of each PERCEIVE
+    last_target: str | None = None  # the object the last PERCEIVE's detection names
 
     @property
     def done(self) -> bool:

@@ -91,14 +91,23 @@ def attempt_entry(judged: dict, status, target: str | None, wall: float, sim: fl
             f"{status.reason}; {reason}"
     if not status.done:
         reason = f"sim time limit in {status.mode}" + (f"; {reason}" if reason else "")
-    executed = any(mode == "APPROACH" for mode, _ in status.history)
-    return {"object": judged["picked"] or target, "target": target, "executed": executed,
+    grasps = sum(mode == "APPROACH" for mode, _ in status.history)
+    return {"object": judged["picked"] or target, "target": target, "executed": grasps > 0,
+            "grasps": grasps,
+            "blocked": status.last_target if plan_failed(status) else None,
             "success": bool(judged["success"]), "reason": None if judged["success"] else reason,
             "collateral": judged["collateral"], "final_mode": status.mode,
             "grasp_source": status.grasp_source, "retries": int(status.retries),
             "candidates": int(status.n_candidates),
             "perceive_wall_s": float(status.perceive_wall_s),
             "plan_wall_s": float(status.plan_wall_s), "wall_s": wall, "sim_s": sim}
+
+
+def plan_failed(status) -> bool:
+    """The cycle ended because PLAN found no executable grasp among its last look's
+    candidates (that look's object is ``status.last_target``)."""
+    modes = [mode for mode, _ in status.history]
+    return len(modes) >= 2 and modes[-1] == "FAILED" and modes[-2] == "PLAN"
 
 
 def nothing_detected(status) -> bool:

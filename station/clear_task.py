@@ -13,12 +13,17 @@ named:
   best analytic grasp's score; objects it already failed on last) and runs the truth cycle
   on it in a station rebuilt from the current object poses (its cycle takes a target body).
 
-An attempt whose plan fails executes no grasp: it is no failed grasp, and its object is
-skipped by the next looks until a pick succeeds. After each attempt the judge
+An attempt is one grasp, as VGN counts them (``EpisodeConfig.retries``, default 0): a
+missed grasp ends it, the judge scores it on its own, and the next attempt looks again
+without repeating a grasp that missed (``PickCycle.reset(keep_missed=True)``, until a pick
+succeeds). An attempt whose plan fails executes no grasp: it is no failed grasp, and its
+object is skipped by the next looks until a pick succeeds; with ``retries`` > 0, so is the
+object of a retry's look (after a missed grasp, which may find another object) when the
+planner refused all its grasps (the attempt's ``blocked``). After each attempt the judge
 (``station.clear_judge``) reads the simulator. The record has ``task: "clear"``, ``family``,
 ``objects`` (names), ``attempts`` (one dict each: object, success, reason, collateral,
-executed, wall_s, sim_s, ...), ``cleared`` (fraction of the objects in the bin at the end),
-``grasp_success_rate`` (picks / executed grasps), ``picks`` and ``left_on_table`` (name:
+executed, grasps, wall_s, sim_s, ...), ``cleared`` (fraction of the objects in the bin at
+the end), ``grasp_success_rate`` (picks / executed grasps), ``picks`` and ``left_on_table`` (name:
 world position of each object neither in the bin nor fallen at the end); ``pick_success`` (the
 runner's required flag) is True when the table was cleared. ``--task clear --objects N``
 runs ``clear_round_N`` of this module (``episode_fn_spec``).
@@ -78,6 +83,7 @@ class EpisodeConfig:
     max_failures: int = 2  # consecutive failed attempts that end a round
     max_attempts: int | None = None  # None: 3 x objects
     pick: dict | None = None  # PickConfig overrides
+    retries: int = 0  # missed grasps retried inside an attempt (0: every grasp is one)
     unknown_objects: bool = True  # what no template explains: the network on depth blobs
     on_top_first: bool = True  # ... and on what lies on the detected object, picked first
 
@@ -86,6 +92,12 @@ def episode_fn_spec(objects: int) -> str:
     """The ``--episode-fn`` of a round of ``objects`` objects (InputError outside 1..9)."""
     check_objects(objects)
     return f"{__name__}:clear_round_{int(objects)}"
+
+
+def attempt_pick(config: EpisodeConfig) -> dict:
+    """The ``PickConfig`` overrides of an attempt: ``config.retries`` retries of a missed
+    grasp (``config.pick`` may override it)."""
+    return {"max_retries": int(config.retries), **(config.pick or {})}
 
 
 def check_objects(objects: int) -> int:
@@ -146,7 +158,8 @@ def _diverged(book: _Round, err: SimulationDiverged) -> None:
 class _Round:
     """Bookkeeping of one round: attempts, the stop rule, the end reason. An attempt that
     executed no grasp (its plan failed) is no failed grasp: its object is skipped by the
-    next looks until a pick succeeds (``skip``)."""
+    next looks until a pick succeeds (``skip``); so is the object of a retry's look (after a
+    missed grasp) whose every grasp the planner refused."""
 
     def __init__(self, config: EpisodeConfig) -> None:
         self.config = config
@@ -161,10 +174,13 @@ class _Round:
         self.attempts.append(attempt)
         if attempt["success"]:
             self.failures, self.skip = 0, []
-        elif attempt["executed"]:
+            return
+        if attempt["executed"]:
             self.failures += 1
-        elif attempt["target"] and attempt["target"] not in self.skip:
-            self.skip.append(attempt["target"])
+        for name in (attempt["target"] if not attempt["executed"] else None,
+                     attempt.get("blocked")):
+            if name and name not in self.skip:
+                self.skip.append(name)
 
     def go_on(self, left: list[str]) -> bool:
         """Whether to attempt again (sets ``end`` when not)."""
@@ -204,14 +220,15 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
         matcher=config.method, intrinsics=station.intrinsics(), any_target=True,
         unknown=unknown_grasper(scenario) if config.unknown_objects else None,
         on_top_first=config.on_top_first)
-    simulator, cycle = sensed_simulator(scenario, station, detector, config.pick)
+    simulator, cycle = sensed_simulator(scenario, station, detector, attempt_pick(config))
     context = simulator.get_mutable_context()
     plant_ctx = station.plant.GetMyContextFromRoot(context)
     box = bin_box(station.plant, station.scene_graph, plant_ctx)
     book.final = object_positions(station, plant_ctx)
     while book.go_on(on_table(book.final, box)):
-        if book.attempts:
-            cycle.reset(cycle.GetMyContextFromRoot(context))
+        if book.attempts:  # grasps that missed are not repeated until a pick succeeds
+            cycle.reset(cycle.GetMyContextFromRoot(context),
+                        keep_missed=not book.attempts[-1]["success"])
         detector.GetInputPort("exclude").FixValue(detector.GetMyContextFromRoot(context),
                                                   list(book.skip))
         wall0, t0 = time.perf_counter(), context.get_time()
@@ -289,7 +306,7 @@ def _oracle_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
         target = choice[0]
         try:
             status, context = truth_attempt(scenario, station, target, config.library,
-                                            config.pick, config.max_sim_seconds)
+                                            attempt_pick(config), config.max_sim_seconds)
         except SimulationDiverged as err:
             _diverged(book, err)
             break
@@ -320,6 +337,7 @@ def run_round(config: EpisodeConfig, seed: int) -> dict:
     attempts = book.attempts
     picks = sum(a["success"] for a in attempts)
     executed = sum(a["executed"] for a in attempts)
+    grasps = sum(a["grasps"] for a in attempts)
     perceive = sum(a["perceive_wall_s"] for a in attempts)
     plan = sum(a["plan_wall_s"] for a in attempts)
     sim_wall = sum(a["wall_s"] for a in attempts)
@@ -331,8 +349,8 @@ def run_round(config: EpisodeConfig, seed: int) -> dict:
         "attempts": attempts, "picks": picks, "in_bin": binned,
         "left_on_table": {n: [round(float(v), 4) for v in book.final[n]] for n in left},
         "cleared": len(binned) / len(scene.objects),
-        "grasp_success_rate": picks / executed if executed else None,
-        "executed": executed, "skipped": len(attempts) - executed,
+        "grasp_success_rate": picks / grasps if grasps else None,
+        "executed": executed, "grasps": grasps, "skipped": len(attempts) - executed,
         "pick_success": cleared, "table_clear": cleared, "end_reason": book.end,
         "reason": None if cleared else book.end, "target": None, "visible_fraction": None,
         "retries": sum(a["retries"] for a in attempts),

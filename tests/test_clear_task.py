@@ -79,6 +79,50 @@ def test_round_stop_rule():
     assert not _Round(EpisodeConfig(objects=2)).go_on([])
 
 
+def test_an_attempt_is_one_grasp_by_default():
+    """Rounds count grasps as VGN does: a missed grasp ends its attempt (no retry inside it)
+    unless ``retries`` or the pick overrides say otherwise."""
+    from planning.pick_modes import pick_config
+    from station.clear_task import EpisodeConfig, attempt_pick
+
+    assert pick_config(attempt_pick(EpisodeConfig())).max_retries == 0
+    assert pick_config(attempt_pick(EpisodeConfig(retries=2))).max_retries == 2
+    assert attempt_pick(EpisodeConfig(pick={"max_retries": 1}))["max_retries"] == 1
+
+
+def test_a_retry_whose_grasps_were_all_refused_skips_its_object():
+    """A missed grasp counts as a failure; the object the look after it found, with every
+    grasp refused by the planner, is skipped by the next looks (cleared by a pick)."""
+    from planning.pick_modes import PickStatus
+    from station.attempts import attempt_entry, plan_failed
+    from station.clear_task import EpisodeConfig, _Round
+
+    looks = ["HOME", "PERCEIVE", "PLAN", "APPROACH", "CLOSE", "RETREAT", "RESET", "PERCEIVE",
+             "PLAN", "FAILED"]
+    retry = PickStatus("FAILED", retries=1, reason="no feasible grasp: #0: ...",
+                       history=[(m, float(i)) for i, m in enumerate(looks)],
+                       last_target="water_bottle")
+    assert plan_failed(retry)
+    missed = PickStatus("FAILED", retries=2, reason="missed grasp: ...",
+                        history=[(m, float(i)) for i, m in enumerate([*looks[:-1], "APPROACH",
+                                                                       "CLOSE", "FAILED"])],
+                        last_target="scissors")
+    assert not plan_failed(missed)
+    judged = {"success": False, "reason": "nothing went into the bin", "picked": None,
+              "collateral": {}}
+    entry = attempt_entry(judged, retry, "scissors", 1.0, 6.0)
+    assert (entry["executed"], entry["target"], entry["blocked"]) == (True, "scissors",
+                                                                      "water_bottle")
+    assert entry["grasps"] == 1
+    again = attempt_entry(judged, missed, "scissors", 1.0, 6.0)
+    assert again["blocked"] is None and again["grasps"] == 2
+    book = _Round(EpisodeConfig(objects=3))
+    book.add(entry)
+    assert book.failures == 1 and book.skip == ["water_bottle"] and book.go_on(["a"])
+    book.add({"success": True, "executed": True, "target": "scissors"})
+    assert book.skip == [] and book.failures == 0
+
+
 def _rendered(scenario, objects):
     """A station of ``objects`` (name, xy, yaw) resting on the table, and its camera frame."""
     from station.builder import build_station
@@ -216,6 +260,10 @@ def test_clear_summary(tmp_path):
     assert ours["by_family"]["packed"]["percent_cleared"] == 40.0
     assert oracle["failed"] == 1 and oracle["percent_cleared"] == 50.0  # timeout: 0 of 5
     assert list(oracle["by_family"]) == ["pile"]
+    retried = _round("sift", "pile", [True, False])
+    retried["attempts"][0]["grasps"] = 3  # two missed grasps retried inside the attempt
+    sift = summarize_clear([retried])["methods"]["sift"]
+    assert (sift["attempts"], sift["grasps"], sift["grasp_success_rate"]) == (2, 4, 0.25)
     table = format_clear_table(summary)
     assert "grasp SR" in table and "packed" in table
     assert plot_clear(summary, tmp_path / "c.png").stat().st_size > 0

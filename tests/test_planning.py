@@ -216,11 +216,13 @@ def cycle_scene(scenario):
     return spec, candidates
 
 
-def _run_cycle(scenario, spec, candidates, t_max: float = 30.0, add_station: bool = True):
+def _run_cycle(scenario, spec, candidates, t_max: float = 30.0, add_station: bool = True,
+               keep: dict | None = None):
     """Simulate a fresh station + ground-truth PickCycle (the oracle's, fed by a constant
     candidate source) until DONE/FAILED.
 
-    With ``add_station`` False, ``add_pick_cycle`` adds the station diagram itself."""
+    With ``add_station`` False, ``add_pick_cycle`` adds the station diagram itself; ``keep``
+    receives the ``cycle`` and its ``context``."""
     station, target = build_station(scenario, spec), spec.target
     builder = DiagramBuilder()
     if add_station:
@@ -240,6 +242,8 @@ def _run_cycle(scenario, spec, candidates, t_max: float = 30.0, add_station: boo
     plant_ctx = station.plant.GetMyContextFromRoot(context)
     positions = {n: station.object_body(n).EvalPoseInWorld(plant_ctx).translation()
                  for n in station.objects}
+    if keep is not None:
+        keep.update(cycle=cycle, context=cycle_ctx)
     return status, positions
 
 
@@ -275,7 +279,8 @@ def test_forced_miss_is_detected_and_retried(scenario, cycle_scene):
     X = np.array(best.X_WG)
     X[2, 3] += 0.05  # 5 cm too high: the pads close above the object
     missed = dataclasses.replace(best, X_WG=X, score=best.score + 1.0)
-    status, positions = _run_cycle(scenario, spec, [missed, *candidates])
+    kept: dict = {}
+    status, positions = _run_cycle(scenario, spec, [missed, *candidates], keep=kept)
     assert status.retries == 1 and len(status.misses) == 1
     assert "closed on air" in status.misses[0]
     modes = [m for m, _ in status.history]
@@ -288,6 +293,14 @@ def test_forced_miss_is_detected_and_retried(scenario, cycle_scene):
     assert status.mode == Mode.DONE.value, status.reason
     assert _in_bin(positions[spec.target])
     _assert_occluders_on_table(spec, positions)
+    # a new pick (the next attempt of a round) may keep remembering the grasp that missed
+    cycle, ctx = kept["cycle"], kept["context"]
+    cycle.reset(ctx, keep_missed=True)
+    state = cycle.cycle_state(ctx)
+    assert len(state.missed) == 1 and np.allclose(state.missed[0], X)
+    assert state.status.retries == 0 and state.mode in (Mode.HOME, Mode.RESET)
+    cycle.reset(ctx)
+    assert cycle.cycle_state(ctx).missed == []
 
 
 def test_cycle_without_candidates_fails_with_the_reason(scenario, cycle_scene):

@@ -201,4 +201,5 @@ def test_forced_miss_reperceives_from_a_new_image_with_the_real_detector():
     assert times == pytest.approx(status.perceive_times)  # evaluated at each PERCEIVE only
     walls = {t: w for t, w in fault.calls}
     assert walls[times[0]] != walls[times[1]]  # a second detection ran, not a cached one
+    assert status.last_target == spec.target  # what the last look's detection names
     assert status.mode == Mode.DONE.value, status.reason

@@ -2,15 +2,16 @@
 
 Per method and per scene family (VGN / GIGA clutter-removal metrics):
 
-* ``grasp_success_rate``: successful attempts / executed attempts (grasps), over all rounds
-  (an attempt whose plan failed executes no grasp: ``skipped``);
+* ``grasp_success_rate``: successful attempts / executed grasps, over all rounds (an
+  attempt whose plan failed executes no grasp: ``skipped``; an attempt that retried a
+  missed grasp executed several: its ``grasps``; records without it count one);
 * ``percent_cleared``: 100 x objects in the bin at the end / objects, over all rounds;
 * ``picks_per_min``: 60 x successful picks / wall seconds of the rounds (one worker's rate);
 * ``mean_round_wall_s`` and ``mean_round_cpu_s`` (the round's process CPU time: its wall
   time on an idle machine);
-* ``rounds``, ``attempts``, ``picks``, ``rounds_cleared`` (table clear), ``failed`` (rounds
-  that raised, timed out or crashed: they count as rounds with nothing cleared, of as many
-  objects as the method's largest round).
+* ``rounds``, ``attempts`` (executed), ``grasps``, ``picks``, ``rounds_cleared`` (table
+  clear), ``failed`` (rounds that raised, timed out or crashed: they count as rounds with
+  nothing cleared, of as many objects as the method's largest round).
 """
 
 from __future__ import annotations
@@ -43,15 +44,16 @@ def summarize_rounds(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     tried = [a for r in records for a in (r.get("attempts") or [])]
     attempts = [a for a in tried if a.get("executed", True)]
     picks = sum(bool(a.get("success")) for a in attempts)
+    grasps = sum(int(a.get("grasps", 1)) for a in attempts)
     usual = max((int(r.get("n_objects") or 0) for r in records), default=0)  # failed rounds
     objects = sum(int(r.get("n_objects") or usual) for r in records)
     binned = sum(len(r.get("in_bin") or []) for r in records)
     wall = sum(float(r.get("wall_seconds") or 0.0) for r in records)
-    ci = wilson_interval(picks, len(attempts))
+    ci = wilson_interval(picks, grasps)
     return {
-        "rounds": len(records), "attempts": len(attempts), "picks": picks,
+        "rounds": len(records), "attempts": len(attempts), "grasps": grasps, "picks": picks,
         "skipped": len(tried) - len(attempts),
-        "grasp_success_rate": round(picks / len(attempts), _DIGITS) if attempts else None,
+        "grasp_success_rate": round(picks / grasps, _DIGITS) if grasps else None,
         "grasp_success_ci95": None if ci is None else [round(v, _DIGITS) for v in ci],
         "percent_cleared": round(100.0 * binned / objects, 2) if objects else None,
         "rounds_cleared": sum(r.get("table_clear") is True for r in records),
