@@ -16,7 +16,9 @@ signed-distance queries of the robot's collision shapes at the points
 its open position to the object's edge must hold no foreign point (a jaw landing on or
 pinching an occluder), nothing foreign may lie between the jaws, and the palm must be clear.
 It chooses the opening (wide, else narrow) and raises the grasp over a low obstacle under a
-jaw while the pads still overlap the target.
+jaw while the pads still overlap the target, unless its top is round across the jaws. It
+first tries the grasp moved onto the target's widest part (``planning.grasp_centring``: a
+can's axis, not a chord beside it), then the grasp as perceived.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from perception.grasp import GraspCandidate
 from perception.gripper_model import GripperGeometry, default_gripper
 from perception.scene_cloud import SceneCloud, voxel_downsample
 from planning.cloud_collision import HeightMap, ShapeSet, body_shapes, world_shapes
+from planning.grasp_centring import centre_on_target, rounded_across
 from planning.planning_scene import ARM, GRASP_FRAME, GRIPPER, KINDS, PlanningScene
 
 CARRIED_VOXEL = 0.01  # m: the carried target's points, checked against the static cell
@@ -46,6 +49,7 @@ class SensedSceneConfig:
     narrow_clearance: float = 0.008  # m per side (second try)
     jaw_margin: float = 0.004  # m grown around each jaw's swept volume
     min_overlap: float = 0.012  # m of pad below the target's top when raised over an obstacle
+    centre: bool = True  # move each grasp onto the target's widest part first (fallback: as is)
     raise_margin: float = 0.005  # m above the highest obstacle point under a jaw
     min_points: int = 5  # fewer foreign points than this in a volume are sensor noise
     extrude_step: float = 0.01  # m between the extruded copies of the target's points
@@ -189,18 +193,36 @@ class SensedPlanningScene(PlanningScene):
         """(the candidate with its opening and height chosen, "") or (None, why it fails)."""
         cfg = self.config
         X_WG = np.asarray(candidate.X_WG, float)
+        poses = [(X_WG, float(candidate.width))]
+        centred = centre_on_target(X_WG, self.cloud.target_points, candidate.width,
+                                   self.geometry) if cfg.centre else None
+        if centred is not None:
+            poses.insert(0, centred)
+        first_why = None
+        for X, width in poses:
+            checked, why = self._jaws(candidate, X, width)
+            if checked is not None:
+                return checked, ""
+            first_why = first_why or why
+        return None, first_why
+
+    def _jaws(self, candidate: GraspCandidate, X_WG: np.ndarray,
+              width: float) -> tuple[GraspCandidate | None, str]:
+        """``grasp_check`` of ``candidate`` at pose ``X_WG`` for an object ``width`` wide."""
+        cfg = self.config
         why = "no opening fits"
         for clearance in (cfg.wide_clearance, cfg.narrow_clearance):
-            opening = min(self.open_width, candidate.width + 2.0 * clearance)
-            if opening < candidate.width:
-                return None, f"object {1000 * candidate.width:.0f} mm wider than the gripper"
-            lift, why = self._jaw_obstacles(X_WG, candidate.width, opening)
+            opening = min(self.open_width, width + 2.0 * clearance)
+            if opening < width:
+                return None, f"object {1000 * width:.0f} mm wider than the gripper"
+            lift, why = self._jaw_obstacles(X_WG, width, opening)
             if lift is None:
                 continue
             if lift > 0.0:
                 X_WG = X_WG.copy()
                 X_WG[2, 3] += lift
-            return dataclasses.replace(candidate, X_WG=X_WG, opening=float(opening)), ""
+            return dataclasses.replace(candidate, X_WG=X_WG, width=float(width),
+                                       opening=float(opening)), ""
         return None, why
 
     def _jaw_obstacles(self, X_WG: np.ndarray, width: float,
@@ -245,6 +267,10 @@ class SensedPlanningScene(PlanningScene):
         if tip - lift - top < cfg.min_overlap:
             return None, (f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above "
                           "its fingertip")
+        if rounded_across(target, g, cfg.min_points):
+            return None, (f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above "
+                          "its fingertip, and raised the pads would squeeze the round target "
+                          "above its widest part")
         return lift, ""
 
     def _under_target(self, foreign: np.ndarray, target: np.ndarray) -> np.ndarray:

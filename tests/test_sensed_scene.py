@@ -47,10 +47,18 @@ def staged():
     lean = PlacedObject.from_pose(OCCLUDER, RigidTransform(
         tilt @ RotationMatrix(occ.resting_rotation()),
         [X0 + 0.045, Y0 + half_y + 0.028, 0.045]))
-    station = build_station(scenario, SceneSpec(0, TARGET, [target, lean]))
+    return _sensed(scenario, [target, lean], TARGET)
+
+
+def _sensed(scenario, objects: list[PlacedObject], target: str, **config):
+    """(station, the sensed planning scene of its camera frame with ``target`` detected by
+    ``ours``, the arm's default joints); ``config``: ``SensedSceneConfig`` fields."""
+    from planning.sensed_scene import SensedSceneConfig
+
+    station = build_station(scenario, SceneSpec(0, target, objects))
     context = station.diagram.CreateDefaultContext()
     frame = capture(station, context)
-    det = detect_candidates(TemplateLibrary.load(DEFAULT_LIBRARY).get(TARGET), frame.color,
+    det = detect_candidates(TemplateLibrary.load(DEFAULT_LIBRARY).get(target), frame.color,
                             frame.depth, frame.K, frame.X_WC, "ours")
     assert det.diagnostics.get("target_outline"), det.reason
     d = det.diagnostics
@@ -58,7 +66,8 @@ def staged():
                         np.asarray(d["target_outline"]), d["target_depth"],
                         seeds=np.asarray(d["target_pixels"]))
     q0 = station.plant.GetDefaultPositions(station.arm)
-    scene = SensedPlanningScene(station.diagram, station.plant, station.scene_graph, q0, cloud)
+    scene = SensedPlanningScene(station.diagram, station.plant, station.scene_graph, q0, cloud,
+                                config=SensedSceneConfig(**config))
     return station, scene, q0
 
 
@@ -102,6 +111,31 @@ def test_jaw_on_the_leaning_occluder_is_rejected_and_the_clear_grasp_planned(sta
     box = bin_box(station.plant, station.scene_graph)
     carried = RigidTransform(plan.poses.place) @ RigidTransform(plan.X_GO)
     assert np.linalg.norm(carried.translation()[:2] - box.center) < 0.03
+
+
+def test_a_grasp_beside_a_standing_cans_axis_is_planned_on_the_axis():
+    """A tuna can standing alone, a grasp rectangle 20 mm beside its axis (a 75 mm chord of
+    its 85 mm): the jaws are moved onto the axis and opened for the diameter; with
+    ``centre=False`` the grasp stays where it was put."""
+    from perception.grasp3d import grasp_point_height
+    from station.scenes.geometry import resting
+
+    scenario = load_scenario()
+    info = get_object("tuna_can")
+    can = resting(info, (X0, Y0), 0.0)
+    z = grasp_point_height(2 * can.position[2])
+    X = RigidTransform(top_down_rotation(np.array([1.0, 0.0])), [X0, Y0 + 0.02, z])
+    chord = GraspCandidate(X.GetAsMatrix4(), 1.0, 0.075, "test")
+    for centre in (True, False):
+        _, scene, _ = _sensed(scenario, [can], "tuna_can", centre=centre)
+        checked, why = scene.grasp_check(chord)
+        assert checked is not None, why
+        offset = np.asarray(checked.X_WG)[:2, 3] - [X0, Y0]
+        if centre:
+            assert np.linalg.norm(offset) < 0.005, offset
+            assert checked.width > 0.08 and checked.opening > checked.width
+        else:
+            assert offset[1] == pytest.approx(0.02) and checked.width == 0.075
 
 
 def test_cloud_collision_queries_see_a_finger_in_the_occluder(staged):

@@ -1,0 +1,98 @@
+"""Where the sensed target says the jaws should close: pure geometry on the target's points.
+
+A transferred grasp rectangle scores well on the Cornell metric yet may cross a round
+object off its axis: on a standing can a rectangle 20 mm beside the axis closes on a chord,
+the pads meet the wall at an angle and squeeze the can out of the hand. And a grasp raised
+over a neighbour may squeeze a can lying on its side above its widest part, pushing it down
+and out when lifted. Both show in the target's sensed points, in the grasp frame G (x the
+closing axis, y the approach, pointing down, z across the fingers):
+
+* ``centre_on_target`` slides the grasp across the fingers (G.z) to the middle of the
+  offsets where the target is widest between the jaws, and along the closing axis to the
+  middle of the target there, so that both pads touch at once (a box, as wide everywhere,
+  keeps its offset);
+* ``rounded_across`` says whether the target's top falls away on both sides of the jaws'
+  middle (a round profile): such a target is not raised over (its widest part is lower
+  than the camera sees well).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from perception.gripper_model import GripperGeometry
+
+MAX_SHIFT = 0.03  # m across the fingers
+SHIFT_STEP = 0.002  # m between the offsets tried
+WIDEST_TOL = 0.003  # m: offsets this close to the widest extent count as widest
+LINE_HALF = 0.004  # m: the points within this of a closing line measure its extent
+MIN_POINTS = 5
+ROUND_DROP = 0.15  # of the half extent: a top falling away more on both sides is round
+
+
+def to_grasp_frame(X_WG: np.ndarray, points_W: np.ndarray) -> np.ndarray:
+    """(N, 3) world points in the grasp frame of the 4x4 pose ``X_WG``."""
+    X_GW = np.linalg.inv(np.asarray(X_WG, float))
+    return np.asarray(points_W, float) @ X_GW[:3, :3].T + X_GW[:3, 3]
+
+
+def _extent(points_G: np.ndarray, dz: float, half_width: float) -> tuple[float, float] | None:
+    """(extent along x, its middle) of the points within ``half_width`` of offset ``dz``."""
+    band = points_G[np.abs(points_G[:, 2] - dz) <= half_width]
+    if len(band) < MIN_POINTS:
+        return None
+    lo, hi = float(band[:, 0].min()), float(band[:, 0].max())
+    return hi - lo, 0.5 * (lo + hi)
+
+
+def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,
+                     geometry: GripperGeometry) -> tuple[np.ndarray, float] | None:
+    """(the grasp pose moved onto the target's widest part, the width there) or None when
+    the target's points above the fingertips do not say (too few in the finger band).
+
+    Offsets across the fingers from -``MAX_SHIFT`` to ``MAX_SHIFT``: the target's extent
+    along the closing line at each (its points within ``LINE_HALF`` of it); of the
+    contiguous offsets around the widest one that come within ``WIDEST_TOL`` of it, the
+    middle one; then the closing axis is centred on the target's extent there. The width
+    is at least ``width``."""
+    X_WG = np.asarray(X_WG, float)
+    pts = to_grasp_frame(X_WG, target_W)
+    pts = pts[pts[:, 1] <= geometry.fingertip_below]  # above the fingertips
+    half = LINE_HALF
+    offsets = np.arange(-MAX_SHIFT, MAX_SHIFT + 1e-9, SHIFT_STEP)
+    rows = [_extent(pts, float(dz), half) for dz in offsets]
+    known = [i for i, r in enumerate(rows) if r is not None]
+    if not known or rows[len(offsets) // 2] is None:
+        return None
+    widest = max(rows[i][0] for i in known)
+    best = max(known, key=lambda i: (rows[i][0], -abs(offsets[i])))
+    lo = hi = best
+    while lo - 1 >= 0 and rows[lo - 1] is not None and rows[lo - 1][0] >= widest - WIDEST_TOL:
+        lo -= 1
+    while hi + 1 < len(rows) and rows[hi + 1] is not None and \
+            rows[hi + 1][0] >= widest - WIDEST_TOL:
+        hi += 1
+    dz = 0.5 * (offsets[lo] + offsets[hi])
+    extent, middle = _extent(pts, float(dz), half) or rows[best]
+    moved = X_WG.copy()
+    moved[:3, 3] = X_WG[:3, 3] + X_WG[:3, 0] * middle + X_WG[:3, 2] * dz
+    return moved, max(float(width), extent)
+
+
+def rounded_across(target_G: np.ndarray, geometry: GripperGeometry,
+                   min_points: int = MIN_POINTS) -> bool:
+    """Whether the target's top falls away on both sides of the closing axis (a can lying
+    across the jaws, not a box): the median height of its points in the outer quarters of
+    its extent in the finger band lies more than ``ROUND_DROP`` x half that extent below the
+    median of the middle half, on both sides."""
+    band = target_G[np.abs(target_G[:, 2]) <= 0.5 * geometry.finger_width]
+    if len(band) < 3 * min_points:
+        return False
+    x, y = band[:, 0], band[:, 1]
+    lo, hi = float(x.min()), float(x.max())
+    quarter = 0.25 * (hi - lo)
+    parts = (x <= lo + quarter, np.abs(x - 0.5 * (lo + hi)) <= quarter, x >= hi - quarter)
+    if min(int(m.sum()) for m in parts) < min_points:
+        return False
+    left, middle, right = (float(np.median(y[m])) for m in parts)
+    return min(left, right) - middle > ROUND_DROP * 2.0 * quarter  # G.y points down

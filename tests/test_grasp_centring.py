@@ -1,0 +1,70 @@
+"""Grasps moved onto the sensed target's widest part, and round tops not raised over: on
+points sampled from the surfaces a top-down camera sees of a can and a box."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from perception.grasp3d import top_down_frame
+from perception.gripper_model import default_gripper
+from planning.grasp_centring import centre_on_target, rounded_across, to_grasp_frame
+
+GRIPPER = default_gripper()
+STEP = 0.0025  # m between samples, about the cloud's voxel size at the camera's distance
+
+
+def _grid(lo, hi):
+    xs, ys = np.meshgrid(np.arange(lo[0], hi[0] + 1e-9, STEP), np.arange(lo[1], hi[1] + 1e-9,
+                                                                          STEP))
+    return xs.ravel(), ys.ravel()
+
+
+def standing_can(r: float = 0.033, h: float = 0.12) -> np.ndarray:
+    """Its top disk and the upper half of its wall on the side facing the camera (+x)."""
+    x, y = _grid((-r, -r), (r, r))
+    disk = np.c_[x, y, np.full_like(x, h)][np.hypot(x, y) <= r]
+    a, z = np.meshgrid(np.linspace(-np.pi / 2, np.pi / 2, 45), np.arange(h / 2, h, STEP))
+    wall = np.c_[r * np.cos(a.ravel()), r * np.sin(a.ravel()), z.ravel()]
+    return np.vstack([disk, wall])
+
+
+def lying_can(r: float = 0.033, length: float = 0.12) -> np.ndarray:
+    """The upper half of a can lying along world y (axis at height r)."""
+    a, y = np.meshgrid(np.linspace(0.05, np.pi - 0.05, 60), np.arange(-length / 2, length / 2,
+                                                                        STEP))
+    return np.c_[r * np.cos(a.ravel()), y.ravel(), r + r * np.sin(a.ravel())]
+
+
+def box_top(sx: float = 0.06, sy: float = 0.15, h: float = 0.05) -> np.ndarray:
+    x, y = _grid((-sx / 2, -sy / 2), (sx / 2, sy / 2))
+    return np.c_[x, y, np.full_like(x, h)]
+
+
+def test_a_grasp_beside_a_standing_cans_axis_moves_onto_it():
+    """A rectangle 20 mm beside the axis closes on a 53 mm chord of a 66 mm can: the grasp
+    moves across the fingers onto the axis and its width becomes the diameter."""
+    X = top_down_frame(np.array([1.0, 0.0]), np.array([0.004, 0.020, 0.095]))
+    moved, width = centre_on_target(X, standing_can(), 0.053, GRIPPER)
+    assert np.linalg.norm(moved[:2, 3]) < 0.004, moved[:3, 3]
+    assert moved[2, 3] == X[2, 3] and np.allclose(moved[:3, :3], X[:3, :3])
+    assert 0.062 < width < 0.068
+
+
+def test_a_grasp_across_a_box_keeps_its_place_along_the_box():
+    """A box is as wide everywhere along its length: the offset across the fingers stays,
+    the closing axis is centred between its sides."""
+    X = top_down_frame(np.array([1.0, 0.0]), np.array([0.006, 0.020, 0.035]))
+    moved, width = centre_on_target(X, box_top(), 0.055, GRIPPER)
+    assert abs(moved[0, 3]) < 0.002 and abs(moved[1, 3] - 0.020) < 0.003, moved[:3, 3]
+    assert 0.057 < width < 0.062
+    far = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.5, 0.035]))
+    assert centre_on_target(far, box_top(), 0.055, GRIPPER) is None  # nothing between jaws
+
+
+def test_a_can_lying_across_the_jaws_is_round_a_box_is_not():
+    X = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.04]))
+    assert rounded_across(to_grasp_frame(X, lying_can()), GRIPPER)
+    assert not rounded_across(to_grasp_frame(X, box_top()), GRIPPER)
+    assert not rounded_across(to_grasp_frame(X, standing_can()), GRIPPER)
+    along = top_down_frame(np.array([0.0, 1.0]), np.array([0.0, 0.0, 0.04]))
+    assert not rounded_across(to_grasp_frame(along, lying_can()), GRIPPER)  # along its axis
