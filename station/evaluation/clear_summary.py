@@ -91,14 +91,14 @@ def _fmt(x: float | None, spec: str) -> str:
 
 
 def format_clear_table(summary: Mapping[str, Any]) -> str:
-    """One row per method and family: rounds, attempts, success rate, cleared, picks/min."""
-    head = (f"{'method':<10}{'family':<9}{'rounds':>7}{'attempts':>9}{'grasp SR':>9}"
+    """One row per method and family: rounds, grasps, success rate, cleared, picks/min."""
+    head = (f"{'method':<10}{'family':<9}{'rounds':>7}{'grasps':>9}{'grasp SR':>9}"
             f"{'cleared %':>10}{'cleared':>8}{'picks/min':>10}{'round s':>9}{'cpu s':>7}"
             f"{'failed':>7}")
     lines = ["clear the table", head]
     for name, m in summary["methods"].items():
         for family, row in [("all", m), *m["by_family"].items()]:
-            lines.append(f"{name:<10}{family:<9}{row['rounds']:>7}{row['attempts']:>9}"
+            lines.append(f"{name:<10}{family:<9}{row['rounds']:>7}{row['grasps']:>9}"
                          f"{_fmt(row['grasp_success_rate'], '.3f'):>9}"
                          f"{_fmt(row['percent_cleared'], '.1f'):>10}"
                          f"{row['rounds_cleared']:>8}{_fmt(row['picks_per_min'], '.2f'):>10}"
