@@ -35,7 +35,7 @@ from perception.grasp import GraspCandidate
 from perception.gripper_model import GripperGeometry, default_gripper
 from perception.scene_cloud import SceneCloud, voxel_downsample
 from planning.cloud_collision import HeightMap, ShapeSet, body_shapes, world_shapes
-from planning.grasp_centring import centre_on_target, rounded_across
+from planning.grasp_centring import centre_on_target, rounded_across, to_grasp_frame
 from planning.planning_scene import ARM, GRASP_FRAME, GRIPPER, KINDS, PlanningScene
 
 CARRIED_VOXEL = 0.01  # m: the carried target's points, checked against the static cell
@@ -229,12 +229,8 @@ class SensedPlanningScene(PlanningScene):
                        opening: float) -> tuple[float | None, str]:
         """(how far to raise the grasp, "") for a clear or raisable grasp, else (None, why)."""
         cfg, g = self.config, self.geometry
-        to_G = np.linalg.inv(X_WG)
-
-        def local(points: np.ndarray) -> np.ndarray:
-            return points @ to_G[:3, :3].T + to_G[:3, 3]
-
-        foreign, target = local(self.cloud.foreign_points), local(self.cloud.target_points)
+        foreign = to_grasp_frame(X_WG, self.cloud.foreign_points)
+        target = to_grasp_frame(X_WG, self.cloud.target_points)
         across = np.abs(foreign[:, 2]) <= 0.5 * g.finger_width + cfg.jaw_margin
         tip, root = g.fingertip_below, g.fingertip_below - g.finger_length
         along = (foreign[:, 1] <= tip + cfg.jaw_margin) & (foreign[:, 1] >= root)

@@ -19,6 +19,7 @@ from pydrake.math import RigidTransform
 from perception.atomic_io import write_image
 from perception.grasp import GraspCandidate
 from perception.grasp3d import grasp_point_height
+from perception.labeler import project
 from perception.scene_cloud import sense_cloud
 from planning.run_pick import station_workspace
 from planning.sensed_scene import SensedPlanningScene
@@ -34,13 +35,6 @@ CAN = (0.6, 0.0)
 CROP = (slice(140, 340), slice(220, 420))  # rows, columns around the can
 
 
-def _project(K: np.ndarray, X_WC: np.ndarray, p_W: np.ndarray) -> np.ndarray:
-    """(N, 2) pixels of world points (N, 3)."""
-    p_C = (np.linalg.inv(X_WC) @ np.c_[p_W, np.ones(len(p_W))].T)[:3].T
-    return np.c_[K[0, 0] * p_C[:, 0] / p_C[:, 2] + K[0, 2], K[1, 1] * p_C[:, 1] / p_C[:, 2]
-                 + K[1, 2]]
-
-
 def _draw_jaws(img: np.ndarray, K, X_WC, X_WG: np.ndarray, opening: float, thickness: float,
                finger_width: float, bgr) -> None:
     """Each jaw's footprint at the grasp height, and the closing line between them."""
@@ -50,10 +44,10 @@ def _draw_jaws(img: np.ndarray, K, X_WC, X_WG: np.ndarray, opening: float, thick
         outer = inner + side * thickness * x
         corners = np.array([inner - 0.5 * finger_width * z, outer - 0.5 * finger_width * z,
                             outer + 0.5 * finger_width * z, inner + 0.5 * finger_width * z])
-        cv2.polylines(img, [np.round(_project(K, X_WC, corners)).astype(np.int32)], True, bgr,
+        cv2.polylines(img, [np.round(project(corners, K, X_WC)).astype(np.int32)], True, bgr,
                       2, cv2.LINE_AA)
-    ends = np.round(_project(K, X_WC, np.array([o - 0.5 * opening * x,
-                                                 o + 0.5 * opening * x]))).astype(int)
+    ends = np.round(project(np.array([o - 0.5 * opening * x, o + 0.5 * opening * x]), K,
+                            X_WC)).astype(int)
     cv2.line(img, tuple(ends[0]), tuple(ends[1]), bgr, 1, cv2.LINE_AA)
 
 
