@@ -36,19 +36,22 @@ def to_grasp_frame(X_WG: np.ndarray, points_W: np.ndarray) -> np.ndarray:
     return np.asarray(points_W, float) @ X_GW[:3, :3].T + X_GW[:3, 3]
 
 
-def _extent(points_G: np.ndarray, dz: float, half_width: float) -> tuple[float, float] | None:
+def _extent(points_G: np.ndarray, dz: float, half_width: float,
+            min_points: int) -> tuple[float, float] | None:
     """(extent along x, its middle) of the points within ``half_width`` of offset ``dz``."""
     band = points_G[np.abs(points_G[:, 2] - dz) <= half_width]
-    if len(band) < MIN_POINTS:
+    if len(band) < min_points:
         return None
     lo, hi = float(band[:, 0].min()), float(band[:, 0].max())
     return hi - lo, 0.5 * (lo + hi)
 
 
 def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,
-                     geometry: GripperGeometry) -> tuple[np.ndarray, float] | None:
+                     geometry: GripperGeometry,
+                     min_points: int = MIN_POINTS) -> tuple[np.ndarray, float] | None:
     """(the grasp pose moved onto the target's widest part, the width there) or None when
-    the target's points above the fingertips do not say (too few in the finger band).
+    the target's points above the fingertips do not say (fewer than ``min_points`` on the
+    closing line).
 
     Offsets across the fingers from -``MAX_SHIFT`` to ``MAX_SHIFT``: the target's extent
     along the closing line at each (its points within ``LINE_HALF`` of it); of the
@@ -60,7 +63,7 @@ def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,
     pts = pts[pts[:, 1] <= geometry.fingertip_below]  # above the fingertips
     half = LINE_HALF
     offsets = np.arange(-MAX_SHIFT, MAX_SHIFT + 1e-9, SHIFT_STEP)
-    rows = [_extent(pts, float(dz), half) for dz in offsets]
+    rows = [_extent(pts, float(dz), half, min_points) for dz in offsets]
     known = [i for i, r in enumerate(rows) if r is not None]
     if not known or rows[len(offsets) // 2] is None:
         return None
@@ -73,7 +76,7 @@ def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,
             rows[hi + 1][0] >= widest - WIDEST_TOL:
         hi += 1
     dz = 0.5 * (offsets[lo] + offsets[hi])
-    extent, middle = _extent(pts, float(dz), half) or rows[best]
+    extent, middle = _extent(pts, float(dz), half, min_points) or rows[best]
     moved = X_WG.copy()
     moved[:3, 3] = X_WG[:3, 3] + X_WG[:3, 0] * middle + X_WG[:3, 2] * dz
     return moved, max(float(width), extent)

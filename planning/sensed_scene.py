@@ -195,7 +195,7 @@ class SensedPlanningScene(PlanningScene):
         X_WG = np.asarray(candidate.X_WG, float)
         poses = [(X_WG, float(candidate.width))]
         centred = centre_on_target(X_WG, self.cloud.target_points, candidate.width,
-                                   self.geometry) if cfg.centre else None
+                                   self.geometry, cfg.min_points) if cfg.centre else None
         if centred is not None:
             poses.insert(0, centred)
         first_why = None
