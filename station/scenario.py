@@ -58,6 +58,7 @@ class SceneConfig:
     workspace_center: list[float] = field(default_factory=lambda: [0.6, 0.0])
     workspace_half_extent: list[float] = field(default_factory=lambda: [0.14, 0.14])
     settle_seconds: float = 1.0
+    settle_max_seconds: float = 3.0  # pile / packed: settle until at rest, at most this
     max_attempts: int = 8
     max_subseeds: int = 6
 

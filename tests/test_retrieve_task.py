@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-# dev seed 8719 at 0.49 requested: a pile whose tea box lies under a pair of scissors
+# dev seed 8196 at 0.49 requested: a pile whose tuna can lies under a cracker box
 # (the scene has no collision-free top-down grasp on it: ``graspable`` False)
-SEED, VISIBLE = 8719, 0.49226262417821776
+SEED, VISIBLE = 8196, 0.49381800463745895
 
 
 def _near_scene(scenario):
@@ -140,19 +140,20 @@ def _attempts(record):
     return [(a["role"], a["object"], a["executed"], a["success"]) for a in record["attempts"]]
 
 
-def test_ours_moves_the_scissors_off_the_tea_box_then_picks_it():
-    """Camera only: the tea box's grasps are blocked (nothing executed), the detector names
-    the scissors lying on it, they go into the bin, and the next look picks the tea box."""
+def test_ours_moves_the_cracker_box_off_the_tuna_can_then_picks_it():
+    """Camera only: no grasp of the tuna can transfers to its visible part (nothing
+    executed), the cracker box lying on it goes into the bin, and the next look picks the
+    tuna can."""
     from station.retrieve_task import EpisodeConfig, run_retrieval
 
     record = run_retrieval(EpisodeConfig(method="ours", visible_fraction=VISIBLE,
                                          scene_family="pile", declutter=3), SEED)
-    assert record["graspable"] is False and record["target"] == "tea_box"
+    assert record["graspable"] is False and record["target"] == "tuna_can"
     assert record["pick_success"] and record["target_in_bin"], record["attempts"]
-    assert record["removed"] == ["scissors"] and record["removal_grasps"] == 1
-    assert _attempts(record) == [("target", "tea_box", False, False),
-                                 ("remove", "scissors", True, True),
-                                 ("target", "tea_box", True, True)]
+    assert record["removed"] == ["cracker_box"] and record["removal_grasps"] == 1
+    assert _attempts(record) == [("target", "tuna_can", False, False),
+                                 ("remove", "cracker_box", True, True),
+                                 ("target", "tuna_can", True, True)]
 
     none = run_retrieval(EpisodeConfig(method="ours", visible_fraction=VISIBLE,
                                        scene_family="pile", declutter=0), SEED)
@@ -161,9 +162,9 @@ def test_ours_moves_the_scissors_off_the_tea_box_then_picks_it():
 
 
 @pytest.mark.slow
-def test_oracle_retrieves_the_tea_box_on_ground_truth():
+def test_oracle_retrieves_the_tuna_can_on_ground_truth():
     """The oracle on the same scene: its target grasps are all blocked, it removes the
-    most graspable object touching the tea box's pixels and then picks the tea box."""
+    most graspable object touching the tuna can's pixels and then picks the tuna can."""
     from station.retrieve_task import EpisodeConfig, run_retrieval
 
     record = run_retrieval(EpisodeConfig(method="oracle", visible_fraction=VISIBLE,

@@ -127,3 +127,38 @@ def test_rig_visible_fraction_equals_the_station_measure():
         assert np.array_equal(label, rig.label(context))
         measured.append(fraction)
     assert 0.0 < min(measured) < 1.0
+
+
+def test_pile_scenes_are_at_rest():
+    """A pile is kept only once everything has come to rest: started again from its saved
+    poses (velocities zero) at the station's step, no object moves 1 cm (objects dropped on
+    the target used to be saved mid-tumble after 1 s, and some slid 2-17 cm further)."""
+    from station.scenes.rig import scene_rig
+
+    rig = scene_rig(load_scenario(), station_step=True)
+    for seed in PILE_SEEDS:
+        spec = _scene("pile", seed)
+        _, settled, _ = rig.settle(spec.objects, 1.0)
+        moved = {a.name: float(np.linalg.norm(a.pose().translation() - b.pose().translation()))
+                 for a, b in zip(spec.objects, settled, strict=True)}
+        assert max(moved.values()) < 0.01, (seed, moved)
+
+
+def test_a_can_rolling_on_its_side_counts_as_at_rest_a_slide_does_not():
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    from station.scenes.rig import _moving
+
+    r, phi = 0.033, 0.3
+    lying = RotationMatrix.MakeYRotation(0.5 * np.pi)  # the can's axis (body z) along x
+    then = RigidTransform(lying, [0.6, 0.0, r])
+    rolled = RigidTransform(RotationMatrix.MakeXRotation(phi) @ lying, [0.6, r * phi, r])
+    slid = RigidTransform(lying, [0.6, 0.0, r + 0.004])
+    standing = RigidTransform([0.6, 0.0, r])
+    history = [[then, standing], [then, standing], [rolled, RigidTransform([0.6, 0.01, r])]]
+    assert _moving(history, ["can", "box"], [True, False]) == ["box"]
+    assert _moving(history, ["can", "box"], [False, False]) == ["can", "box"]
+    assert _moving([[then], [then], [slid]], ["can"], [True]) == ["can"]  # it rose: no roll
+    assert _moving(history[:2], ["can", "box"], [True, False]) == ["can", "box"]  # too short
+    upright = [[standing], [standing], [RigidTransform([0.6, 0.01, r])]]
+    assert _moving(upright, ["can"], [True]) == ["can"]  # a standing can slides, not rolls

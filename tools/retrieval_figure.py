@@ -1,6 +1,6 @@
 """The README's retrieval figure: what the camera sees before each attempt of one episode.
 
-    python tools/retrieval_figure.py [--seed 8719] [--out docs/images/retrieval.png]
+    python tools/retrieval_figure.py [--seed 8196] [--out docs/images/retrieval.png]
 
 Runs ``station.retrieve_task.run_retrieval`` (method ``ours``, a ``pile`` scene of the
 ``dev`` split) and saves the colour image at the start of each attempt, side by side, each
@@ -23,8 +23,8 @@ PANEL_W = 320
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seed", type=int, default=8719)
-    p.add_argument("--visible", type=float, default=0.49226262417821776)
+    p.add_argument("--seed", type=int, default=8196)
+    p.add_argument("--visible", type=float, default=0.49381800463745895)
     p.add_argument("--out", default="docs/images/retrieval.png")
     args = p.parse_args()
 

@@ -95,10 +95,13 @@ class _Bracket:
 
 
 def _attempt_failure(rig, fam, comp, scenario, settled, label, frac, alone,
-                     d, in_view: bool) -> str | None:
+                     d, in_view: bool, moving: list[str]) -> str | None:
     radius = TABLE_RADIUS.get(fam.name, WIDE_TABLE_RADIUS)
     if not on_table(settled, scenario, radius):
         return "an object fell off the table or out of the workspace"
+    if moving:
+        return (f"{', '.join(moving)} still moving after "
+                f"{scenario.scene.settle_max_seconds:g} s of settling")
     outside = out_of_view(rig, settled) if in_view else []
     if outside:
         return f"{', '.join(outside)} came to rest outside the camera's view"
@@ -135,7 +138,9 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
     if not 0.0 < lo <= hi <= 1.0:
         raise InputError(f"visible fraction range must satisfy 0 < lo <= hi <= 1, got {lo}..{hi}")
     goal, tol = 0.5 * (lo + hi), cfg.tolerance
-    rig = scene_rig(scenario)
+    to_rest = getattr(fam, "settle_to_rest", False)
+    rig = scene_rig(scenario, station_step=to_rest)
+    max_settle = cfg.settle_max_seconds if to_rest else None
     reasons = []
     for subseed in range(cfg.max_subseeds):
         comp = fam.compose(scenario, seed, subseed, target)
@@ -149,10 +154,11 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
         tries, bracket = _Tries(), _Bracket()
         d = None if goal >= 1.0 - tol or not fam.searchable else bracket.next(goal)
         for attempt in range(1, cfg.max_attempts + 1):
-            context, settled = rig.settle(fam.place(comp, scenario, d), cfg.settle_seconds)
+            context, settled, moving = rig.settle(fam.place(comp, scenario, d),
+                                                  cfg.settle_seconds, max_settle)
             frac, seen, alone, label = rig.visible_fraction(comp.target.name, context)
             failure = _attempt_failure(rig, fam, comp, scenario, settled, label, frac,
-                                       alone, d, in_view)
+                                       alone, d, in_view, moving)
             log.debug("seed %d sub %d attempt %d d=%s visible=%.3f %s", seed, subseed,
                       attempt, d, frac, failure or "")
             if failure is None and lo - tol <= frac <= hi + tol:

@@ -113,6 +113,7 @@ class Pile:
 
     name = "pile"
     searchable = True
+    settle_to_rest = True  # dropped objects tumble: settle at the station's step until at rest
     min_cover = 0.03  # with objects dropped on it, at least this much of the target is hidden
 
     def compose(self, scenario: Scenario, seed: int, subseed: int,
@@ -210,7 +211,8 @@ class Packed:
     """Composition and placement of the ``packed`` family (rows of touching objects)."""
 
     name = "packed"
-    searchable = False  # nothing is put on the target: there is no cover to search
+    searchable = False
+    settle_to_rest = True  # nothing is put on the target: there is no cover to search
     min_cover = 0.0
 
     def compose(self, scenario: Scenario, seed: int, subseed: int,

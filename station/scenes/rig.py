@@ -5,16 +5,22 @@ and slows settling. The rig holds the table, *every* catalog object and the stat
 built once per process and scenario: a scene puts its objects on the table and parks the rest
 far below the floor, out of view (each falling freely, touching nothing). Renders and
 settled poses are those of the station camera and plant configuration (stepped at
-``SETTLE_TIME_STEP`` at least); only the arm, out of the camera's workspace view at home, is
+``SETTLE_TIME_STEP`` at least, or at the station's step for families that settle to
+rest); only the arm, out of the camera's workspace view at home, is
 absent. At 0.01 s a thin box (scissors, spatula, jello box: 2-3 cm) rocks on the table in a
 4-step limit cycle (about +-0.4 mm and 3-5 rad/s; at 0.005 s it comes to rest), so the
 stillness check seldom ends a settle before ``settle_seconds``: the settled poses are within
-a millimetre of rest, and the station, stepped at 0.005 s, brings them to rest.
+a millimetre of rest, and the station, stepped at 0.005 s, brings them to rest. That holds
+for ``lean`` scenes, which are placed at rest. Objects dropped on a pile still tumble and
+slide after 1 s, and objects stacked on objects jitter by millimetres at 0.01 s: the
+``pile`` and ``packed`` families settle at the station's step until everything is at rest,
+up to ``max_seconds``, and the rig reports what still moves (the generator refuses it).
 """
 
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +31,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from station.camera_io import render_label
-from station.catalog import load_catalog
+from station.catalog import get_object, load_catalog
 from station.occlusion import visible_counts
 from station.scenario import Scenario
 from station.scene_spec import PlacedObject
@@ -35,6 +41,34 @@ TABLE_URL = "package://occgrasp/table/table.urdf"
 PARK_Z = -50.0  # m: parked objects start here, 1 m apart in x
 MIN_SETTLE, SETTLE_CHECK = 0.3, 0.1  # s: settling stops early once everything is still
 SETTLE_TIME_STEP = 0.01  # s: the rig's plant steps at least this long (settling only)
+REST_WINDOW, REST_MOVE, REST_TURN = 0.2, 1e-3, 0.01  # s, m, rad: at rest over the window
+
+
+def _moving(history: list[list[RigidTransform]], names: list[str],
+            rollers: list[bool]) -> list[str]:
+    """Names whose pose changed by ``REST_MOVE`` / ``REST_TURN`` or more over the last
+    ``REST_WINDOW`` s of ``history`` (poses every ``SETTLE_CHECK`` s): all of them while the
+    history is shorter. A window of whole 4-step cycles does not see thin boxes rock. A
+    cylinder (``rollers``) that only rolls on its side counts as at rest: with its velocity
+    zeroed, as a saved scene starts, it lies still where it is."""
+    back = round(REST_WINDOW / SETTLE_CHECK)
+    if len(history) <= back:
+        return list(names)
+    now, then = history[-1], history[-1 - back]
+    return [n for n, a, b, roller in zip(names, now, then, rollers, strict=True)
+            if not (roller and _only_rolls(a, b)) and (
+                np.linalg.norm(a.translation() - b.translation()) >= REST_MOVE
+                or b.rotation().InvertAndCompose(a.rotation()).ToAngleAxis().angle()
+                >= REST_TURN)]
+
+
+def _only_rolls(a: RigidTransform, b: RigidTransform) -> bool:
+    """Whether a cylinder (axis: body z) went from pose ``b`` to ``a`` by rolling on its
+    side: axis level and unturned, centre height and position along the axis unchanged."""
+    axis, before = a.rotation().col(2), b.rotation().col(2)
+    step = a.translation() - b.translation()
+    return bool(abs(axis[2]) < 0.2 and float(np.dot(axis, before)) > math.cos(REST_TURN)
+                and abs(step[2]) < REST_MOVE and abs(float(np.dot(step, axis))) < REST_MOVE)
 
 
 def _still(V, speed: float = 0.005, rate: float = 0.05) -> bool:
@@ -81,25 +115,43 @@ class SceneRig:
             self.plant.SetFreeBodyPose(plant_ctx, self.object_body(name), poses.get(
                 name, RigidTransform([float(k), 0.0, PARK_Z])))
 
-    def settle(self, placed: list[PlacedObject], seconds: float):
-        """Simulate from ``placed`` until they are still (checked every ``SETTLE_CHECK`` s after
-        ``MIN_SETTLE`` s) or ``seconds`` have passed; returns (the simulated context, which
-        also holds the contacts, and the settled objects)."""
+    def settle(self, placed: list[PlacedObject], seconds: float,
+               max_seconds: float | None = None):
+        """Simulate from ``placed``, checking every ``SETTLE_CHECK`` s. Without
+        ``max_seconds``: for ``seconds``, ending early once every object's velocity is
+        still (after ``MIN_SETTLE`` s). With it: until every object is at rest (its velocity
+        still, or its pose held over the last ``REST_WINDOW`` s: ``_moving``), after
+        ``MIN_SETTLE`` s and for at most ``max_seconds``. Returns (the simulated context,
+        which also holds the contacts, the settled objects, the names of those still moving
+        at the end: always empty without ``max_seconds``)."""
+        to_rest = max_seconds is not None
+        limit = max_seconds if to_rest else seconds
         context = self.context_with(placed)
         plant_ctx = self.plant.GetMyMutableContextFromRoot(context)
         bodies = [self.object_body(o.name) for o in placed]
+        names = [o.name for o in placed]
+        rollers = [get_object(n).shape == "cylinder" for n in names]
         simulator = Simulator(self.diagram, context)
-        t = 0.0
-        while t < seconds - 1e-9:
-            t = min(seconds, t + SETTLE_CHECK)
+        history: list[list[RigidTransform]] = []
+        t, moving = 0.0, list(names) if to_rest else []
+        while t < limit - 1e-9:
+            t = min(limit, t + SETTLE_CHECK)
             simulator.AdvanceTo(t)
-            if t >= MIN_SETTLE and all(
-                    _still(self.plant.EvalBodySpatialVelocityInWorld(plant_ctx, b))
-                    for b in bodies):
+            if to_rest:
+                history.append([self.plant.EvalBodyPoseInWorld(plant_ctx, b) for b in bodies])
+            if t < MIN_SETTLE:
+                continue
+            if all(_still(self.plant.EvalBodySpatialVelocityInWorld(plant_ctx, b))
+                   for b in bodies):
+                moving = []
                 break
+            if to_rest:
+                moving = _moving(history, names, rollers)
+                if not moving:
+                    break
         settled = [PlacedObject.from_pose(o.name, self.plant.EvalBodyPoseInWorld(plant_ctx, b))
                    for o, b in zip(placed, bodies, strict=True)]
-        return context, settled
+        return context, settled, moving
 
     def label(self, context) -> np.ndarray:
         return render_label(self, context)
@@ -126,23 +178,28 @@ class SceneRig:
 _RIGS: dict[str, SceneRig] = {}
 
 
-def _rig_key(scenario: Scenario) -> str:
+def _rig_key(scenario: Scenario, time_step: float) -> str:
     from pydrake.common.yaml import yaml_dump_typed
 
-    return yaml_dump_typed(scenario.camera) + yaml_dump_typed(scenario.plant_config)
+    return (yaml_dump_typed(scenario.camera) + yaml_dump_typed(scenario.plant_config)
+            + repr(time_step))
 
 
-def scene_rig(scenario: Scenario) -> SceneRig:
-    """The process's rig for ``scenario``'s camera and plant configuration (built once)."""
+def scene_rig(scenario: Scenario, station_step: bool = False) -> SceneRig:
+    """The process's rig for ``scenario``'s camera and plant configuration (built once per
+    step): stepped at ``SETTLE_TIME_STEP`` at least, or with ``station_step`` at the
+    station's own plant step (what a pile needs to come to rest)."""
     from station.builder import _add_camera
     from station.paths import register_packages
 
-    key = _rig_key(scenario)
+    step = scenario.plant_config.time_step
+    step = step if station_step else max(step, SETTLE_TIME_STEP)
+    key = _rig_key(scenario, step)
     if key in _RIGS:
         return _RIGS[key]
     builder = DiagramBuilder()
     config = copy.deepcopy(scenario.plant_config)
-    config.time_step = max(config.time_step, SETTLE_TIME_STEP)
+    config.time_step = step
     plant, scene_graph = AddMultibodyPlant(config, builder)
     parser = Parser(plant)
     register_packages(parser.package_map())
