@@ -63,7 +63,8 @@ FAMILIES = ("pile", "packed")
 VISIBLE = (0.05, 1.0)  # no target is named: any visibility of the generator's anchor object
 PILE_MIN = 5  # the families put at least 4 others around their anchor object
 MAX_OBJECTS = 9  # ... and at most 8
-_ROUND_FN = re.compile(r"clear_round_([1-9]\d*)")
+_ROUND_FN = re.compile(r"clear_round_([1-9]\d*)(?:_retries_([0-9]))?")
+MAX_RETRIES = 3  # missed grasps an attempt may retry inside itself (--retries)
 UNKNOWN_REACH = 0.32  # m around the workspace centre where unknown objects are looked for
 _NET: dict = {}
 
@@ -88,10 +89,15 @@ class EpisodeConfig:
     on_top_first: bool = True  # ... and on what lies on the detected object, picked first
 
 
-def episode_fn_spec(objects: int) -> str:
-    """The ``--episode-fn`` of a round of ``objects`` objects (InputError outside 1..9)."""
+def episode_fn_spec(objects: int, retries: int = 0) -> str:
+    """The ``--episode-fn`` of a round of ``objects`` objects whose attempts retry a missed
+    grasp ``retries`` times (InputError outside 1..9 / 0..``MAX_RETRIES``)."""
     check_objects(objects)
-    return f"{__name__}:clear_round_{int(objects)}"
+    if isinstance(retries, bool) or not isinstance(retries, int) or \
+            not 0 <= retries <= MAX_RETRIES:
+        raise InputError(f"--retries takes 0..{MAX_RETRIES} retries of a missed grasp, got "
+                         f"{retries!r}")
+    return f"{__name__}:clear_round_{int(objects)}" + (f"_retries_{retries}" if retries else "")
 
 
 def attempt_pick(config: EpisodeConfig) -> dict:
@@ -110,14 +116,15 @@ def check_objects(objects: int) -> int:
 
 
 def __getattr__(name: str) -> Callable[[EpisodeConfig, int], dict]:
-    """``clear_round_N``: ``run_round`` with ``objects=N`` (the runner's episode function)."""
+    """``clear_round_N`` (``_retries_R``): ``run_round`` with ``objects=N`` (and
+    ``retries=R``): the runner's episode function."""
     match = _ROUND_FN.fullmatch(name)
     if match is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    n = int(match.group(1))
+    n, retries = int(match.group(1)), int(match.group(2) or 0)
 
     def round_of_n(config: EpisodeConfig, seed: int) -> dict:
-        return run_round(dataclasses.replace(config, objects=n), seed)
+        return run_round(dataclasses.replace(config, objects=n, retries=retries), seed)
 
     round_of_n.__name__ = name
     return round_of_n

@@ -331,6 +331,9 @@ def test_oracle_round_runs_to_the_end_and_resumes(tmp_path):
     ("--task clear --scenes lean", "pile or packed"),
     ("--task clear --episode-fn tests.episode_fixtures:deterministic", "drop --episode-fn"),
     ("--rounds 2", "--rounds needs --task clear"),
+    ("--retries 1", "--retries needs --task clear"),
+    ("--task clear --retries 7", "--retries takes 0..3"),
+    ("--task clear --retries x", "--retries must be an integer"),
 ])
 def test_evaluate_clear_bad_input(tmp_path, capsys, extra, match):
     from station.cli import main
@@ -369,3 +372,22 @@ def test_a_diverging_simulation_ends_the_round_and_keeps_its_attempts(scenario):
     except SimulationDiverged as err:
         _diverged(book, err)
     assert book.end.startswith("simulation diverged (at ") and len(book.attempts) == 1
+
+
+def test_retries_name_the_round_function():
+    """``--retries R`` runs rounds whose attempts retry a missed grasp R times; 0 keeps the
+    plain name (so earlier runs resume)."""
+    import station.clear_task as clear
+
+    assert clear.episode_fn_spec(5) == "station.clear_task:clear_round_5"
+    assert clear.episode_fn_spec(5, 2) == "station.clear_task:clear_round_5_retries_2"
+    seen = {}
+    original = clear.run_round
+    try:
+        clear.run_round = lambda config, seed: seen.update(objects=config.objects,
+                                                           retries=config.retries)
+        clear.clear_round_3_retries_2(clear.EpisodeConfig(), 1)
+    finally:
+        clear.run_round = original
+    assert seen == {"objects": 3, "retries": 2}
+    assert clear.attempt_pick(clear.EpisodeConfig(retries=2))["max_retries"] == 2

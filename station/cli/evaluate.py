@@ -23,6 +23,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="--task retrieve: removal grasps allowed before the target (4)")
     p.add_argument("--objects", default="5", help="objects per clear-the-table round (5)")
     p.add_argument("--rounds", default=None, help="--task clear: rounds per method (= --episodes)")
+    p.add_argument("--retries", default=None,
+                   help="--task clear: missed grasps an attempt retries inside itself (0..3; "
+                        "default 0: every grasp is an attempt)")
     p.add_argument("--methods", default=",".join(KNOWN_METHODS),
                    help=f"comma-separated, from {','.join(KNOWN_METHODS)}")
     p.add_argument("--visible", default="0.3:1.0",
@@ -87,6 +90,8 @@ def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]
         raise InputError("--rounds needs --task clear (use --episodes)")
     if args.task != "retrieve" and args.declutter is not None:
         raise InputError("--declutter needs --task retrieve")
+    if args.task != "clear" and args.retries is not None:
+        raise InputError("--retries needs --task clear")
     if args.task == "single":
         return args.episodes, args.episode_fn, args.scenes, args.timeout or "120"
     if args.episode_fn != DEFAULT_EPISODE_FN:
@@ -100,7 +105,9 @@ def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]
         raise InputError("--task clear takes --scenes pile or packed")
     from station.clear_task import episode_fn_spec
 
-    return (args.rounds or args.episodes, episode_fn_spec(_number(args.objects, "objects")),
+    return (args.rounds or args.episodes,
+            episode_fn_spec(_number(args.objects, "objects"), _number(args.retries or "0",
+                                                                      "retries")),
             args.scenes or "pile", args.timeout or "900")
 
 
