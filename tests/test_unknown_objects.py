@@ -101,13 +101,9 @@ def _jello_on_book(scenario, *others: PlacedObject):
     camera frame."""
     from station.builder import build_station
     from station.camera_io import capture
-    from station.scenes.geometry import resting
+    from station.staged_scenes import jello_on_book
 
-    book = resting(get_object("book"), (0.6, 0.0), 0.3)
-    half = 0.5 * get_object(ON_SIDE[0]).extents()[1]
-    on = PlacedObject.from_pose(ON_SIDE[0], RigidTransform(
-        RollPitchYaw(math.pi / 2, 0, 0.3), [0.6, 0.0, 2 * book.position[2] + half + 1e-3]))
-    station = build_station(scenario, SceneSpec(0, "book", [book, on, *others]))
+    station = build_station(scenario, jello_on_book(*others))
     return station, capture(station, station.diagram.CreateDefaultContext())
 
 

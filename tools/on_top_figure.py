@@ -11,11 +11,9 @@ on them.
 from __future__ import annotations
 
 import argparse
-import math
 
 import cv2
 import numpy as np
-from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import DiagramBuilder
 
 from perception.atomic_io import write_image
@@ -25,12 +23,10 @@ from perception.on_top import covering_blob
 from perception.templates import TemplateLibrary
 from station.builder import build_station
 from station.camera_io import capture, connect_camera
-from station.catalog import get_object
 from station.clear_task import unknown_grasper
 from station.paths import DEFAULT_LIBRARY
 from station.scenario import load_scenario
-from station.scene_spec import PlacedObject, SceneSpec
-from station.scenes.geometry import resting
+from station.staged_scenes import jello_on_book
 
 CROP = (slice(120, 360), slice(160, 480))  # rows, columns around the two objects
 
@@ -55,12 +51,7 @@ def main() -> None:
     p.add_argument("--out", default="docs/images/on_top.png")
     args = p.parse_args()
     scenario = load_scenario(None)
-    book = resting(get_object("book"), (0.6, 0.0), 0.3)
-    jello = get_object("jello_box")
-    z = 2 * book.position[2] + 0.5 * jello.extents()[1] + 1e-3
-    on = PlacedObject.from_pose(jello.name, RigidTransform(RollPitchYaw(math.pi / 2, 0, 0.3),
-                                                           [0.6, 0.0, z]))
-    station = build_station(scenario, SceneSpec(0, "book", [book, on]))
+    station = build_station(scenario, jello_on_book())
     frame = capture(station, station.diagram.CreateDefaultContext())
     library, grasper = TemplateLibrary.load(DEFAULT_LIBRARY), unknown_grasper(scenario)
     builder = DiagramBuilder()
