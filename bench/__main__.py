@@ -12,6 +12,7 @@ from perception.atomic_io import atomic_write_json
 BENCHMARKS = [
     ("station_bench", "bench_render"),
     ("station_bench", "bench_scene_generation"),
+    ("station_bench", "bench_pile_settling"),
     ("episode_bench", "bench_pick_cycle"),
     ("episode_bench", "bench_episode_throughput"),
     ("planning_bench", "bench_planning_scenes"),

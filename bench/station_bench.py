@@ -40,3 +40,38 @@ def bench_scene_generation(seeds=(1, 2, 3)) -> dict:
         generate_scene(scenario, seed=seed)
         times.append(time.perf_counter() - start)
     return {"scene_generation_s_mean": float(np.mean(times))}
+
+
+def bench_pile_settling(seeds=(11, 12, 13, 14), visible=(0.3, 0.5)) -> dict:
+    """``pile`` scenes settled to rest (the station's step, until every pose holds) against
+    the legacy settle (1 s at 0.01 s, the baseline) on the same seeds: wall seconds per
+    scene, and how far the saved objects still move when started again at the station's
+    step for 1 s (the most-moved object of each scene, mean and max)."""
+    from station.scenario import load_scenario
+    from station.scene_generator import generate_scene
+    from station.scenes import FAMILIES
+    from station.scenes.rig import scene_rig
+
+    scenario = load_scenario()
+    check = scene_rig(scenario, station_step=True)
+    pile = FAMILIES["pile"]
+    figures = {}
+    for label, to_rest in (("legacy", False), ("at_rest", True)):
+        pile.settle_to_rest = to_rest
+        try:
+            times, moved = [], []
+            for seed in seeds:
+                start = time.perf_counter()
+                spec = generate_scene(scenario, seed, visible, family="pile")
+                times.append(time.perf_counter() - start)
+                _, again, _ = check.settle(spec.objects, 1.0)
+                moved.append(max(float(np.linalg.norm(np.subtract(a.position, b.position)))
+                                 for a, b in zip(spec.objects, again, strict=True)))
+        finally:
+            del pile.settle_to_rest  # back to the class's setting
+        figures[f"{label}_s_per_scene"] = float(np.mean(times))
+        figures[f"{label}_moved_after_mm_mean"] = 1e3 * float(np.mean(moved))
+        figures[f"{label}_moved_after_mm_max"] = 1e3 * float(np.max(moved))
+    figures["time_ratio_at_rest_vs_legacy"] = (figures["at_rest_s_per_scene"]
+                                               / figures["legacy_s_per_scene"])
+    return figures
