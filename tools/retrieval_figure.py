@@ -56,10 +56,10 @@ def main() -> None:
         captions.append(f"{attempt['role']}: {attempt['object']} - {verdict}")
     for frame, text in zip(frames + last, [*captions, "after"], strict=True):
         img = cv2.resize(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR), (PANEL_W, PANEL_W * 3 // 4))
-        cv2.rectangle(img, (0, 0), (PANEL_W, 22), (255, 255, 255), -1)
-        cv2.putText(img, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1,
+        caption = np.full((22, PANEL_W, 3), 255, np.uint8)  # above the image, hiding nothing
+        cv2.putText(caption, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1,
                     cv2.LINE_AA)
-        panels.append(img)
+        panels.append(np.vstack([caption, img]))
     write_image(args.out, np.hstack(panels))
     print(f"{args.out}: {len(panels)} attempts, target {record['target']}, "
           f"{record['end_reason']}")
