@@ -42,7 +42,7 @@ def bench_scene_generation(seeds=(1, 2, 3)) -> dict:
     return {"scene_generation_s_mean": float(np.mean(times))}
 
 
-def bench_pile_settling(seeds=(11, 12, 13, 14), visible=(0.3, 0.5)) -> dict:
+def bench_pile_settling(seeds=tuple(range(8)), visible=(0.3, 0.5)) -> dict:
     """``pile`` scenes settled to rest (the station's step, until every pose holds) against
     the legacy settle (1 s at 0.01 s, the baseline) on the same seeds: wall seconds per
     scene, and how far the saved objects still move when started again at the station's
