@@ -140,7 +140,7 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
     goal, tol = 0.5 * (lo + hi), cfg.tolerance
     to_rest = getattr(fam, "settle_to_rest", False)
     rig = scene_rig(scenario, station_step=to_rest)
-    max_settle = cfg.settle_max_seconds if to_rest else None
+    settle_s = cfg.settle_max_seconds if to_rest else cfg.settle_seconds
     reasons = []
     for subseed in range(cfg.max_subseeds):
         comp = fam.compose(scenario, seed, subseed, target)
@@ -154,8 +154,8 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
         tries, bracket = _Tries(), _Bracket()
         d = None if goal >= 1.0 - tol or not fam.searchable else bracket.next(goal)
         for attempt in range(1, cfg.max_attempts + 1):
-            context, settled, moving = rig.settle(fam.place(comp, scenario, d),
-                                                  cfg.settle_seconds, max_settle)
+            context, settled, moving = rig.settle(fam.place(comp, scenario, d), settle_s,
+                                                  to_rest)
             frac, seen, alone, label = rig.visible_fraction(comp.target.name, context)
             failure = _attempt_failure(rig, fam, comp, scenario, settled, label, frac,
                                        alone, d, in_view, moving)

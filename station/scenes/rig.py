@@ -14,7 +14,8 @@ a millimetre of rest, and the station, stepped at 0.005 s, brings them to rest. 
 for ``lean`` scenes, which are placed at rest. Objects dropped on a pile still tumble and
 slide after 1 s, and objects stacked on objects jitter by millimetres at 0.01 s: the
 ``pile`` and ``packed`` families settle at the station's step until everything is at rest,
-up to ``max_seconds``, and the rig reports what still moves (the generator refuses it).
+up to ``scene.settle_max_seconds``, and the rig reports what still moves (the generator
+refuses it).
 """
 
 from __future__ import annotations
@@ -115,17 +116,13 @@ class SceneRig:
             self.plant.SetFreeBodyPose(plant_ctx, self.object_body(name), poses.get(
                 name, RigidTransform([float(k), 0.0, PARK_Z])))
 
-    def settle(self, placed: list[PlacedObject], seconds: float,
-               max_seconds: float | None = None):
-        """Simulate from ``placed``, checking every ``SETTLE_CHECK`` s. Without
-        ``max_seconds``: for ``seconds``, ending early once every object's velocity is
-        still (after ``MIN_SETTLE`` s). With it: until every object is at rest (its velocity
-        still, or its pose held over the last ``REST_WINDOW`` s: ``_moving``), after
-        ``MIN_SETTLE`` s and for at most ``max_seconds``. Returns (the simulated context,
-        which also holds the contacts, the settled objects, the names of those still moving
-        at the end: always empty without ``max_seconds``)."""
-        to_rest = max_seconds is not None
-        limit = max_seconds if to_rest else seconds
+    def settle(self, placed: list[PlacedObject], seconds: float, to_rest: bool = False):
+        """Simulate from ``placed`` for at most ``seconds``, checking every ``SETTLE_CHECK``
+        s after ``MIN_SETTLE`` s: it ends early once every object's velocity is still and,
+        with ``to_rest``, once every object is at rest (its pose held over the last
+        ``REST_WINDOW`` s: ``_moving``). Returns (the simulated context, which also holds
+        the contacts, the settled objects, the names of those still moving at the end:
+        always empty without ``to_rest``)."""
         context = self.context_with(placed)
         plant_ctx = self.plant.GetMyMutableContextFromRoot(context)
         bodies = [self.object_body(o.name) for o in placed]
@@ -134,8 +131,8 @@ class SceneRig:
         simulator = Simulator(self.diagram, context)
         history: list[list[RigidTransform]] = []
         t, moving = 0.0, list(names) if to_rest else []
-        while t < limit - 1e-9:
-            t = min(limit, t + SETTLE_CHECK)
+        while t < seconds - 1e-9:
+            t = min(seconds, t + SETTLE_CHECK)
             simulator.AdvanceTo(t)
             if to_rest:
                 history.append([self.plant.EvalBodyPoseInWorld(plant_ctx, b) for b in bodies])
