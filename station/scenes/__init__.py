@@ -138,7 +138,7 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
     if not 0.0 < lo <= hi <= 1.0:
         raise InputError(f"visible fraction range must satisfy 0 < lo <= hi <= 1, got {lo}..{hi}")
     goal, tol = 0.5 * (lo + hi), cfg.tolerance
-    to_rest = getattr(fam, "settle_to_rest", False)
+    to_rest = fam.settle_to_rest
     rig = scene_rig(scenario, station_step=to_rest)
     settle_s = cfg.settle_max_seconds if to_rest else cfg.settle_seconds
     reasons = []

@@ -50,6 +50,7 @@ class Lean:
     """Composition, placement and the free-end check of the ``lean`` family."""
 
     name = "lean"
+    settle_to_rest = False  # placed at rest: settle_seconds at the rig's 0.01 s step
     searchable = True
     min_cover = 0.0  # (an occluder that slid off is judged by the visible range alone)
 

@@ -211,8 +211,8 @@ class Packed:
     """Composition and placement of the ``packed`` family (rows of touching objects)."""
 
     name = "packed"
-    searchable = False
-    settle_to_rest = True  # nothing is put on the target: there is no cover to search
+    searchable = False  # nothing is put on the target: there is no cover to search
+    settle_to_rest = True
     min_cover = 0.0
 
     def compose(self, scenario: Scenario, seed: int, subseed: int,
