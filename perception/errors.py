@@ -9,6 +9,11 @@ class InputError(ValueError):
     """Bad input that the user can fix; the message names the problem and the file."""
 
 
+def is_count(value: object, lo: int, hi: int) -> bool:
+    """Whether ``value`` is an int (a bool is not) within ``lo..hi``."""
+    return not isinstance(value, bool) and isinstance(value, int) and lo <= value <= hi
+
+
 class DetectionFailure(RuntimeError):
     """Perception ran but found no usable grasp; ``reason`` is a short machine-readable tag."""
 

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from perception.errors import InputError
+from perception.errors import InputError, is_count
 from planning.cell_model import bin_box
 from station.attempts import (
     SimulationDiverged,
@@ -93,8 +93,7 @@ def episode_fn_spec(objects: int, retries: int = 0) -> str:
     """The ``--episode-fn`` of a round of ``objects`` objects whose attempts retry a missed
     grasp ``retries`` times (InputError outside 1..9 / 0..``MAX_RETRIES``)."""
     check_objects(objects)
-    if isinstance(retries, bool) or not isinstance(retries, int) or \
-            not 0 <= retries <= MAX_RETRIES:
+    if not is_count(retries, 0, MAX_RETRIES):
         raise InputError(f"--retries takes 0..{MAX_RETRIES} retries of a missed grasp, got "
                          f"{retries!r}")
     return f"{__name__}:clear_round_{int(objects)}" + (f"_retries_{retries}" if retries else "")
@@ -108,8 +107,7 @@ def attempt_pick(config: EpisodeConfig) -> dict:
 
 def check_objects(objects: int) -> int:
     """``objects`` if a round can hold that many; InputError otherwise."""
-    if isinstance(objects, bool) or not isinstance(objects, int) or \
-            not 1 <= objects <= MAX_OBJECTS:
+    if not is_count(objects, 1, MAX_OBJECTS):
         raise InputError(f"a clear-the-table round takes 1..{MAX_OBJECTS} objects, got "
                          f"{objects!r}")
     return objects

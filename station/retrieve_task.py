@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from perception.detector_system import NEAR_PX
-from perception.errors import InputError
+from perception.errors import InputError, is_count
 from perception.scene_cloud import grown_mask
 from planning.cell_model import bin_box
 from station import episode
@@ -67,8 +67,7 @@ class EpisodeConfig(episode.EpisodeConfig):
 def episode_fn_spec(declutter: int) -> str:
     """The ``--episode-fn`` of retrieval with ``declutter`` removals (InputError outside
     0..MAX_DECLUTTER)."""
-    if isinstance(declutter, bool) or not isinstance(declutter, int) or \
-            not 0 <= declutter <= MAX_DECLUTTER:
+    if not is_count(declutter, 0, MAX_DECLUTTER):
         raise InputError(f"--declutter takes 0..{MAX_DECLUTTER} removal grasps, got "
                          f"{declutter!r}")
     return f"{__name__}:retrieve_{declutter}"
