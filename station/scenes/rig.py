@@ -49,18 +49,21 @@ def _moving(history: list[list[RigidTransform]], names: list[str],
             rollers: list[bool]) -> list[str]:
     """Names whose pose changed by ``REST_MOVE`` / ``REST_TURN`` or more over the last
     ``REST_WINDOW`` s of ``history`` (poses every ``SETTLE_CHECK`` s): all of them while the
-    history is shorter. A window of whole 4-step cycles does not see thin boxes rock. A
-    cylinder (``rollers``) that only rolls on its side counts as at rest: with its velocity
-    zeroed, as a saved scene starts, it lies still where it is."""
+    history is shorter. A cylinder (``rollers``) that only rolls on its side counts as at
+    rest: with its velocity zeroed, as a saved scene starts, it lies still where it is."""
+    from planning.ik import pose_error
+
     back = round(REST_WINDOW / SETTLE_CHECK)
     if len(history) <= back:
         return list(names)
     now, then = history[-1], history[-1 - back]
+
+    def moved(a: RigidTransform, b: RigidTransform) -> bool:
+        shift, turn = pose_error(a, b)
+        return shift >= REST_MOVE or turn >= REST_TURN
+
     return [n for n, a, b, roller in zip(names, now, then, rollers, strict=True)
-            if not (roller and _only_rolls(a, b)) and (
-                np.linalg.norm(a.translation() - b.translation()) >= REST_MOVE
-                or b.rotation().InvertAndCompose(a.rotation()).ToAngleAxis().angle()
-                >= REST_TURN)]
+            if not (roller and _only_rolls(a, b)) and moved(a, b)]
 
 
 def _only_rolls(a: RigidTransform, b: RigidTransform) -> bool:
