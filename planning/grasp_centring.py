@@ -13,7 +13,11 @@ closing axis, y the approach, pointing down, z across the fingers):
   keeps its offset);
 * ``rounded_across`` says whether the target's top falls away on both sides of the jaws'
   middle (a round profile): such a target is not raised over (its widest part is lower
-  than the camera sees well).
+  than the camera sees well);
+* ``closing_extent`` is the target's extent along the closing line where the jaws are: the
+  planner refuses a grasp whose jaws close on a chord clearly narrower than the widest part
+  (a can squeezed beside its axis, or above its widest part when raised, turns out of the
+  hand as it is lifted).
 """
 
 from __future__ import annotations
@@ -46,6 +50,23 @@ def _extent(points_G: np.ndarray, dz: float, half_width: float,
     return hi - lo, 0.5 * (lo + hi)
 
 
+def _above_tips(X_WG: np.ndarray, target_W: np.ndarray,
+                geometry: GripperGeometry) -> np.ndarray:
+    """The target's points in the grasp frame of ``X_WG``, those above the fingertips."""
+    pts = to_grasp_frame(X_WG, target_W)
+    return pts[pts[:, 1] <= geometry.fingertip_below]
+
+
+def closing_extent(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeometry,
+                   min_points: int = MIN_POINTS) -> float | None:
+    """The target's extent (m) along the closing line of the 4x4 grasp pose ``X_WG``, from
+    its points above the fingertips within ``LINE_HALF`` of that line; None when fewer than
+    ``min_points`` lie there."""
+    row = _extent(_above_tips(np.asarray(X_WG, float), target_W, geometry), 0.0, LINE_HALF,
+                  min_points)
+    return None if row is None else row[0]
+
+
 def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,
                      geometry: GripperGeometry,
                      min_points: int = MIN_POINTS) -> tuple[np.ndarray, float] | None:
@@ -59,8 +80,7 @@ def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,
     middle one; then the closing axis is centred on the target's extent there. The width
     is at least ``width``."""
     X_WG = np.asarray(X_WG, float)
-    pts = to_grasp_frame(X_WG, target_W)
-    pts = pts[pts[:, 1] <= geometry.fingertip_below]  # above the fingertips
+    pts = _above_tips(X_WG, target_W, geometry)
     half = LINE_HALF
     offsets = np.arange(-MAX_SHIFT, MAX_SHIFT + 1e-9, SHIFT_STEP)
     rows = [_extent(pts, float(dz), half, min_points) for dz in offsets]

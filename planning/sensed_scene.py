@@ -18,7 +18,10 @@ pinching an occluder), nothing foreign may lie between the jaws, and the palm mu
 It chooses the opening (wide, else narrow) and raises the grasp over a low obstacle under a
 jaw while the pads still overlap the target, unless its top is round across the jaws. It
 first tries the grasp moved onto the target's widest part (``planning.grasp_centring``: a
-can's axis, not a chord beside it), then the grasp as perceived.
+can's axis, not a chord beside it), then the grasp as perceived, unless its jaws would close
+on a chord more than ``max_chord_shortfall`` narrower than that widest part: where the
+widest part is blocked, a can squeezed on a chord beside its axis (or, raised over a
+neighbour, above its widest part) turns out of the hand as it is lifted.
 """
 
 from __future__ import annotations
@@ -35,7 +38,12 @@ from perception.grasp import GraspCandidate
 from perception.gripper_model import GripperGeometry, default_gripper
 from perception.scene_cloud import SceneCloud, voxel_downsample
 from planning.cloud_collision import HeightMap, ShapeSet, body_shapes, world_shapes
-from planning.grasp_centring import centre_on_target, rounded_across, to_grasp_frame
+from planning.grasp_centring import (
+    centre_on_target,
+    closing_extent,
+    rounded_across,
+    to_grasp_frame,
+)
 from planning.planning_scene import ARM, GRASP_FRAME, GRIPPER, KINDS, PlanningScene
 
 CARRIED_VOXEL = 0.01  # m: the carried target's points, checked against the static cell
@@ -50,6 +58,7 @@ class SensedSceneConfig:
     jaw_margin: float = 0.004  # m grown around each jaw's swept volume
     min_overlap: float = 0.012  # m of pad below the target's top when raised over an obstacle
     centre: bool = True  # move each grasp onto the target's widest part first (fallback: as is)
+    max_chord_shortfall: float = 0.006  # m: the fallback's jaws close on at most this less
     raise_margin: float = 0.005  # m above the highest obstacle point under a jaw
     min_points: int = 5  # fewer foreign points than this in a volume are sensor noise
     extrude_step: float = 0.01  # m between the extruded copies of the target's points
@@ -201,10 +210,28 @@ class SensedPlanningScene(PlanningScene):
         first_why = None
         for X, width in poses:
             checked, why = self._jaws(candidate, X, width)
+            if checked is not None and centred is not None and X is not centred[0]:
+                chord = self._chord(checked, centred[0])
+                if chord:
+                    return None, f"{first_why}; as perceived, {chord}"
             if checked is not None:
                 return checked, ""
             first_why = first_why or why
         return None, first_why
+
+    def _chord(self, checked: GraspCandidate, X_widest: np.ndarray) -> str:
+        """Why the jaws of ``checked`` (the grasp as perceived, possibly raised) close on a
+        chord too much narrower than the target's extent at the grasp pose ``X_widest`` (its
+        widest part), or "" when they do not."""
+        cfg = self.config
+        widest = closing_extent(X_widest, self.cloud.target_points, self.geometry,
+                                cfg.min_points)
+        extent = closing_extent(np.asarray(checked.X_WG, float), self.cloud.target_points,
+                                self.geometry, cfg.min_points)
+        if widest is None or extent is None or widest - extent <= cfg.max_chord_shortfall:
+            return ""
+        return (f"its jaws would close on a chord {1000 * (widest - extent):.0f} mm narrower "
+                "than the target's widest part")
 
     def _jaws(self, candidate: GraspCandidate, X_WG: np.ndarray,
               width: float) -> tuple[GraspCandidate | None, str]:

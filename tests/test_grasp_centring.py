@@ -7,7 +7,12 @@ import numpy as np
 
 from perception.grasp3d import top_down_frame
 from perception.gripper_model import default_gripper
-from planning.grasp_centring import centre_on_target, rounded_across, to_grasp_frame
+from planning.grasp_centring import (
+    centre_on_target,
+    closing_extent,
+    rounded_across,
+    to_grasp_frame,
+)
 
 GRIPPER = default_gripper()
 STEP = 0.0025  # m between samples, about the cloud's voxel size at the camera's distance
@@ -68,3 +73,18 @@ def test_a_can_lying_across_the_jaws_is_round_a_box_is_not():
     assert not rounded_across(to_grasp_frame(X, standing_can()), GRIPPER)
     along = top_down_frame(np.array([0.0, 1.0]), np.array([0.0, 0.0, 0.04]))
     assert not rounded_across(to_grasp_frame(along, lying_can()), GRIPPER)  # along its axis
+
+
+def test_the_closing_extent_is_the_chord_between_the_jaws():
+    """On a 66 mm can the jaws 20 mm beside the axis close on a chord of about 53 mm (56 mm
+    at the near edge of the line's +-4 mm band); a box is as wide beside its middle as on
+    it."""
+    on, beside = (top_down_frame(np.array([1.0, 0.0]), np.array([0.0, dy, 0.095]))
+                  for dy in (0.0, 0.020))
+    assert 0.062 < closing_extent(on, standing_can(), GRIPPER) < 0.068
+    assert 0.050 < closing_extent(beside, standing_can(), GRIPPER) < 0.058
+    box = [closing_extent(top_down_frame(np.array([1.0, 0.0]), np.array([0.0, dy, 0.035])),
+                          box_top(), GRIPPER) for dy in (0.0, 0.020)]
+    assert abs(box[0] - box[1]) < 0.001 and 0.057 < box[0] < 0.062
+    far = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.5, 0.035]))
+    assert closing_extent(far, box_top(), GRIPPER) is None

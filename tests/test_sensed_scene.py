@@ -138,6 +138,33 @@ def test_a_grasp_beside_a_standing_cans_axis_is_planned_on_the_axis():
             assert offset[1] == pytest.approx(0.02) and checked.width == 0.075
 
 
+def test_a_chord_beside_a_cans_blocked_axis_is_refused():
+    """A tuna can standing, a grasp 24 mm beside its axis (a traced `dev` clear-the-table
+    slip), a sponge lying beside the can where the jaw moved onto the axis lands on it: the
+    perceived jaws are free, but they close on a chord about 9 mm narrower than the
+    diameter, and a can squeezed there turns out of the hand as it is lifted, so the grasp
+    is refused; with the tolerance raised it is planned where it was perceived."""
+    from perception.grasp3d import grasp_point_height
+    from station.scenes.geometry import resting
+
+    scenario = load_scenario()
+    can = resting(get_object("tuna_can"), (X0, Y0), 0.0)
+    sponge = get_object("sponge")  # 110 x 70 x 35 mm, its long side along world x
+    beside = resting(sponge, (X0 + 0.105, Y0 - 0.0025 - 0.5 * sponge.extents()[1]), 0.0)
+    z = grasp_point_height(2 * can.position[2])
+    X = RigidTransform(top_down_rotation(np.array([1.0, 0.0])), [X0, Y0 + 0.024, z])
+    chord = GraspCandidate(X.GetAsMatrix4(), 1.0, 0.075, "test")
+    _, scene, _ = _sensed(scenario, [can, beside], "tuna_can")
+    checked, why = scene.grasp_check(chord)
+    assert checked is None
+    assert why.startswith("a jaw lands on sensed points") and "as perceived, its jaws would " \
+        "close on a chord" in why, why
+    _, scene, _ = _sensed(scenario, [can, beside], "tuna_can", max_chord_shortfall=0.02)
+    checked, why = scene.grasp_check(chord)  # tolerating the chord: planned where perceived
+    assert checked is not None, why
+    assert np.asarray(checked.X_WG)[1, 3] == pytest.approx(Y0 + 0.024)
+
+
 def test_cloud_collision_queries_see_a_finger_in_the_occluder(staged):
     """Without the jaw check, the planner's own queries still find the finger in the cloud."""
     station, scene, q0 = staged
