@@ -14,10 +14,11 @@ closing axis, y the approach, pointing down, z across the fingers):
 * ``rounded_across`` says whether the target's top falls away on both sides of the jaws'
   middle (a round profile): such a target is not raised over (its widest part is lower
   than the camera sees well);
-* ``closing_extent`` is the target's extent along the closing line where the jaws are: the
-  planner refuses a grasp whose jaws close on a chord clearly narrower than the widest part
-  (a can squeezed beside its axis, or above its widest part when raised, turns out of the
-  hand as it is lifted).
+* ``closing_extent`` is the target's extent along the closing line where the jaws are, and
+  ``round_across`` says whether the target narrows like a circle to both sides of its
+  widest part (a standing can's top, not a box): the planner refuses a grasp whose jaws
+  close on a chord of such a target clearly narrower than its widest part (a can squeezed
+  beside its axis turns out of the hand as it is lifted).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ WIDEST_TOL = 0.003  # m: offsets this close to the widest extent count as widest
 LINE_HALF = 0.004  # m: the points within this of a closing line measure its extent
 MIN_POINTS = 5
 ROUND_DROP = 0.15  # of the half extent: a top falling away more on both sides is round
+ROUND_OFFSET, ROUND_MIN_DROP = 0.025, 0.004  # m: ``round_across``: where, how much less
 
 
 def to_grasp_frame(X_WG: np.ndarray, points_W: np.ndarray) -> np.ndarray:
@@ -65,6 +67,22 @@ def closing_extent(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeom
     row = _extent(_above_tips(np.asarray(X_WG, float), target_W, geometry), 0.0, LINE_HALF,
                   min_points)
     return None if row is None else row[0]
+
+
+def round_across(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeometry,
+                 min_points: int = MIN_POINTS) -> bool:
+    """Whether the target, seen from above, narrows like a circle across the fingers of the
+    grasp pose ``X_WG`` (at its widest part): its extent along the closing line
+    ``ROUND_OFFSET`` to either side (both measured) is at least ``ROUND_MIN_DROP`` less than
+    at ``X_WG``. A circle 66-86 mm across drops 11-15 mm there (6-8 mm with the pose 5 mm
+    off its axis); a box, as wide beside its middle as on it, does not drop, and a target
+    that does not say (too few points to a side) is not round."""
+    pts = _above_tips(np.asarray(X_WG, float), target_W, geometry)
+    middle = _extent(pts, 0.0, LINE_HALF, min_points)
+    if middle is None:
+        return False
+    sides = [_extent(pts, dz, LINE_HALF, min_points) for dz in (-ROUND_OFFSET, ROUND_OFFSET)]
+    return all(side is not None and side[0] <= middle[0] - ROUND_MIN_DROP for side in sides)
 
 
 def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,

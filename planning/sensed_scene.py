@@ -18,10 +18,10 @@ pinching an occluder), nothing foreign may lie between the jaws, and the palm mu
 It chooses the opening (wide, else narrow) and raises the grasp over a low obstacle under a
 jaw while the pads still overlap the target, unless its top is round across the jaws. It
 first tries the grasp moved onto the target's widest part (``planning.grasp_centring``: a
-can's axis, not a chord beside it), then the grasp as perceived, unless its jaws would close
-on a chord more than ``max_chord_shortfall`` narrower than that widest part: where the
-widest part is blocked, a can squeezed on a chord beside its axis (or, raised over a
-neighbour, above its widest part) turns out of the hand as it is lifted.
+can's axis, not a chord beside it), then the grasp as perceived, unless the target narrows
+like a circle there and the perceived jaws would close on a chord more than
+``max_chord_shortfall`` narrower than that widest part: where the axis is blocked, a can
+squeezed on a chord beside it turns out of the hand as it is lifted.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ from planning.cloud_collision import HeightMap, ShapeSet, body_shapes, world_sha
 from planning.grasp_centring import (
     centre_on_target,
     closing_extent,
+    round_across,
     rounded_across,
     to_grasp_frame,
 )
@@ -222,16 +223,18 @@ class SensedPlanningScene(PlanningScene):
     def _chord(self, checked: GraspCandidate, X_widest: np.ndarray) -> str:
         """Why the jaws of ``checked`` (the grasp as perceived, possibly raised) close on a
         chord too much narrower than the target's extent at the grasp pose ``X_widest`` (its
-        widest part), or "" when they do not."""
-        cfg = self.config
-        widest = closing_extent(X_widest, self.cloud.target_points, self.geometry,
+        widest part), on a target that narrows like a circle there (``round_across``: a
+        box's extent does not fall away beside its middle, and a chord of it holds), or ""
+        when they do not."""
+        cfg, target = self.config, self.cloud.target_points
+        widest = closing_extent(X_widest, target, self.geometry, cfg.min_points)
+        extent = closing_extent(np.asarray(checked.X_WG, float), target, self.geometry,
                                 cfg.min_points)
-        extent = closing_extent(np.asarray(checked.X_WG, float), self.cloud.target_points,
-                                self.geometry, cfg.min_points)
-        if widest is None or extent is None or widest - extent <= cfg.max_chord_shortfall:
+        if widest is None or extent is None or widest - extent <= cfg.max_chord_shortfall \
+                or not round_across(X_widest, target, self.geometry, cfg.min_points):
             return ""
         return (f"its jaws would close on a chord {1000 * (widest - extent):.0f} mm narrower "
-                "than the target's widest part")
+                "than the round target's widest part")
 
     def _jaws(self, candidate: GraspCandidate, X_WG: np.ndarray,
               width: float) -> tuple[GraspCandidate | None, str]:

@@ -10,6 +10,7 @@ from perception.gripper_model import default_gripper
 from planning.grasp_centring import (
     centre_on_target,
     closing_extent,
+    round_across,
     rounded_across,
     to_grasp_frame,
 )
@@ -88,3 +89,18 @@ def test_the_closing_extent_is_the_chord_between_the_jaws():
     assert abs(box[0] - box[1]) < 0.001 and 0.057 < box[0] < 0.062
     far = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.5, 0.035]))
     assert closing_extent(far, box_top(), GRIPPER) is None
+
+
+def test_a_standing_can_narrows_like_a_circle_a_box_and_a_lying_can_do_not():
+    """Seen from above at its widest part, a standing can's extent 20 mm to either side of
+    the jaws is a chord of its diameter; a box and a can lying across the jaws are as wide
+    there as in the middle, and a grasp with nothing to one side does not say."""
+    on_can = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.095]))
+    assert round_across(on_can, standing_can(), GRIPPER)
+    assert round_across(on_can, standing_can(r=0.043, h=0.12), GRIPPER)
+    on_box = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.035]))
+    assert not round_across(on_box, box_top(), GRIPPER)
+    across = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.04]))
+    assert not round_across(across, lying_can(), GRIPPER)
+    half = standing_can()
+    assert not round_across(on_can, half[half[:, 1] < 0.01], GRIPPER)  # one side hidden
