@@ -16,9 +16,10 @@ closing axis, y the approach, pointing down, z across the fingers):
   than the camera sees well);
 * ``closing_extent`` is the target's extent along the closing line where the jaws are, and
   ``round_across`` says whether the target narrows like a circle to both sides of its
-  widest part (a standing can's top, not a box): the planner refuses a grasp whose jaws
-  close on a chord of such a target clearly narrower than its widest part (a can squeezed
-  beside its axis turns out of the hand as it is lifted).
+  widest part (a standing can's top, not a box); ``chord_shortfall`` is how much narrower
+  the jaws' line is than the widest part of such a target: the planner refuses a grasp
+  whose jaws close on a chord clearly narrower (a can squeezed beside its axis turns out
+  of the hand as it is lifted).
 """
 
 from __future__ import annotations
@@ -69,6 +70,13 @@ def closing_extent(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeom
     return None if row is None else row[0]
 
 
+def _narrows(pts_G: np.ndarray, middle: float, min_points: int) -> bool:
+    """Whether the points (grasp frame) ``ROUND_OFFSET`` to either side of the closing line
+    (both measured) span at least ``ROUND_MIN_DROP`` less than ``middle``."""
+    sides = [_extent(pts_G, dz, LINE_HALF, min_points) for dz in (-ROUND_OFFSET, ROUND_OFFSET)]
+    return all(side is not None and side[0] <= middle - ROUND_MIN_DROP for side in sides)
+
+
 def round_across(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeometry,
                  min_points: int = MIN_POINTS) -> bool:
     """Whether the target, seen from above, narrows like a circle across the fingers of the
@@ -79,10 +87,21 @@ def round_across(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeomet
     that does not say (too few points to a side) is not round."""
     pts = _above_tips(np.asarray(X_WG, float), target_W, geometry)
     middle = _extent(pts, 0.0, LINE_HALF, min_points)
-    if middle is None:
-        return False
-    sides = [_extent(pts, dz, LINE_HALF, min_points) for dz in (-ROUND_OFFSET, ROUND_OFFSET)]
-    return all(side is not None and side[0] <= middle[0] - ROUND_MIN_DROP for side in sides)
+    return middle is not None and _narrows(pts, middle[0], min_points)
+
+
+def chord_shortfall(X_widest: np.ndarray, X_jaws: np.ndarray, target_W: np.ndarray,
+                    geometry: GripperGeometry, min_points: int = MIN_POINTS) -> float | None:
+    """How much narrower (m) the target is along the closing line of the grasp pose
+    ``X_jaws`` than along that of ``X_widest`` (its widest part), for a target that is
+    ``round_across`` at ``X_widest``; None when it is not round there or an extent is
+    unknown (a box's extent does not fall away beside its middle: a chord of it holds)."""
+    pts = _above_tips(np.asarray(X_widest, float), target_W, geometry)
+    middle = _extent(pts, 0.0, LINE_HALF, min_points)
+    if middle is None or not _narrows(pts, middle[0], min_points):
+        return None
+    extent = closing_extent(X_jaws, target_W, geometry, min_points)
+    return None if extent is None else middle[0] - extent
 
 
 def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,

@@ -40,8 +40,7 @@ from perception.scene_cloud import SceneCloud, voxel_downsample
 from planning.cloud_collision import HeightMap, ShapeSet, body_shapes, world_shapes
 from planning.grasp_centring import (
     centre_on_target,
-    closing_extent,
-    round_across,
+    chord_shortfall,
     rounded_across,
     to_grasp_frame,
 )
@@ -222,19 +221,16 @@ class SensedPlanningScene(PlanningScene):
 
     def _chord(self, checked: GraspCandidate, X_widest: np.ndarray) -> str:
         """Why the jaws of ``checked`` (the grasp as perceived, possibly raised) close on a
-        chord too much narrower than the target's extent at the grasp pose ``X_widest`` (its
-        widest part), on a target that narrows like a circle there (``round_across``: a
-        box's extent does not fall away beside its middle, and a chord of it holds), or ""
-        when they do not."""
-        cfg, target = self.config, self.cloud.target_points
-        widest = closing_extent(X_widest, target, self.geometry, cfg.min_points)
-        extent = closing_extent(np.asarray(checked.X_WG, float), target, self.geometry,
-                                cfg.min_points)
-        if widest is None or extent is None or widest - extent <= cfg.max_chord_shortfall \
-                or not round_across(X_widest, target, self.geometry, cfg.min_points):
+        chord of a round target more than ``max_chord_shortfall`` narrower than its extent
+        at the grasp pose ``X_widest`` (its widest part; ``chord_shortfall``), or "" when
+        they do not."""
+        cfg = self.config
+        shortfall = chord_shortfall(X_widest, np.asarray(checked.X_WG, float),
+                                    self.cloud.target_points, self.geometry, cfg.min_points)
+        if shortfall is None or shortfall <= cfg.max_chord_shortfall:
             return ""
-        return (f"its jaws would close on a chord {1000 * (widest - extent):.0f} mm narrower "
-                "than the round target's widest part")
+        return (f"its jaws would close on a chord {1000 * shortfall:.0f} mm narrower than the "
+                "round target's widest part")
 
     def _jaws(self, candidate: GraspCandidate, X_WG: np.ndarray,
               width: float) -> tuple[GraspCandidate | None, str]:
