@@ -13,6 +13,7 @@ BENCHMARKS = [
     ("station_bench", "bench_render"),
     ("station_bench", "bench_scene_generation"),
     ("station_bench", "bench_pile_settling"),
+    ("station_bench", "bench_parallel_generation"),
     ("episode_bench", "bench_pick_cycle"),
     ("episode_bench", "bench_episode_throughput"),
     ("planning_bench", "bench_planning_scenes"),

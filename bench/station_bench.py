@@ -75,3 +75,35 @@ def bench_pile_settling(seeds=tuple(range(8)), visible=(0.3, 0.5)) -> dict:
     figures["time_ratio_at_rest_vs_legacy"] = (figures["at_rest_s_per_scene"]
                                                / figures["legacy_s_per_scene"])
     return figures
+
+
+def bench_parallel_generation(seeds=tuple(range(8)), level: float = 0.5,
+                              workers: int = 2) -> dict:
+    """``pile`` benchmark scenes (generated, rendered, cached) at one visible level on
+    ``dev`` seeds: one process (the baseline) against ``workers`` processes
+    (``station.scene_prefetch``, what ``bench occlusion --workers`` runs), each into an empty
+    cache in the same run; wall seconds per scene and whether both caches hold the same
+    scenes."""
+    import tempfile
+    from pathlib import Path
+
+    from station.bench_scenes import get_scene, load_scene, scene_dir
+    from station.scenario import load_scenario
+    from station.scene_prefetch import prefetch_scenes
+
+    scenario, jobs = load_scenario(), [(seed, None) for seed in seeds]
+    with tempfile.TemporaryDirectory() as tmp:
+        serial, parallel = Path(tmp) / "serial", Path(tmp) / "parallel"
+        start = time.perf_counter()
+        for seed, target in jobs:
+            get_scene(scenario, serial, level, seed, target, family="pile")
+        one = (time.perf_counter() - start) / len(seeds)
+        start = time.perf_counter()
+        prefetch_scenes(scenario, parallel, level, jobs, "pile", workers, progress=False)
+        many = (time.perf_counter() - start) / len(seeds)
+        same = all(
+            (a := load_scene(scene_dir(serial, level, s, "pile"))) is not None
+            and (b := load_scene(scene_dir(parallel, level, s, "pile"))) is not None
+            and a.spec.to_dict() == b.spec.to_dict() for s in seeds)
+    return {"serial_s_per_scene": one, f"workers_{workers}_s_per_scene": many,
+            "time_ratio_parallel_vs_serial": many / one, "same_scenes": same}

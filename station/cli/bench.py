@@ -45,6 +45,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="scene family (default lean)")
     o.add_argument("--cached-only", action="store_true",
                    help="score only the scenes already in the cache (generate none)")
+    o.add_argument("--workers", type=int, default=1,
+                   help="processes that generate uncached scenes in parallel (default 1)")
     o.add_argument("--no-progress", action="store_true", help="no progress bar")
     o.set_defaults(func=occlusion)
 
@@ -60,11 +62,13 @@ def occlusion(args: argparse.Namespace) -> int:
         raise InputError(f"--methods: unknown {bad or methods}; choose from {', '.join(METHODS)}")
     if args.scenes < 1:
         raise InputError("--scenes must be >= 1")
+    if args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}")
     report = run_occlusion_bench(args.out, args.scenes, _floats(args.levels), methods,
                                  args.templates, args.library, args.weights,
                                  progress=not args.no_progress, cache=args.cache,
                                  split=args.split, family=args.family,
-                                 cached_only=args.cached_only)
+                                 cached_only=args.cached_only, workers=args.workers)
     print(format_table(report))
     print(f"wrote {args.out}/occlusion.json and {args.out}/occlusion.png")
     return 0
