@@ -91,15 +91,15 @@ def bench_parallel_generation(seeds=tuple(range(8)), level: float = 0.5,
     from station.scenario import load_scenario
     from station.scene_prefetch import prefetch_scenes
 
-    scenario, jobs = load_scenario(), [(seed, None) for seed in seeds]
+    scenario, jobs = load_scenario(), [(level, seed, None) for seed in seeds]
     with tempfile.TemporaryDirectory() as tmp:
         serial, parallel = Path(tmp) / "serial", Path(tmp) / "parallel"
         start = time.perf_counter()
-        for seed, target in jobs:
+        for _, seed, target in jobs:
             get_scene(scenario, serial, level, seed, target, family="pile")
         one = (time.perf_counter() - start) / len(seeds)
         start = time.perf_counter()
-        prefetch_scenes(scenario, parallel, level, jobs, "pile", workers, progress=False)
+        prefetch_scenes(scenario, parallel, jobs, "pile", workers, progress=False)
         many = (time.perf_counter() - start) / len(seeds)
         same = all(
             (a := load_scene(scene_dir(serial, level, s, "pile"))) is not None

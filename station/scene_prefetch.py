@@ -1,9 +1,9 @@
 """Generate benchmark scenes into the cache in parallel worker processes.
 
-``prefetch_scenes(scenario, cache, level, jobs, family, workers)`` runs
-``station.bench_scenes.get_scene`` for every (seed, target) of ``jobs`` not cached yet, in
-``workers`` spawned processes (each builds its own settling rig and station, as one process
-does). The scenes land in the cache exactly as a serial run writes them (the same seeds give
+``prefetch_scenes(scenario, cache, jobs, family, workers)`` runs
+``station.bench_scenes.get_scene`` for every (level, seed, target) of ``jobs`` not cached
+yet, all in one pool of ``workers`` spawned processes (each builds its own settling rig and
+station, as one process does). The scenes land in the cache exactly as a serial run writes them (the same seeds give
 the same scenes, atomically written), so the benchmark then reads them in order; a job that
 raises is logged and left for the serial pass, which reports its error where it belongs.
 """
@@ -33,26 +33,27 @@ def _generate(scenario_yaml: str, cache: str, level: float, seed: int, target: s
     return None if scene is None else scene.generation_s
 
 
-def missing_jobs(cache: Path, level: float, jobs: Sequence[tuple[int, str | None]],
-                 family: str) -> list[tuple[int, str | None]]:
-    """The (seed, target) jobs whose scene folder holds neither a scene nor a failure note."""
+Job = tuple[float, int, "str | None"]  # (visible level, seed, target)
+
+
+def missing_jobs(cache: Path, jobs: Sequence[Job], family: str) -> list[Job]:
+    """The jobs whose scene folder holds neither a scene nor a failure note."""
     from station.bench_scenes import FAILED, scene_dir
 
-    return [(seed, target) for seed, target in jobs
+    return [(level, seed, target) for level, seed, target in jobs
             if not (scene_dir(cache, level, seed, family) / "scene.json").is_file()
             and not (scene_dir(cache, level, seed, family) / FAILED).is_file()]
 
 
-def prefetch_scenes(scenario, cache: str | Path, level: float,
-                    jobs: Sequence[tuple[int, str | None]], family: str, workers: int,
-                    progress: bool = True) -> int:
+def prefetch_scenes(scenario, cache: str | Path, jobs: Sequence[Job], family: str,
+                    workers: int, progress: bool = True) -> int:
     """Generate the uncached scenes of ``jobs`` in ``workers`` processes; returns how many
     were generated (a scene that cannot be generated is remembered in the cache's failure
     note, as in a serial run)."""
     from pydrake.common.yaml import yaml_dump_typed
     from tqdm import tqdm
 
-    todo = missing_jobs(Path(cache), level, jobs, family)
+    todo = missing_jobs(Path(cache), jobs, family)
     if workers < 2 or not todo:
         return 0
     text = yaml_dump_typed(scenario)
@@ -60,9 +61,9 @@ def prefetch_scenes(scenario, cache: str | Path, level: float,
     with ProcessPoolExecutor(max_workers=min(workers, len(todo)),
                              mp_context=mp.get_context("spawn")) as pool:
         futures = {pool.submit(_generate, text, str(cache), level, seed, target, family): seed
-                   for seed, target in todo}
+                   for level, seed, target in todo}
         for future in tqdm(as_completed(futures), total=len(futures), disable=not progress,
-                           desc=f"generating v{level:g}", unit="scene"):
+                           desc="generating", unit="scene"):
             try:
                 done += future.result() is not None
             except Exception as err:  # noqa: BLE001 - the serial pass reports it
