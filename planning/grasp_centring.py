@@ -16,10 +16,11 @@ closing axis, y the approach, pointing down, z across the fingers):
   than the camera sees well);
 * ``closing_extent`` is the target's extent along the closing line where the jaws are, and
   ``round_across`` says whether the target narrows like a circle to both sides of its
-  widest part (a standing can's top, not a box); ``chord_shortfall`` is how much narrower
-  the jaws' line is than the widest part of such a target: the planner refuses a grasp
-  whose jaws close on a chord clearly narrower (a can squeezed beside its axis turns out
-  of the hand as it is lifted).
+  widest part, its chords centred on one axis (a standing can's top; not a box, nor a
+  target whose side a neighbour hides); ``chord_shortfall`` is how much narrower the jaws'
+  line is than the widest part of such a target, when that chord too is centred on the
+  axis (none of its ends hidden): the planner refuses a grasp whose jaws close on a chord
+  clearly narrower (a can squeezed beside its axis turns out of the hand as it is lifted).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ LINE_HALF = 0.004  # m: the points within this of a closing line measure its ext
 MIN_POINTS = 5
 ROUND_DROP = 0.15  # of the half extent: a top falling away more on both sides is round
 ROUND_OFFSET, ROUND_MIN_DROP = 0.025, 0.004  # m: ``round_across``: where, how much less
+ROUND_MID_TOL = 0.005  # m: a round target's chords have their middles this close to its axis
 
 
 def to_grasp_frame(X_WG: np.ndarray, points_W: np.ndarray) -> np.ndarray:
@@ -70,11 +72,15 @@ def closing_extent(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeom
     return None if row is None else row[0]
 
 
-def _narrows(pts_G: np.ndarray, middle: float, min_points: int) -> bool:
+def _narrows(pts_G: np.ndarray, middle: tuple[float, float], min_points: int) -> bool:
     """Whether the points (grasp frame) ``ROUND_OFFSET`` to either side of the closing line
-    (both measured) span at least ``ROUND_MIN_DROP`` less than ``middle``."""
+    (both measured) span at least ``ROUND_MIN_DROP`` less than the ``middle`` line's (extent,
+    centre) and are centred within ``ROUND_MID_TOL`` of it, as a circle's parallel chords
+    are. A box turned to the line narrows towards a corner but its chords' centres shift,
+    and so do those of a line whose end a neighbour hides."""
     sides = [_extent(pts_G, dz, LINE_HALF, min_points) for dz in (-ROUND_OFFSET, ROUND_OFFSET)]
-    return all(side is not None and side[0] <= middle - ROUND_MIN_DROP for side in sides)
+    return all(side is not None and side[0] <= middle[0] - ROUND_MIN_DROP
+               and abs(side[1] - middle[1]) <= ROUND_MID_TOL for side in sides)
 
 
 def round_across(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeometry,
@@ -87,21 +93,29 @@ def round_across(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeomet
     that does not say (too few points to a side) is not round."""
     pts = _above_tips(np.asarray(X_WG, float), target_W, geometry)
     middle = _extent(pts, 0.0, LINE_HALF, min_points)
-    return middle is not None and _narrows(pts, middle[0], min_points)
+    return middle is not None and _narrows(pts, middle, min_points)
 
 
 def chord_shortfall(X_widest: np.ndarray, X_jaws: np.ndarray, target_W: np.ndarray,
                     geometry: GripperGeometry, min_points: int = MIN_POINTS) -> float | None:
     """How much narrower (m) the target is along the closing line of the grasp pose
-    ``X_jaws`` than along that of ``X_widest`` (its widest part), for a target that is
-    ``round_across`` at ``X_widest``; None when it is not round there or an extent is
-    unknown (a box's extent does not fall away beside its middle: a chord of it holds)."""
-    pts = _above_tips(np.asarray(X_widest, float), target_W, geometry)
+    ``X_jaws`` (the same orientation as ``X_widest``) than along that of ``X_widest`` (its
+    widest part), for a target that is ``round_across`` at ``X_widest``; None when it is not
+    round there, an extent is unknown, or the jaws' chord is not centred within
+    ``ROUND_MID_TOL`` on the widest one (one of its ends is hidden, so its extent says
+    nothing). A box's extent does not fall away beside its middle: a chord of it holds."""
+    X_widest, X_jaws = np.asarray(X_widest, float), np.asarray(X_jaws, float)
+    pts = _above_tips(X_widest, target_W, geometry)
     middle = _extent(pts, 0.0, LINE_HALF, min_points)
-    if middle is None or not _narrows(pts, middle[0], min_points):
+    if middle is None or not _narrows(pts, middle, min_points):
         return None
-    extent = closing_extent(X_jaws, target_W, geometry, min_points)
-    return None if extent is None else middle[0] - extent
+    jaws = _extent(_above_tips(X_jaws, target_W, geometry), 0.0, LINE_HALF, min_points)
+    if jaws is None:
+        return None
+    centre_W = X_jaws[:3, :3] @ [jaws[1], 0.0, 0.0] + X_jaws[:3, 3]  # the chord's middle
+    if abs(to_grasp_frame(X_widest, centre_W[None])[0, 0] - middle[1]) > ROUND_MID_TOL:
+        return None
+    return middle[0] - jaws[0]
 
 
 def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,

@@ -19,9 +19,10 @@ It chooses the opening (wide, else narrow) and raises the grasp over a low obsta
 jaw while the pads still overlap the target, unless its top is round across the jaws. It
 first tries the grasp moved onto the target's widest part (``planning.grasp_centring``: a
 can's axis, not a chord beside it), then the grasp as perceived, unless the target narrows
-like a circle there and the perceived jaws would close on a chord more than
-``max_chord_shortfall`` narrower than that widest part: where the axis is blocked, a can
-squeezed on a chord beside it turns out of the hand as it is lifted.
+like a circle there (its chords centred on one axis) and the perceived jaws would close on
+a chord, also centred on it, more than ``max_chord_shortfall`` narrower than that widest
+part: where the axis is blocked, a can squeezed on a chord beside it turns out of the hand
+as it is lifted.
 """
 
 from __future__ import annotations

@@ -3,9 +3,10 @@
 ``prefetch_scenes(scenario, cache, jobs, family, workers)`` runs
 ``station.bench_scenes.get_scene`` for every (level, seed, target) of ``jobs`` not cached
 yet, all in one pool of ``workers`` spawned processes (each builds its own settling rig and
-station, as one process does). The scenes land in the cache exactly as a serial run writes them (the same seeds give
-the same scenes, atomically written), so the benchmark then reads them in order; a job that
-raises is logged and left for the serial pass, which reports its error where it belongs.
+station, as one process does). The scenes land in the cache exactly as a serial run writes
+them (the same seeds give the same scenes, atomically written), so the benchmark then reads
+them in order; a job that raises is logged and left for the serial pass, which reports its
+error where it belongs.
 """
 
 from __future__ import annotations

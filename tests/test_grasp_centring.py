@@ -9,6 +9,7 @@ from perception.grasp3d import top_down_frame
 from perception.gripper_model import default_gripper
 from planning.grasp_centring import (
     centre_on_target,
+    chord_shortfall,
     closing_extent,
     round_across,
     rounded_across,
@@ -104,3 +105,46 @@ def test_a_standing_can_narrows_like_a_circle_a_box_and_a_lying_can_do_not():
     assert not round_across(across, lying_can(), GRIPPER)
     half = standing_can()
     assert not round_across(on_can, half[half[:, 1] < 0.01], GRIPPER)  # one side hidden
+
+
+def _turned(points: np.ndarray, yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return points @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+
+
+def test_a_turned_box_narrowing_to_a_corner_is_not_round():
+    """A 60 x 150 mm box turned 60 deg to the jaws, the grasp at its widest line: 25 mm to
+    either side its extent falls away (towards its corners), as a circle's would, but the
+    chords' middles shift along the closing line, which a circle's parallel chords do not."""
+    from planning.grasp_centring import _above_tips, _extent
+
+    box = _turned(box_top(), np.radians(60))
+    X = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.035]))
+    X, _ = centre_on_target(X, box, 0.07, GRIPPER)
+    pts = _above_tips(X, box, GRIPPER)
+    rows = [_extent(pts, dz, 0.004, 5) for dz in (-0.025, 0.0, 0.025)]
+    assert rows[0][0] < rows[1][0] - 0.004 and rows[2][0] < rows[1][0] - 0.004
+    assert abs(rows[0][1] - rows[1][1]) > 0.005
+    assert not round_across(X, box, GRIPPER)
+    assert chord_shortfall(X, X @ _shift(0.0, 0.020), box, GRIPPER) is None
+
+
+def _shift(dx: float, dz: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = [dx, 0.0, dz]
+    return T
+
+
+def test_a_chord_whose_end_is_hidden_says_nothing():
+    """On a 66 mm can the jaws 20 mm beside its axis close on a chord 8 mm short of its
+    widest part (56 mm at the near edge of the line's +-4 mm band). With the far half of
+    that chord hidden (a neighbour lies over it), the chord seen is shorter still, but its
+    middle is off the axis: no shortfall is claimed."""
+    can = standing_can()
+    on = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.095]))
+    beside = on @ _shift(0.0, 0.020)
+    assert 0.006 < chord_shortfall(on, beside, can, GRIPPER) < 0.016
+    can_G = to_grasp_frame(on, can)
+    hidden = can[(np.abs(can_G[:, 2] - 0.020) > 0.006) | (can_G[:, 0] < 0.005)]
+    assert round_across(on, hidden, GRIPPER)
+    assert chord_shortfall(on, beside, hidden, GRIPPER) is None
