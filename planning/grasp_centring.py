@@ -16,10 +16,10 @@ closing axis, y the approach, pointing down, z across the fingers):
   than the camera sees well);
 * ``closing_extent`` is the target's extent along the closing line where the jaws are, and
   ``round_across`` says whether the target narrows like a circle to both sides of its
-  widest part, its chords centred on one axis (a standing can's top; not a box, nor a
-  target whose side a neighbour hides); ``chord_shortfall`` is how much narrower the jaws'
-  line is than the widest part of such a target, when that chord too is centred on the
-  axis (none of its ends hidden): the planner refuses a grasp whose jaws close on a chord
+  widest part, with a chord centred on its axis (a standing can's top; not a box, whose
+  chords shift as it narrows towards a corner); ``chord_shortfall`` is how much narrower
+  the jaws' line is than the widest part of such a target (a circle's chord there when an
+  end of the jaws' line is hidden): the planner refuses a grasp whose jaws close on a chord
   clearly narrower (a can squeezed beside its axis turns out of the hand as it is lifted).
 """
 
@@ -75,12 +75,12 @@ def closing_extent(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeom
 def _narrows(pts_G: np.ndarray, middle: tuple[float, float], min_points: int) -> bool:
     """Whether the points (grasp frame) ``ROUND_OFFSET`` to either side of the closing line
     (both measured) span at least ``ROUND_MIN_DROP`` less than the ``middle`` line's (extent,
-    centre) and are centred within ``ROUND_MID_TOL`` of it, as a circle's parallel chords
-    are. A box turned to the line narrows towards a corner but its chords' centres shift,
-    and so do those of a line whose end a neighbour hides."""
+    centre), at least one of them centred within ``ROUND_MID_TOL`` of it as a circle's
+    parallel chords are (the other side may be partly hidden by a neighbour). A box turned to
+    the line narrows towards its corners, but the chords' centres shift to both sides."""
     sides = [_extent(pts_G, dz, LINE_HALF, min_points) for dz in (-ROUND_OFFSET, ROUND_OFFSET)]
-    return all(side is not None and side[0] <= middle[0] - ROUND_MIN_DROP
-               and abs(side[1] - middle[1]) <= ROUND_MID_TOL for side in sides)
+    return (all(side is not None and side[0] <= middle[0] - ROUND_MIN_DROP for side in sides)
+            and any(abs(side[1] - middle[1]) <= ROUND_MID_TOL for side in sides))
 
 
 def round_across(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeometry,
@@ -101,9 +101,10 @@ def chord_shortfall(X_widest: np.ndarray, X_jaws: np.ndarray, target_W: np.ndarr
     """How much narrower (m) the target is along the closing line of the grasp pose
     ``X_jaws`` (the same orientation as ``X_widest``) than along that of ``X_widest`` (its
     widest part), for a target that is ``round_across`` at ``X_widest``; None when it is not
-    round there, an extent is unknown, or the jaws' chord is not centred within
-    ``ROUND_MID_TOL`` on the widest one (one of its ends is hidden, so its extent says
-    nothing). A box's extent does not fall away beside its middle: a chord of it holds."""
+    round there or an extent is unknown. When the jaws' chord is not centred within
+    ``ROUND_MID_TOL`` on the widest one (an end of it is hidden, so its seen extent says
+    nothing), the chord of a circle as wide as the widest part at the jaws' offset is taken.
+    A box's extent does not fall away beside its middle: a chord of it holds."""
     X_widest, X_jaws = np.asarray(X_widest, float), np.asarray(X_jaws, float)
     pts = _above_tips(X_widest, target_W, geometry)
     middle = _extent(pts, 0.0, LINE_HALF, min_points)
@@ -112,10 +113,12 @@ def chord_shortfall(X_widest: np.ndarray, X_jaws: np.ndarray, target_W: np.ndarr
     jaws = _extent(_above_tips(X_jaws, target_W, geometry), 0.0, LINE_HALF, min_points)
     if jaws is None:
         return None
-    centre_W = X_jaws[:3, :3] @ [jaws[1], 0.0, 0.0] + X_jaws[:3, 3]  # the chord's middle
-    if abs(to_grasp_frame(X_widest, centre_W[None])[0, 0] - middle[1]) > ROUND_MID_TOL:
-        return None
-    return middle[0] - jaws[0]
+    centre_G = to_grasp_frame(X_widest, (X_jaws[:3, :3] @ [jaws[1], 0.0, 0.0]
+                                         + X_jaws[:3, 3])[None])[0]  # the jaws' chord middle
+    if abs(centre_G[0] - middle[1]) <= ROUND_MID_TOL:
+        return middle[0] - jaws[0]
+    half = 0.5 * middle[0]
+    return middle[0] - 2.0 * float(np.sqrt(max(0.0, half * half - centre_G[2] ** 2)))
 
 
 def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,

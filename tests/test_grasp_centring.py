@@ -114,7 +114,7 @@ def _turned(points: np.ndarray, yaw: float) -> np.ndarray:
 
 def test_a_turned_box_narrowing_to_a_corner_is_not_round():
     """A 60 x 150 mm box turned 60 deg to the jaws, the grasp at its widest line: 25 mm to
-    either side its extent falls away (towards its corners), as a circle's would, but the
+    either side its extent falls away (towards its corners), as a circle's would, but both
     chords' middles shift along the closing line, which a circle's parallel chords do not."""
     from planning.grasp_centring import _above_tips, _extent
 
@@ -124,7 +124,7 @@ def test_a_turned_box_narrowing_to_a_corner_is_not_round():
     pts = _above_tips(X, box, GRIPPER)
     rows = [_extent(pts, dz, 0.004, 5) for dz in (-0.025, 0.0, 0.025)]
     assert rows[0][0] < rows[1][0] - 0.004 and rows[2][0] < rows[1][0] - 0.004
-    assert abs(rows[0][1] - rows[1][1]) > 0.005
+    assert abs(rows[0][1] - rows[1][1]) > 0.005 and abs(rows[2][1] - rows[1][1]) > 0.005
     assert not round_across(X, box, GRIPPER)
     assert chord_shortfall(X, X @ _shift(0.0, 0.020), box, GRIPPER) is None
 
@@ -135,16 +135,18 @@ def _shift(dx: float, dz: float) -> np.ndarray:
     return T
 
 
-def test_a_chord_whose_end_is_hidden_says_nothing():
+def test_a_chord_whose_end_is_hidden_is_taken_as_the_circles():
     """On a 66 mm can the jaws 20 mm beside its axis close on a chord 8 mm short of its
     widest part (56 mm at the near edge of the line's +-4 mm band). With the far half of
-    that chord hidden (a neighbour lies over it), the chord seen is shorter still, but its
-    middle is off the axis: no shortfall is claimed."""
+    that chord hidden (a neighbour lies over it) the chord seen is off the axis and says
+    nothing of its length: the shortfall is that of a circle as wide as the widest part,
+    20 mm off its axis (13 mm), not the seen piece's."""
     can = standing_can()
     on = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.095]))
     beside = on @ _shift(0.0, 0.020)
-    assert 0.006 < chord_shortfall(on, beside, can, GRIPPER) < 0.016
+    seen = chord_shortfall(on, beside, can, GRIPPER)
+    assert 0.006 < seen < 0.010
     can_G = to_grasp_frame(on, can)
     hidden = can[(np.abs(can_G[:, 2] - 0.020) > 0.006) | (can_G[:, 0] < 0.005)]
     assert round_across(on, hidden, GRIPPER)
-    assert chord_shortfall(on, beside, hidden, GRIPPER) is None
+    assert 0.011 < chord_shortfall(on, beside, hidden, GRIPPER) < 0.016

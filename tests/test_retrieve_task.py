@@ -143,20 +143,22 @@ def _attempts(record):
 def test_ours_moves_the_cracker_box_off_the_tuna_can_then_picks_it():
     """Camera only: no grasp of the tuna can transfers to its visible part (nothing
     executed), the cracker box lying on it goes into the bin; the next look finds the can's
-    axis blocked by the scissors beside it, and the scissors hide the can's far side, so
-    the can is not known to be round there (``chord_shortfall``: the chord 25 mm to that
-    side is off its axis) and the grasp beside the axis is executed as perceived: the tuna
-    can is picked."""
+    axis blocked by the scissors beside it and refuses the chord beside the axis (a can
+    squeezed there turns out of the hand), the scissors go into the bin, and the third look
+    picks the tuna can."""
     from station.retrieve_task import EpisodeConfig, run_retrieval
 
     record = run_retrieval(EpisodeConfig(method="ours", visible_fraction=VISIBLE,
                                          scene_family="pile", declutter=3), SEED)
     assert record["graspable"] is False and record["target"] == "tuna_can"
     assert record["pick_success"] and record["target_in_bin"], record["attempts"]
-    assert record["removed"] == ["cracker_box"] and record["removal_grasps"] == 1
+    assert record["removed"] == ["cracker_box", "scissors"] and record["removal_grasps"] == 2
     assert _attempts(record) == [("target", "tuna_can", False, False),
                                  ("remove", "cracker_box", True, True),
+                                 ("target", "tuna_can", False, False),
+                                 ("remove", "scissors", True, True),
                                  ("target", "tuna_can", True, True)]
+    assert "close on a chord" in record["attempts"][2]["reason"]
 
     none = run_retrieval(EpisodeConfig(method="ours", visible_fraction=VISIBLE,
                                        scene_family="pile", declutter=0), SEED)
