@@ -270,8 +270,10 @@ def test_clear_summary(tmp_path):
 
 
 def test_round_scenes_keep_every_object_in_view(scenario):
-    """dev seed 10: the pile generator alone lets the scissors come to rest outside the
-    camera's view; the round's scene (``in_view``) keeps every object's centre inside it."""
+    """dev seed 10: the pile generator alone lets an object come to rest outside the camera's
+    view (the scissors on one machine, the water bottle on another: floating-point rounding
+    differs between CPUs and the tumbling objects amplify it); the round's scene
+    (``in_view``) keeps every object's centre inside it."""
     from station.clear_task import VISIBLE, EpisodeConfig, clear_scenario, round_scene
     from station.scene_generator import generate_scene
     from station.scenes.measure import out_of_view
@@ -279,7 +281,8 @@ def test_round_scenes_keep_every_object_in_view(scenario):
 
     rig = scene_rig(scenario)
     free = generate_scene(clear_scenario(scenario, 5, 10), 10, VISIBLE, None, "pile")
-    assert out_of_view(rig, free.objects) == ["scissors"]
+    outside = out_of_view(rig, free.objects)
+    assert outside and set(outside) <= {o.name for o in free.objects}
     scene = round_scene(EpisodeConfig(method="ours", scene_family="pile"), scenario, 10)
     assert len(scene.objects) == 5 and out_of_view(rig, scene.objects) == []
     assert scene == round_scene(EpisodeConfig(method="ours", scene_family="pile"), scenario, 10)
