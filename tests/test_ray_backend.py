@@ -6,6 +6,7 @@ ids, also when a test fails. Token authentication uses a token file made for the
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
 import secrets
@@ -255,7 +256,11 @@ def test_batch_survives_a_killed_worker_node(tmp_path, two_node_cluster, ray_env
             assert driver.poll() is None and time.monotonic() < deadline
             time.sleep(0.1)
         worker.remember()
-        os.kill(raylet, signal.SIGKILL)
+        # the node dies with its workers (a worker outliving its raylet for a moment can
+        # still hand its result to the driver, so killing the raylet alone is a race)
+        for pid in [raylet, *_descendants(raylet)]:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
         driver.wait(timeout=300)
     finally:
         if driver.poll() is None:
