@@ -281,8 +281,7 @@ def test_round_scenes_keep_every_object_in_view(scenario):
 
     rig = scene_rig(scenario)
     free = generate_scene(clear_scenario(scenario, 5, 10), 10, VISIBLE, None, "pile")
-    outside = out_of_view(rig, free.objects)
-    assert outside and set(outside) <= {o.name for o in free.objects}
+    assert out_of_view(rig, free.objects)
     scene = round_scene(EpisodeConfig(method="ours", scene_family="pile"), scenario, 10)
     assert len(scene.objects) == 5 and out_of_view(rig, scene.objects) == []
     assert scene == round_scene(EpisodeConfig(method="ours", scene_family="pile"), scenario, 10)

@@ -81,6 +81,13 @@ def _descendants(pid: int) -> list[int]:
     return found
 
 
+def _sigkill(pids) -> None:
+    """SIGKILL each of ``pids``, skipping those already gone."""
+    for pid in pids:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.kill(pid, signal.SIGKILL)
+
+
 def _name(pid: int) -> str:
     try:
         return Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].decode()
@@ -132,11 +139,7 @@ class RayNode:
         while time.monotonic() < deadline and any(Path(f"/proc/{p}").exists()
                                                   for p in self.pids):
             time.sleep(0.2)
-        for pid in self.pids:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
+        _sigkill(self.pids)
 
 
 @pytest.fixture
@@ -258,9 +261,7 @@ def test_batch_survives_a_killed_worker_node(tmp_path, two_node_cluster, ray_env
         worker.remember()
         # the node dies with its workers (a worker outliving its raylet for a moment can
         # still hand its result to the driver, so killing the raylet alone is a race)
-        for pid in [raylet, *_descendants(raylet)]:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
+        _sigkill([raylet, *_descendants(raylet)])
         driver.wait(timeout=300)
     finally:
         if driver.poll() is None:
