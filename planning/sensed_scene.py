@@ -57,7 +57,8 @@ class SensedSceneConfig:
     wide_clearance: float = 0.02  # m per side between an open pad and the object (first try)
     narrow_clearance: float = 0.008  # m per side (second try)
     jaw_margin: float = 0.004  # m grown around each jaw's swept volume
-    min_overlap: float = 0.012  # m of pad below the target's top when raised over an obstacle
+    min_overlap: float = 0.012  # m of pad below the target's top when raised over an obstacle,
+    side_band: float = 0.25  # ... on each pad's side (its outer quarter of the width)
     centre: bool = True  # move each grasp onto the target's widest part first (fallback: as is)
     max_chord_shortfall: float = 0.006  # m: the fallback's jaws close on at most this less
     raise_margin: float = 0.005  # m above the highest obstacle point under a jaw
@@ -284,17 +285,35 @@ class SensedPlanningScene(PlanningScene):
         # smallest G.y is the highest), while the pads still overlap the target's top.
         highest = float(np.sort(foreign[swept, 1])[cfg.min_points - 1])
         lift = tip - highest + cfg.raise_margin
-        between_t = target[(np.abs(target[:, 0]) < 0.5 * width)
-                           & (np.abs(target[:, 2]) <= 0.5 * g.finger_width)]
-        top = float(between_t[:, 1].min()) if len(between_t) else 0.0
-        if tip - lift - top < cfg.min_overlap:
+        overlap = tip - lift - self._lower_side_top(target, width)
+        if overlap < cfg.min_overlap:
             return None, (f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above "
-                          "its fingertip")
+                          f"its fingertip (raised, a pad would overlap the target "
+                          f"{1000 * overlap:.0f} mm)")
         if rounded_across(target, g, cfg.min_points):
             return None, (f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above "
                           "its fingertip, and raised the pads would squeeze the round target "
                           "above its widest part")
         return lift, ""
+
+    def _lower_side_top(self, target: np.ndarray, width: float) -> float:
+        """The target's top (grasp frame: smallest G.y) where a pad meets it, on the side
+        where it is lower: of its points between the jaws (in the fingers' band), the
+        highest within the outer ``side_band`` of the width on each side, the lower of the
+        two. A side with fewer than ``min_points`` there counts the highest point between
+        the jaws (as does a target seen between them on neither side). On a box tilted or
+        stepped across the jaws, raising the grasp over a neighbour may leave the pad on its
+        low side above the box although the other pad overlaps the high side well: the box
+        squeezes out as it is lifted."""
+        cfg, g = self.config, self.geometry
+        between = target[(np.abs(target[:, 0]) < 0.5 * width)
+                         & (np.abs(target[:, 2]) <= 0.5 * g.finger_width)]
+        if not len(between):
+            return 0.0
+        top = float(between[:, 1].min())
+        sides = [between[side * between[:, 0] > (0.5 - cfg.side_band) * width, 1]
+                 for side in (-1.0, 1.0)]
+        return max((float(y.min()) if len(y) >= cfg.min_points else top) for y in sides)
 
     def _under_target(self, foreign: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Mask of the foreign points (grasp frame) inside the span the target's points cover

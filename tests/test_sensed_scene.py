@@ -264,3 +264,72 @@ def test_forced_miss_reperceives_from_a_new_image_with_the_real_detector():
     assert walls[times[0]] != walls[times[1]]  # a second detection ran, not a cached one
     assert status.last_target == spec.target  # what the last look's detection names
     assert status.mode == Mode.DONE.value, status.reason
+
+
+def _fixture_scene(name: str) -> SceneSpec:
+    import json
+    from pathlib import Path
+
+    data = json.loads((Path(__file__).parent / "data" / name).read_text())
+    return SceneSpec.from_dict(data["scene"])
+
+
+@pytest.fixture(scope="module")
+def tea_box_over_sponge():
+    """Dev round 5814's scene (stored: its poses differ between CPUs), the tea box lying
+    over the edge of a sponge, detected by ``ours``: (station, sensed scene, arm joints)."""
+    spec = _fixture_scene("scene_dev5814_clear.json")
+    return _sensed(load_scenario(), spec.objects, "tea_box")
+
+
+def _pad_overlaps(scene, checked) -> list[float]:
+    """How far each pad of ``checked`` reaches below the target's top on its own side
+    (grasp frame; the outer quarter of the width on each side)."""
+    from planning.grasp_centring import to_grasp_frame
+
+    g, width = scene.geometry, checked.width
+    t = to_grasp_frame(np.asarray(checked.X_WG), scene.cloud.target_points)
+    between = t[(np.abs(t[:, 0]) < 0.5 * width) & (np.abs(t[:, 2]) <= 0.5 * g.finger_width)]
+    return [g.fingertip_below - float(between[side * between[:, 0] > 0.25 * width, 1].min())
+            for side in (-1.0, 1.0)]
+
+
+def test_a_raised_grasp_whose_low_side_pad_barely_overlaps_is_refused(tea_box_over_sponge):
+    """Raised 39 mm over the sponge, the best grasp's pads overlap the tea box 21 mm at its
+    highest point but 4 mm on its low side: measured at the highest point between the jaws
+    (``side_band=0``) it was planned, and in the round it slid out during LIFT. Each pad's
+    own side is checked now: that grasp is refused and the plan takes one whose pads both
+    overlap the box by ``min_overlap``."""
+    from planning.grasp_planner import plan_pick
+    from planning.sensed_scene import SensedSceneConfig
+
+    station, scene, q0 = tea_box_over_sponge
+    frame = capture(station, station.diagram.CreateDefaultContext())
+    det = detect_candidates(TemplateLibrary.load(DEFAULT_LIBRARY).get("tea_box"), frame.color,
+                            frame.depth, frame.K, frame.X_WC, "ours")
+    best = det.candidates[0]
+    refused, why = scene.grasp_check(best)
+    assert refused is None and "a pad would overlap the target" in why, why
+    old = SensedPlanningScene(station.diagram, station.plant, station.scene_graph, q0,
+                              scene.cloud, config=SensedSceneConfig(side_band=0.0))
+    raised, why = old.grasp_check(best)
+    assert raised is not None, why
+    assert np.asarray(raised.X_WG)[2, 3] - np.asarray(best.X_WG)[2, 3] > 0.03
+    assert min(_pad_overlaps(old, raised)) < scene.config.min_overlap
+    result = plan_pick(scene, det.candidates, q0)
+    assert result.success and result.chosen > 0, result.reason
+    assert min(_pad_overlaps(scene, result.plan.candidate)) >= scene.config.min_overlap - 1e-3
+
+
+def test_the_tea_box_over_the_sponge_is_picked_at_the_first_grasp():
+    """The whole camera-only attempt on dev round 5814's scene (real detector over every
+    template, sensed planner, simulated grasp, judge): the first grasp takes the tea box
+    into the bin (it slid out while the pad overlap was measured at the highest point)."""
+    from station.clear_task import EpisodeConfig, _perception_round, _Round
+
+    book = _Round(EpisodeConfig(method="ours", objects=5, max_attempts=1))
+    _perception_round(book.config, load_scenario(), _fixture_scene("scene_dev5814_clear.json"),
+                      book)
+    (attempt,) = book.attempts
+    assert attempt["object"] == "tea_box" and attempt["executed"], attempt
+    assert attempt["success"] and attempt["grasps"] == 1, attempt["reason"]
