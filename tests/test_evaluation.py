@@ -266,3 +266,35 @@ def test_cli_bad_input_exits_2(tmp_path, capsys, extra):
 
 def test_report_of_missing_directory_exits_2(tmp_path):
     assert main(["report", str(tmp_path / "nothing")]) == 2
+
+
+def test_report_combines_directories_into_a_folder_of_its_own(tmp_path, capsys):
+    """Two evaluation directories (the fixture's batch twice) summarised together into
+    --out: every episode of both counts, the directories are left as they were, and what
+    cannot be combined exits 2 naming why, writing nothing."""
+    dirs = [tmp_path / "a", tmp_path / "b"]
+    for d in dirs:
+        d.mkdir()
+        shutil.copy(FIXTURE, d / "episodes.jsonl")
+    before = {p: p.read_bytes() for d in dirs for p in d.iterdir()}
+    out = tmp_path / "both"
+    assert main(["report", *map(str, dirs), "--out", str(out), "--no-plots"]) == 0
+    single = summarize(read_records(FIXTURE), methods=("ours", "sift"))["methods"]["ours"]
+    both = json.loads((out / "summary.json").read_text())["methods"]["ours"]
+    assert both["episodes"] == 2 * single["episodes"] == 20
+    assert both["pick_success"] == single["pick_success"]
+    assert both["by_visible"]["0.3-0.5"]["n"] == 2 * single["by_visible"]["0.3-0.5"]["n"]
+    assert json.loads((out / "combined_from.json").read_text())["sources"] == list(map(str, dirs))
+    assert {p: p.read_bytes() for d in dirs for p in d.iterdir()} == before
+    capsys.readouterr()
+    assert main(["report", *map(str, dirs)]) == 2  # several, and no --out
+    assert "--out" in capsys.readouterr().err
+    assert main(["report", str(dirs[0]), "--out", str(dirs[1])]) == 2  # onto a batch
+    assert "episodes.jsonl" in capsys.readouterr().err
+    clear = tmp_path / "clear"
+    clear.mkdir()
+    (clear / "episodes.jsonl").write_text(json.dumps(
+        {"method": "ours", "index": 0, "task": "clear", "family": "pile", "status": "ok",
+         "attempts": [], "n_objects": 5, "wall_seconds": 1.0}) + "\n")
+    assert main(["report", str(dirs[0]), str(clear), "--out", str(tmp_path / "mixed")]) == 2
+    assert "clear-the-table" in capsys.readouterr().err and not (tmp_path / "mixed").exists()

@@ -54,8 +54,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.set_defaults(func=_evaluate)
 
-    r = subparsers.add_parser("report", help="summary table, summary.json and plots of a DIR")
-    r.add_argument("dir", help="an `occgrasp evaluate` output directory")
+    r = subparsers.add_parser("report", help="summary table, summary.json and plots of a DIR "
+                                             "(or of several, combined into --out)")
+    r.add_argument("dir", nargs="+", help="an `occgrasp evaluate` output directory; several "
+                                          "are summarised together into --out")
+    r.add_argument("--out", default=None,
+                   help="with several DIRs: the folder for the combined summary and plots "
+                        "(not an evaluation directory; the DIRs are left as they are)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     r.set_defaults(func=_report)
 
@@ -135,7 +140,13 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from station.evaluation.report import write_report
+    from station.evaluation.report import write_combined_report, write_report
 
-    write_report(args.dir, plots=not args.no_plots)
+    if args.out is None and len(args.dir) > 1:
+        raise InputError(f"{len(args.dir)} directories given: --out names the folder for "
+                         "their combined summary")
+    if args.out is None:
+        write_report(args.dir[0], plots=not args.no_plots)
+    else:
+        write_combined_report(args.dir, args.out, plots=not args.no_plots)
     return 0

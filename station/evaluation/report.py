@@ -8,6 +8,7 @@ by the measured ``visible_fraction``, or by the requested ``visible_target`` whe
 not measure one. ``episodes_per_min`` is ``60 * workers / mean wall_seconds``: the steady-state
 rate of the batch's worker count running that method alone. Clear-the-table batches
 (``station.clear_task``) get ``station.evaluation.clear_summary``'s summary, table and plot.
+``write_combined_report`` summarises several directories' batches in one folder.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from station.evaluation.stats import (
 )
 
 SUMMARY_NAME = "summary.json"
+COMBINED_NAME = "combined_from.json"  # a combined report: the directories it summarises
 _DIGITS = 4
 
 
@@ -193,12 +195,9 @@ def in_batch(records: Iterable[Mapping[str, Any]],
     return kept, len(latest_by_key(records)) - len(latest_by_key(kept))
 
 
-def write_report(out_dir: str | os.PathLike, *, plots: bool = True,
-                 echo: bool = True) -> dict[str, Any]:
-    """Read ``DIR/episodes.jsonl``, write ``summary.json`` (and plots), print the table.
-
-    Only the episodes of the batch in ``config.json`` are summarised (``in_batch``)."""
-    out = Path(out_dir)
+def _batch(out: Path) -> tuple[list[Mapping[str, Any]], int, dict[str, Any]]:
+    """(the batch's records of evaluation directory ``out``, how many are left out, its
+    settings); InputError when it is none or holds no finished episode."""
     path = out / EPISODES_NAME
     if not path.is_file():
         raise InputError(f"{path} not found: not an evaluation directory")
@@ -206,6 +205,59 @@ def write_report(out_dir: str | os.PathLike, *, plots: bool = True,
     records, left_out = in_batch(read_records(path), settings)
     if not records:
         raise InputError(f"{path} holds no finished episodes")
+    return records, left_out, settings
+
+
+def write_report(out_dir: str | os.PathLike, *, plots: bool = True,
+                 echo: bool = True) -> dict[str, Any]:
+    """Read ``DIR/episodes.jsonl``, write ``summary.json`` (and plots), print the table.
+
+    Only the episodes of the batch in ``config.json`` are summarised (``in_batch``)."""
+    out = Path(out_dir)
+    records, left_out, settings = _batch(out)
+    note = (f"({left_out} episodes in {out / EPISODES_NAME} lie outside this batch's "
+            f"--episodes/--methods ({CONFIG_NAME}) and are not summarised; they are reused if "
+            "it grows again)") if left_out else ""
+    return _write(out, records, settings, plots, echo, note)
+
+
+def write_combined_report(dirs: Sequence[str | os.PathLike], out_dir: str | os.PathLike, *,
+                          plots: bool = True, echo: bool = True) -> dict[str, Any]:
+    """One summary of several evaluation directories' batches (the same methods on ``pile``
+    and ``packed`` scenes, an ``oracle`` run apart, ...) in ``out_dir``: ``summary.json``, the
+    plots and ``COMBINED_NAME`` (the directories, in order). Each directory's episodes are
+    renumbered after the previous ones', so a method run in two of them counts both batches;
+    ``episodes_per_min`` uses the first directory's worker count. ``out_dir`` may not be an
+    evaluation directory itself (it would overwrite that batch's summary). InputError when a
+    directory is none, or clear-the-table rounds are mixed with single-target episodes."""
+    from station.evaluation import clear_summary
+
+    out = Path(out_dir)
+    if (out / EPISODES_NAME).exists():
+        raise InputError(f"{out} holds {EPISODES_NAME}: combine into a folder of its own "
+                         "(--out), not into an evaluation directory")
+    records: list[Mapping[str, Any]] = []
+    methods: list[str] = []
+    kinds, first, offset = set(), None, 0
+    for d in dirs:
+        batch, _, settings = _batch(Path(d))
+        kinds.add(clear_summary.is_clear(batch, settings.get("episode_fn")))
+        first = settings if first is None else first
+        methods += [m for m in settings.get("methods", ()) if m not in methods]
+        records += [{**r, "index": offset + int(r["index"])} for r in batch]
+        offset += 1 + max(int(r["index"]) for r in batch)
+    if len(kinds) > 1:
+        raise InputError("cannot combine clear-the-table rounds with single-target episodes: "
+                         f"{', '.join(str(d) for d in dirs)}")
+    settings = {**first, "methods": methods}
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / COMBINED_NAME, {"sources": [str(d) for d in dirs]}, indent=2)
+    return _write(out, records, settings, plots, echo, "")
+
+
+def _write(out: Path, records: list[Mapping[str, Any]], settings: Mapping[str, Any],
+           plots: bool, echo: bool, note: str) -> dict[str, Any]:
+    """Summarise ``records`` into ``out``: ``summary.json``, the plots, the printed table."""
     from station.evaluation import clear_summary
 
     clear = clear_summary.is_clear(records, settings.get("episode_fn"))
@@ -224,7 +276,6 @@ def write_report(out_dir: str | os.PathLike, *, plots: bool = True,
     if echo:
         table = clear_summary.format_clear_table if clear else format_table
         print(table(summary), file=sys.stdout)
-        if left_out:
-            print(f"({left_out} episodes in {path} lie outside this batch's --episodes/--methods "
-                  f"({CONFIG_NAME}) and are not summarised; they are reused if it grows again)")
+        if note:
+            print(note)
     return summary
