@@ -291,6 +291,12 @@ def test_report_combines_directories_into_a_folder_of_its_own(tmp_path, capsys):
     assert "--out" in capsys.readouterr().err
     assert main(["report", str(dirs[0]), "--out", str(dirs[1])]) == 2  # onto a batch
     assert "episodes.jsonl" in capsys.readouterr().err
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "summary.json").write_text("{}")  # a user's file of the same name
+    assert main(["report", *map(str, dirs), "--out", str(mine)]) == 2
+    assert "other files" in capsys.readouterr().err and (mine / "summary.json").read_text() == "{}"
+    assert main(["report", *map(str, dirs), "--out", str(out), "--no-plots"]) == 0  # again
     clear = tmp_path / "clear"
     clear.mkdir()
     (clear / "episodes.jsonl").write_text(json.dumps(

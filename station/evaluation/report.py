@@ -227,15 +227,19 @@ def write_combined_report(dirs: Sequence[str | os.PathLike], out_dir: str | os.P
     and ``packed`` scenes, an ``oracle`` run apart, ...) in ``out_dir``: ``summary.json``, the
     plots and ``COMBINED_NAME`` (the directories, in order). Each directory's episodes are
     renumbered after the previous ones', so a method run in two of them counts both batches;
-    ``episodes_per_min`` uses the first directory's worker count. ``out_dir`` may not be an
-    evaluation directory itself (it would overwrite that batch's summary). InputError when a
-    directory is none, or clear-the-table rounds are mixed with single-target episodes."""
+    ``episodes_per_min`` uses the first directory's worker count. ``out_dir`` is new, empty
+    or an earlier combined report's (never an evaluation directory: its summary would be
+    overwritten). InputError when a directory is none, or clear-the-table rounds are mixed
+    with single-target episodes."""
     from station.evaluation import clear_summary
 
     out = Path(out_dir)
     if (out / EPISODES_NAME).exists():
         raise InputError(f"{out} holds {EPISODES_NAME}: combine into a folder of its own "
                          "(--out), not into an evaluation directory")
+    if out.is_dir() and any(out.iterdir()) and not (out / COMBINED_NAME).is_file():
+        raise InputError(f"{out} holds other files: combine into a new folder or one a "
+                         "combined report wrote")
     records: list[Mapping[str, Any]] = []
     methods: list[str] = []
     kinds, first, offset = set(), None, 0
