@@ -287,9 +287,11 @@ class SensedPlanningScene(PlanningScene):
         lift = tip - highest + cfg.raise_margin
         overlap = tip - lift - self._lower_side_top(target, width)
         if overlap < cfg.min_overlap:
+            pad = (f"a pad would overlap the target only {1000 * overlap:.0f} mm on its side"
+                   if overlap > 0 else f"a pad would stay {-1000 * overlap:.0f} mm above the "
+                   "target on its side")
             return None, (f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above "
-                          f"its fingertip (raised, a pad would overlap the target "
-                          f"{1000 * overlap:.0f} mm)")
+                          f"its fingertip (raised, {pad})")
         if rounded_across(target, g, cfg.min_points):
             return None, (f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above "
                           "its fingertip, and raised the pads would squeeze the round target "

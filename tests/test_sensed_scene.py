@@ -309,7 +309,7 @@ def test_a_raised_grasp_whose_low_side_pad_barely_overlaps_is_refused(tea_box_ov
                             frame.depth, frame.K, frame.X_WC, "ours")
     best = det.candidates[0]
     refused, why = scene.grasp_check(best)
-    assert refused is None and "a pad would overlap the target" in why, why
+    assert refused is None and "raised, a pad would" in why, why
     old = SensedPlanningScene(station.diagram, station.plant, station.scene_graph, q0,
                               scene.cloud, config=SensedSceneConfig(side_band=0.0))
     raised, why = old.grasp_check(best)
