@@ -282,16 +282,13 @@ def tea_box_over_sponge():
     return _sensed(load_scenario(), spec.objects, "tea_box")
 
 
-def _pad_overlaps(scene, checked) -> list[float]:
-    """How far each pad of ``checked`` reaches below the target's top on its own side
-    (grasp frame; the outer quarter of the width on each side)."""
+def _low_pad_overlap(scene, checked) -> float:
+    """How far the pad of ``checked`` on the target's lower side reaches below the target's
+    top there (the planner's own measure, ``_lower_side_top``, at its default band)."""
     from planning.grasp_centring import to_grasp_frame
 
-    g, width = scene.geometry, checked.width
     t = to_grasp_frame(np.asarray(checked.X_WG), scene.cloud.target_points)
-    between = t[(np.abs(t[:, 0]) < 0.5 * width) & (np.abs(t[:, 2]) <= 0.5 * g.finger_width)]
-    return [g.fingertip_below - float(between[side * between[:, 0] > 0.25 * width, 1].min())
-            for side in (-1.0, 1.0)]
+    return scene.geometry.fingertip_below - scene._lower_side_top(t, checked.width)
 
 
 def test_a_raised_grasp_whose_low_side_pad_barely_overlaps_is_refused(tea_box_over_sponge):
@@ -315,10 +312,10 @@ def test_a_raised_grasp_whose_low_side_pad_barely_overlaps_is_refused(tea_box_ov
     raised, why = old.grasp_check(best)
     assert raised is not None, why
     assert np.asarray(raised.X_WG)[2, 3] - np.asarray(best.X_WG)[2, 3] > 0.03
-    assert min(_pad_overlaps(old, raised)) < scene.config.min_overlap
+    assert _low_pad_overlap(scene, raised) < scene.config.min_overlap
     result = plan_pick(scene, det.candidates, q0)
     assert result.success and result.chosen > 0, result.reason
-    assert min(_pad_overlaps(scene, result.plan.candidate)) >= scene.config.min_overlap - 1e-3
+    assert _low_pad_overlap(scene, result.plan.candidate) >= scene.config.min_overlap - 1e-3
 
 
 def test_the_tea_box_over_the_sponge_is_picked_at_the_first_grasp():
