@@ -162,3 +162,46 @@ def test_a_can_rolling_on_its_side_counts_as_at_rest_a_slide_does_not():
     assert _moving(history[:2], ["can", "box"], [True, False]) == ["can", "box"]  # too short
     upright = [[standing], [standing], [RigidTransform([0.6, 0.01, r])]]
     assert _moving(upright, ["can"], [True]) == ["can"]  # a standing can slides, not rolls
+
+
+def test_the_rig_watch_looks_once_after_the_drop_and_can_stop_the_settle():
+    """``settle(..., watch=...)`` calls the watch once, at ``WATCH_AT`` s, on the simulated
+    context; True stops the settle there (the generator then measures that look)."""
+    from station.scenes.rig import WATCH_AT, scene_rig
+
+    rig = scene_rig(load_scenario(), station_step=True)
+    spec = _scene("pile", PILE_SEEDS[0])
+    lifted = [type(o)(o.name, [*o.position[:2], o.position[2] + 0.05], o.quaternion)
+              for o in spec.objects]  # dropped again from 5 cm
+    seen = []
+
+    def watch(context, stop):
+        seen.append(context.get_time())
+        return stop
+
+    context, _, moving = rig.settle(lifted, 3.0, True, lambda c: watch(c, True))
+    assert seen == [pytest.approx(WATCH_AT)] and context.get_time() == pytest.approx(WATCH_AT)
+    assert moving == [o.name for o in lifted]  # stopped mid-settle: nothing is taken as at rest
+    seen.clear()
+    context, _, _ = rig.settle(lifted, 3.0, True, lambda c: watch(c, False))
+    assert seen == [pytest.approx(WATCH_AT)] and context.get_time() > WATCH_AT
+
+
+def test_a_pile_composition_far_too_visible_is_dropped_after_one_look(caplog):
+    """A cereal box under one tuna can cannot get near 0.1 visible: each composition is
+    dropped after its first settle for the next sub-seed (one settle each, not a search of
+    the cover), and the error says so for every sub-seed tried."""
+    import logging
+
+    from station.scenes import SceneUnreachable, generate_scene
+
+    scenario = replace_scene(load_scenario(), objects=["cereal_box", "tuna_can"],
+                             max_subseeds=2)
+    with caplog.at_level(logging.DEBUG, logger="station.scenes"), \
+            pytest.raises(SceneUnreachable) as err:
+        generate_scene(scenario, 11, (0.1, 0.1), "cereal_box", family="pile")
+    message = str(err.value)
+    assert message.count("dropped for a new composition") == 2, message
+    assert "sub-seed 1:" in message and "sub-seed 2:" not in message
+    attempts = [r.getMessage() for r in caplog.records if " attempt " in r.getMessage()]
+    assert len(attempts) == 2, attempts

@@ -29,6 +29,14 @@ FAMILIES = {"lean": Lean(), "pile": Pile(), "packed": Packed()}
 MIN_ALONE_PIXELS = 200  # the target must cover at least this many pixels when alone
 TABLE_RADIUS = {"lean": 0.35}  # m from the workspace centre; others: the default below
 WIDE_TABLE_RADIUS = 0.5
+# Families that settle to rest (``pile``): a settle is looked at after ``rig.WATCH_AT`` s and
+# stopped there when the target's visible fraction is this far outside the range (it seldom
+# comes back: on 40 ``dev`` seeds at 0.3, 6 of 169 such settles ended in the range).
+EARLY_MARGIN = 0.1
+# Families with ``fresh_when_far``: a composition whose first settle leaves the target this
+# far above the range is dropped for the next sub-seed (on 60 ``dev`` seeds at 0.3, 3 of 42
+# such compositions reached the range, after 69 more settles).
+FAR_MARGIN = 0.15
 
 
 def get_family(name: str):
@@ -112,6 +120,21 @@ def _attempt_failure(rig, fam, comp, scenario, settled, label, frac, alone,
     return fam.check(rig, comp, settled, label, d)
 
 
+class _Look:
+    """A settle's ``watch``: measures the target at ``rig.WATCH_AT`` s and stops the settle
+    when its visible fraction lies outside ``lo..hi`` (``measured`` keeps what
+    ``rig.visible_fraction`` said)."""
+
+    def __init__(self, rig, target: str, lo: float, hi: float) -> None:
+        self.rig, self.target, self.lo, self.hi = rig, target, lo, hi
+        self.measured, self.stopped = None, False
+
+    def __call__(self, context) -> bool:
+        self.measured = self.rig.visible_fraction(self.target, context)
+        self.stopped = not self.lo <= self.measured[0] <= self.hi
+        return self.stopped
+
+
 class SceneUnreachable(RuntimeError):
     """No composition of a seed reaches the requested visible fraction (the message says
     why). A property of the seed, not of any method: batch evaluation records such a seed as
@@ -128,53 +151,92 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
     every object's centre also comes to rest inside the camera image (``out_of_view``:
     clear the table, where each object is to be picked, needs them all in sight).
 
-    ``visible`` defaults to the scenario's range. Deterministic for a seed. Raises
-    ``InputError`` for a bad range or family, ``RuntimeError`` (saying why) when no sub-seed
-    reaches the range.
+    ``visible`` defaults to the scenario's range. Deterministic for a seed. Up to
+    ``scene.max_subseeds`` compositions are searched; those dropped after their first settle
+    (``fresh_when_far``) do not count, up to as many again. Raises ``InputError`` for a bad
+    range or family, ``SceneUnreachable`` (saying why) when no sub-seed reaches the range.
     """
     cfg = scenario.scene
     fam = get_family(family or cfg.family)
     lo, hi = visible if visible is not None else cfg.visible_fraction
     if not 0.0 < lo <= hi <= 1.0:
         raise InputError(f"visible fraction range must satisfy 0 < lo <= hi <= 1, got {lo}..{hi}")
-    goal, tol = 0.5 * (lo + hi), cfg.tolerance
-    to_rest = fam.settle_to_rest
-    rig = scene_rig(scenario, station_step=to_rest)
-    settle_s = cfg.settle_max_seconds if to_rest else cfg.settle_seconds
-    reasons = []
-    for subseed in range(cfg.max_subseeds):
+    search = _Search(scenario, fam, seed, lo, hi, in_view)
+    reasons, searched, dropped, subseed = [], 0, 0, 0
+    while searched < cfg.max_subseeds and dropped < cfg.max_subseeds:
         comp = fam.compose(scenario, seed, subseed, target)
-        never = getattr(fam, "impossible", lambda *_: None)(comp, goal < 1.0 - tol)
+        never = getattr(fam, "impossible", lambda *_: None)(comp, search.goal < 1.0 - search.tol)
         if never is not None and (target or cfg.target):  # the same target every sub-seed
             raise RuntimeError(f"scene seed {seed} ({fam.name}): visible fraction "
                                f"{lo:.2f}-{hi:.2f} cannot be reached: {never}")
-        if never is not None:
-            reasons.append(f"sub-seed {subseed}: {never}")
-            continue
+        found = search.composition(comp, subseed) if never is None else (never, False)
+        if isinstance(found, SceneSpec):
+            return found
+        why, was_dropped = found
+        dropped, searched = dropped + was_dropped, searched + (not was_dropped)
+        reasons.append(f"sub-seed {subseed}: {why}")
+        if never is None:
+            log.warning("scene seed %d (%s, target %s): sub-seed %d could not reach visible "
+                        "fraction %.2f-%.2f: %s", seed, fam.name, comp.target.name, subseed,
+                        lo, hi, why)
+        subseed += 1
+    raise SceneUnreachable(f"scene seed {seed} ({fam.name}): no composition reached visible "
+                           f"fraction {lo:.2f}-{hi:.2f} within {search.tol} after {subseed} "
+                           f"sub-seeds ({' | '.join(reasons)})")
+
+
+class _Search:
+    """The search of one seed's compositions for a visible fraction in ``lo..hi``."""
+
+    def __init__(self, scenario: Scenario, fam, seed: int, lo: float, hi: float,
+                 in_view: bool) -> None:
+        cfg = scenario.scene
+        self.scenario, self.fam, self.seed, self.in_view = scenario, fam, seed, in_view
+        self.lo, self.hi, self.goal, self.tol = lo, hi, 0.5 * (lo + hi), cfg.tolerance
+        self.to_rest = fam.settle_to_rest
+        self.rig = scene_rig(scenario, station_step=self.to_rest)
+        self.settle_s = cfg.settle_max_seconds if self.to_rest else cfg.settle_seconds
+
+    def composition(self, comp, subseed: int) -> SceneSpec | tuple[str, bool]:
+        """The scene of ``comp`` in range, or (why not, whether it was dropped after its
+        first settle)."""
+        fam, rig, lo, hi, tol = self.fam, self.rig, self.lo, self.hi, self.tol
         tries, bracket = _Tries(), _Bracket()
-        d = None if goal >= 1.0 - tol or not fam.searchable else bracket.next(goal)
-        for attempt in range(1, cfg.max_attempts + 1):
-            context, settled, moving = rig.settle(fam.place(comp, scenario, d), settle_s,
-                                                  to_rest)
-            frac, seen, alone, label = rig.visible_fraction(comp.target.name, context)
-            failure = _attempt_failure(rig, fam, comp, scenario, settled, label, frac,
-                                       alone, d, in_view, moving)
-            log.debug("seed %d sub %d attempt %d d=%s visible=%.3f %s", seed, subseed,
-                      attempt, d, frac, failure or "")
+        d = None if self.goal >= 1.0 - tol or not fam.searchable else bracket.next(self.goal)
+        for attempt in range(1, self.scenario.scene.max_attempts + 1):
+            look = _Look(rig, comp.target.name, lo - tol - EARLY_MARGIN, hi + tol + EARLY_MARGIN)
+            context, settled, moving = rig.settle(
+                fam.place(comp, self.scenario, d), self.settle_s, self.to_rest,
+                look if self.to_rest and d is not None else None)
+            if look.stopped:
+                frac, seen, alone, label = look.measured
+                moving = []
+            else:
+                frac, seen, alone, label = rig.visible_fraction(comp.target.name, context)
+            failure = _attempt_failure(rig, fam, comp, self.scenario, settled, label, frac,
+                                       alone, d, self.in_view, moving)
+            log.debug("seed %d sub %d attempt %d d=%s visible=%.3f%s %s", self.seed, subseed,
+                      attempt, d, frac, " (stopped early)" if look.stopped else "",
+                      failure or "")
             if failure is None and lo - tol <= frac <= hi + tol:
                 n_clear = clear_grasps(rig, context, settled, comp.target.name, label)
                 contacts = touching(rig, context, comp.target.name, [o.name for o in settled])
                 return SceneSpec(
-                    seed=seed, target=comp.target.name, objects=settled,
+                    seed=self.seed, target=comp.target.name, objects=settled,
                     occluders=fam.occluders(comp, d), visible_fraction=frac,
                     target_pixels=seen, target_pixels_alone=alone, subseed=subseed,
                     attempts=attempt, family=fam.name, graspable=n_clear > 0,
                     clear_grasps=n_clear, touching=contacts)
+            covered_end = failure is not None and "free end" in failure
+            if (attempt == 1 and fam.fresh_when_far and frac > hi + tol + FAR_MARGIN
+                    and not covered_end):
+                return (f"the first settle left the target {frac:.2f} visible"
+                        f"{f' ({failure})' if failure else ''}: dropped for a new "
+                        "composition, likelier to reach the range", True)
             if failure is None:
                 tries.fractions.append(frac)
             else:
                 tries.fail(failure)
-            covered_end = failure is not None and "free end" in failure
             if d is None or (d < 0.1 and not covered_end and (failure or frac > hi + tol)):
                 break  # nothing to search / near the most cover and still too visible
             bracket.update(d, frac, failure, hi)
@@ -184,16 +246,8 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
                 break  # more cover hides the free end, less leaves the target too visible
             if bracket.hi - bracket.lo < 0.01:
                 break
-            d = bracket.next(goal)
-        why = tries.why(lo, hi, tol)
-        reasons.append(f"sub-seed {subseed}: {why}")
-        log.warning("scene seed %d (%s, target %s): sub-seed %d could not reach visible "
-                    "fraction %.2f-%.2f: %s%s", seed, fam.name, comp.target.name, subseed, lo,
-                    hi, why, "; trying the next sub-seed" if subseed + 1 < cfg.max_subseeds
-                    else "")
-    raise SceneUnreachable(f"scene seed {seed} ({fam.name}): no composition reached visible "
-                           f"fraction {lo:.2f}-{hi:.2f} within {tol} after {cfg.max_subseeds} "
-                           f"sub-seeds ({' | '.join(reasons)})")
+            d = bracket.next(self.goal)
+        return tries.why(lo, hi, tol), False
 
 
 __all__ = ["FAMILIES", "SceneUnreachable", "generate_scene", "get_family"]

@@ -51,6 +51,7 @@ class Lean:
 
     name = "lean"
     settle_to_rest = False  # placed at rest: settle_seconds at the rig's 0.01 s step
+    fresh_when_far = False
     searchable = True
     min_cover = 0.0  # (an occluder that slid off is judged by the visible range alone)
 

@@ -114,6 +114,7 @@ class Pile:
     name = "pile"
     searchable = True
     settle_to_rest = True  # dropped objects tumble: settle at the station's step until at rest
+    fresh_when_far = True  # a first settle far too visible: try the next composition
     min_cover = 0.03  # with objects dropped on it, at least this much of the target is hidden
 
     def compose(self, scenario: Scenario, seed: int, subseed: int,
@@ -213,6 +214,7 @@ class Packed:
     name = "packed"
     searchable = False  # nothing is put on the target: there is no cover to search
     settle_to_rest = True
+    fresh_when_far = False
     min_cover = 0.0
 
     def compose(self, scenario: Scenario, seed: int, subseed: int,

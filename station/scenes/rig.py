@@ -43,6 +43,7 @@ PARK_Z = -50.0  # m: parked objects start here, 1 m apart in x
 MIN_SETTLE, SETTLE_CHECK = 0.3, 0.1  # s: settling stops early once everything is still
 SETTLE_TIME_STEP = 0.01  # s: the rig's plant steps at least this long (settling only)
 REST_WINDOW, REST_MOVE, REST_TURN = 0.2, 1e-3, 0.01  # s, m, rad: at rest over the window
+WATCH_AT = 0.5  # s: when ``settle`` asks its ``watch`` whether to go on (dropped objects landed)
 
 
 def _moving(history: list[list[RigidTransform]], names: list[str],
@@ -119,13 +120,16 @@ class SceneRig:
             self.plant.SetFreeBodyPose(plant_ctx, self.object_body(name), poses.get(
                 name, RigidTransform([float(k), 0.0, PARK_Z])))
 
-    def settle(self, placed: list[PlacedObject], seconds: float, to_rest: bool = False):
+    def settle(self, placed: list[PlacedObject], seconds: float, to_rest: bool = False,
+               watch=None):
         """Simulate from ``placed`` for at most ``seconds``, checking every ``SETTLE_CHECK``
         s after ``MIN_SETTLE`` s: it ends early once every object's velocity is still and,
         with ``to_rest``, once every object is at rest (its pose held over the last
-        ``REST_WINDOW`` s: ``_moving``). Returns (the simulated context, which also holds
-        the contacts, the settled objects, the names of those still moving at the end:
-        always empty without ``to_rest``)."""
+        ``REST_WINDOW`` s: ``_moving``). ``watch(context)``, if given, is called once at
+        ``WATCH_AT`` s; when it returns True the settle stops there (the objects still move:
+        the caller asked for a look, not a scene). Returns (the simulated context, which
+        also holds the contacts, the settled objects, the names of those still moving at
+        the end: always empty without ``to_rest``)."""
         context = self.context_with(placed)
         plant_ctx = self.plant.GetMyMutableContextFromRoot(context)
         bodies = [self.object_body(o.name) for o in placed]
@@ -139,6 +143,9 @@ class SceneRig:
             simulator.AdvanceTo(t)
             if to_rest:
                 history.append([self.plant.EvalBodyPoseInWorld(plant_ctx, b) for b in bodies])
+            if watch is not None and abs(t - WATCH_AT) < 1e-9 and watch(context):
+                moving = list(names)
+                break
             if t < MIN_SETTLE:
                 continue
             if all(_still(self.plant.EvalBodySpatialVelocityInWorld(plant_ctx, b))
