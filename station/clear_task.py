@@ -60,6 +60,7 @@ from station.scene_spec import SceneSpec
 
 log = logging.getLogger(__name__)
 FAMILIES = ("pile", "packed")
+GRASPS_REFUSED = "nothing left to try"  # the end of a round whose objects left were all skipped
 VISIBLE = (0.05, 1.0)  # no target is named: any visibility of the generator's anchor object
 PILE_MIN = 5  # the families put at least 4 others around their anchor object
 MAX_OBJECTS = 9  # ... and at most 8
@@ -244,7 +245,9 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
             _diverged(book, err)
             break
         if nothing_detected(status):
-            book.end = f"nothing detected ({status.reason})"
+            book.end = (f"{GRASPS_REFUSED}: the planner refused every grasp of "
+                        f"{', '.join(book.skip)} ({status.reason} on the rest)" if book.skip
+                        else f"nothing detected ({status.reason})")
             break
         book.final = object_positions(station, plant_ctx)
         judged = judge_attempt(start, book.final, box)

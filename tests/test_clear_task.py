@@ -250,8 +250,13 @@ def test_clear_summary(tmp_path):
                _round("ours", "packed", [True, False, True, False, False], index=1),
                _round("oracle", "pile", [True] * 4 + [False, True], index=0),
                {"method": "oracle", "index": 1, "status": "timeout", "wall_seconds": 900.0}]
+    records[0]["end_reason"] = "table clear"
+    records[1]["end_reason"] = ("nothing left to try: the planner refused every grasp of o1, "
+                                "unknown (perception: nothing_detected on the rest)")
     summary = summarize_clear(records, methods=("oracle", "ours"))
     ours, oracle = summary["methods"]["ours"], summary["methods"]["oracle"]
+    assert ours["ends"] == {"table clear": 1, "grasps refused": 1}
+    assert oracle["ends"] == {"other": 1, "failed": 1}
     assert list(summary["methods"]) == ["oracle", "ours"]
     assert ours["attempts"] == 10 and ours["grasp_success_rate"] == 0.7
     assert ours["skipped"] == 1
@@ -266,6 +271,7 @@ def test_clear_summary(tmp_path):
     assert (sift["attempts"], sift["grasps"], sift["grasp_success_rate"]) == (2, 4, 0.25)
     table = format_clear_table(summary)
     assert "grasp SR" in table and "packed" in table
+    assert "ours rounds ended: 1 table clear, 1 grasps refused" in table
     assert plot_clear(summary, tmp_path / "c.png").stat().st_size > 0
 
 

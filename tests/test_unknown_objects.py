@@ -191,3 +191,22 @@ def test_clear_round_picks_an_object_no_template_explains(scenario):
     off = _Round(without)
     _perception_round(without, scenario, spec, off)
     assert not off.attempts and off.end.startswith("nothing detected")
+
+
+def test_a_round_whose_objects_left_are_all_refused_says_so(scenario):
+    """Two tea boxes lying side by side, touching: a jaw of every grasp across either lands
+    on the other (raised onto its top, a pad would overlap too little of its own box), and
+    their merged depth blob is wider than the gripper opens. The round ends naming what the
+    planner refused, not as if nothing had been seen."""
+    from station.clear_task import GRASPS_REFUSED, EpisodeConfig, _perception_round, _Round
+    from station.scenes.geometry import half_extent_along, resting
+
+    tall, low = get_object("tea_box"), get_object("tea_box_mint")
+    gap = half_extent_along(tall, 0.0, 0.5 * math.pi) + half_extent_along(low, 0.0, 0.5 * math.pi)
+    objects = [resting(tall, (0.6, -0.04), 0.0), resting(low, (0.6, -0.04 + gap + 5e-4), 0.0)]
+    config = EpisodeConfig(method="ours", objects=2)
+    book = _Round(config)
+    _perception_round(config, scenario, SceneSpec(0, tall.name, objects), book)
+    assert not any(a["executed"] for a in book.attempts), book.attempts
+    assert book.end.startswith(GRASPS_REFUSED), book.end
+    assert "tea_box" in book.end and "tea_box_mint" in book.end

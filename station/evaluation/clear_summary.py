@@ -11,7 +11,9 @@ Per method and per scene family (VGN / GIGA clutter-removal metrics):
   time on an idle machine);
 * ``rounds``, ``attempts`` (executed), ``grasps``, ``picks``, ``rounds_cleared`` (table
   clear), ``failed`` (rounds that raised, timed out or crashed: they count as rounds with
-  nothing cleared, of as many objects as the method's largest round).
+  nothing cleared, of as many objects as the method's largest round);
+* ``ends``: how the rounds ended, counted by kind (``END_KINDS``: the table clear, failed
+  grasps in a row, every object left refused by the planner, nothing detected, ...).
 """
 
 from __future__ import annotations
@@ -26,6 +28,19 @@ from station.evaluation.stats import wilson_interval
 
 CLEAR_PLOT = "clear_vs_family.png"
 _DIGITS = 4
+# (kind, how its end reason starts or what it holds), first match wins
+END_KINDS = (("table clear", "table clear"), ("failed grasps in a row", "consecutive failed"),
+             ("grasps refused", "nothing left to try"), ("nothing detected", "nothing detected"),
+             ("attempt limit", "attempt limit"), ("diverged", "simulation diverged"))
+
+
+def end_kind(record: Mapping[str, Any]) -> str:
+    """The kind of end of one round (``END_KINDS``; ``failed`` for a round that raised,
+    timed out or crashed, ``other`` for an end reason of no known kind)."""
+    if record.get("status") not in (None, "ok"):
+        return "failed"
+    reason = str(record.get("end_reason") or "")
+    return next((kind for kind, text in END_KINDS if text in reason), "other")
 
 
 def is_clear(records: Iterable[Mapping[str, Any]], episode_fn: str | None = None) -> bool:
@@ -61,6 +76,7 @@ def summarize_rounds(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "mean_round_wall_s": round(wall / len(records), 2) if records else None,
         "mean_round_cpu_s": _mean(r.get("cpu_seconds") for r in records),
         "failed": sum(r.get("status") not in (None, "ok") for r in records),
+        "ends": _counts(end_kind(r) for r in records),
     }
 
 
@@ -79,6 +95,13 @@ def summarize_clear(records: Iterable[Mapping[str, Any]],
         out[method] = {**summarize_rounds(rounds), "by_family": {
             f: summarize_rounds([r for r in rounds if _family(r) == f]) for f in families}}
     return {"task": "clear", "methods": out}
+
+
+def _counts(kinds: Iterable[str]) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for kind in kinds:
+        counts[kind] = counts.get(kind, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
 
 
 def _mean(values: Iterable[float | None]) -> float | None:
@@ -104,6 +127,9 @@ def format_clear_table(summary: Mapping[str, Any]) -> str:
                          f"{row['rounds_cleared']:>8}{_fmt(row['picks_per_min'], '.2f'):>10}"
                          f"{_fmt(row['mean_round_wall_s'], '.1f'):>9}"
                          f"{_fmt(row['mean_round_cpu_s'], '.1f'):>7}{row['failed']:>7}")
+    for name, m in summary["methods"].items():
+        ends = ", ".join(f"{n} {kind}" for kind, n in (m.get("ends") or {}).items())
+        lines.append(f"{name} rounds ended: {ends or '-'}")
     return "\n".join(lines)
 
 
