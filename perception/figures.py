@@ -82,6 +82,17 @@ def detection_figure(template_image: np.ndarray, template_grasps, scene_image: n
                                       pad[:, (top.shape[1] - sw) // 2:]])])
 
 
+def captioned_panel(image_rgb: np.ndarray, text: str, width: int = 320,
+                    font_scale: float = 0.45) -> np.ndarray:
+    """``image_rgb`` resized to ``width`` (4:3) as BGR, under a white caption strip (above
+    the image, hiding nothing) holding ``text``: one panel of a side-by-side figure."""
+    img = cv2.resize(_bgr(image_rgb), (width, width * 3 // 4))
+    caption = np.full((22, width, 3), 255, np.uint8)
+    cv2.putText(caption, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, font_scale, (0, 0, 0), 1,
+                cv2.LINE_AA)
+    return np.vstack([caption, img])
+
+
 def save_figure(path: str | Path, figure: np.ndarray) -> None:
     """Write the BGR figure atomically (creating the folder; InputError for a path that
     cannot hold an image)."""

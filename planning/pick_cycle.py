@@ -1,7 +1,10 @@
 """``PickCycle``: the pick-and-place state machine as a Drake ``LeafSystem``.
 
 HOME -> PERCEIVE -> PLAN -> APPROACH -> CLOSE -> LIFT -> PLACE -> OPEN -> HOME -> DONE, or
-FAILED with a reason. A missed grasp (fingers closed on air after CLOSE, or closing further
+FAILED with a reason. With ``PickConfig.max_pushes`` > 0 (sensed planning only), a PLAN whose
+every grasp is refused with a jaw landing on a touching neighbour slides the object out of
+its row instead (PUSH, ``planning.push_planner``), then RESET and PERCEIVE again. A missed
+grasp (fingers closed on air after CLOSE, or closing further
 during LIFT or PLACE: the object slid out) goes through RETREAT (open, back off) and RESET
 (home, out of the camera's view) to PERCEIVE again from a new image, at most
 ``PickConfig.max_retries`` times; candidates that repeat a missed grasp are skipped. The
@@ -48,6 +51,7 @@ from planning.pick_modes import (
     untried,
 )
 from planning.planning_scene import ARM, PlanningScene
+from planning.push_planner import PushPlan, needs_push, plan_push
 from planning.sensed_scene import SensedPlanningScene
 from planning.trajectory import joint_trajectory
 
@@ -105,7 +109,8 @@ class PickCycle(LeafSystem):
                           Mode.PLAN: self._plan, Mode.APPROACH: self._approach,
                           Mode.CLOSE: self._close, Mode.LIFT: self._lift,
                           Mode.PLACE: self._place, Mode.OPEN: self._open,
-                          Mode.RETREAT: self._retreat, Mode.RESET: self._reset}
+                          Mode.RETREAT: self._retreat, Mode.RESET: self._reset,
+                          Mode.PUSH: self._push}
 
     @property
     def config(self) -> PickConfig:
@@ -219,7 +224,17 @@ class PickCycle(LeafSystem):
             return self._fail(s, t, f"planning error: {err}")
         status = dataclasses.replace(s.status, plan_wall_s=s.status.plan_wall_s + result.wall_s)
         if not result.success:
-            return self._fail(dataclasses.replace(s, status=status), t, result.reason)
+            s = dataclasses.replace(s, status=status)
+            if (not self._truth and len(status.pushes) < self._config.max_pushes
+                    and needs_push(result.failures)):
+                push = plan_push(scene, q, self._config.planner)
+                if isinstance(push, PushPlan):
+                    status = dataclasses.replace(status, pushes=[*status.pushes,
+                                                                 push.describe()])
+                    return s.to(Mode.PUSH, t, traj=push.trajectory, traj_t0=t, gripper=0.0,
+                                status=status)
+                return self._fail(s, t, f"{result.reason}; {push}")
+            return self._fail(s, t, result.reason)
         rank = s.next_rank + result.chosen
         status = dataclasses.replace(status, candidate_rank=s.ranks[rank],
                                      grasp_source=result.plan.candidate.source)
@@ -275,6 +290,13 @@ class PickCycle(LeafSystem):
             return None
         home = self._move(s.command(t), self._q_home)
         return s.to(Mode.RESET, t, traj=home, traj_t0=t)
+
+    def _push(self, s: CycleState, context, t: float) -> CycleState | None:
+        """The push done (the gripper above the object's new place): home, look again."""
+        if not s.traj_done(t, self._config.settle):
+            return None
+        home = self._move(s.command(t), self._q_home)
+        return s.to(Mode.RESET, t, traj=home, traj_t0=t, gripper=self._config.open_width)
 
     def _reset(self, s: CycleState, context, t: float) -> CycleState | None:
         """Home (out of the camera's view), then look again: a new image, a new detection."""

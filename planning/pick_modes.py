@@ -33,6 +33,7 @@ class Mode(str, Enum):
     OPEN = "OPEN"
     RETREAT = "RETREAT"  # after a missed grasp: open, back off along the approach ...
     RESET = "RESET"  # ... then home, out of the camera's view, and PERCEIVE again
+    PUSH = "PUSH"  # every grasp blocked by a touching neighbour: slide the object out first
     DONE = "DONE"
     FAILED = "FAILED"
 
@@ -53,6 +54,7 @@ class PickConfig:
     miss_width_fraction: float = 0.25
     slip_fraction: float = 0.5  # LIFT misses when the opening shrank below this of CLOSE's
     max_retries: int = 2
+    max_pushes: int = 0  # singulating pushes per cycle (planning.push_planner; sensed only)
     retry_distance: float = 0.015  # m: a new candidate this near a missed grasp is skipped ...
     retry_angle: float = 0.35  # rad: ... unless turned at least this much from it
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -102,6 +104,7 @@ class PickStatus:
     perceptions: int = 0  # PERCEIVE entries (1 + one per re-perception after a miss)
     perceive_times: list[float] = field(default_factory=list)  # sim s of each PERCEIVE
     last_target: str | None = None  # the object the last PERCEIVE's detection names
+    pushes: list[str] = field(default_factory=list)  # what each PUSH did (push_planner)
 
     @property
     def done(self) -> bool:

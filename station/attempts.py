@@ -98,7 +98,7 @@ def attempt_entry(judged: dict, status, target: str | None, wall: float, sim: fl
             "success": bool(judged["success"]), "reason": None if judged["success"] else reason,
             "collateral": judged["collateral"], "final_mode": status.mode,
             "grasp_source": status.grasp_source, "retries": int(status.retries),
-            "candidates": int(status.n_candidates),
+            "candidates": int(status.n_candidates), "pushes": list(status.pushes),
             "perceive_wall_s": float(status.perceive_wall_s),
             "plan_wall_s": float(status.plan_wall_s), "wall_s": wall, "sim_s": sim}
 

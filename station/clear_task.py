@@ -27,6 +27,10 @@ the end), ``grasp_success_rate`` (picks / executed grasps), ``picks`` and ``left
 world position of each object neither in the bin nor fallen at the end); ``pick_success`` (the
 runner's required flag) is True when the table was cleared. ``--task clear --objects N``
 runs ``clear_round_N`` of this module (``episode_fn_spec``).
+
+An object whose every grasp is refused because a jaw would land on a touching neighbour is
+first slid out of its row (``EpisodeConfig.pushes``, default 1 per attempt: the cycle's PUSH,
+``planning.push_planner``), then looked at again; the attempt records what it pushed.
 """
 
 from __future__ import annotations
@@ -64,8 +68,10 @@ GRASPS_REFUSED = "nothing left to try"  # the end of a round whose objects left 
 VISIBLE = (0.05, 1.0)  # no target is named: any visibility of the generator's anchor object
 PILE_MIN = 5  # the families put at least 4 others around their anchor object
 MAX_OBJECTS = 9  # ... and at most 8
-_ROUND_FN = re.compile(r"clear_round_([1-9]\d*)(?:_retries_([0-9]))?")
+_ROUND_FN = re.compile(r"clear_round_([1-9]\d*)(?:_retries_([0-9]))?(?:_pushes_([0-9]))?")
 MAX_RETRIES = 3  # missed grasps an attempt may retry inside itself (--retries)
+MAX_PUSHES = 3  # singulating pushes an attempt may make (--pushes)
+PUSHES = 1  # the default
 UNKNOWN_REACH = 0.32  # m around the workspace centre where unknown objects are looked for
 _NET: dict = {}
 
@@ -86,24 +92,31 @@ class EpisodeConfig:
     max_attempts: int | None = None  # None: 3 x objects
     pick: dict | None = None  # PickConfig overrides
     retries: int = 0  # missed grasps retried inside an attempt (0: every grasp is one)
+    pushes: int = PUSHES  # singulating pushes per attempt (see the module docstring)
     unknown_objects: bool = True  # what no template explains: the network on depth blobs
     on_top_first: bool = True  # ... and on what lies on the detected object, picked first
 
 
-def episode_fn_spec(objects: int, retries: int = 0) -> str:
+def episode_fn_spec(objects: int, retries: int = 0, pushes: int = PUSHES) -> str:
     """The ``--episode-fn`` of a round of ``objects`` objects whose attempts retry a missed
-    grasp ``retries`` times (InputError outside 1..9 / 0..``MAX_RETRIES``)."""
+    grasp ``retries`` times and push up to ``pushes`` times (InputError outside 1..9 /
+    0..``MAX_RETRIES`` / 0..``MAX_PUSHES``). A name without ``_pushes_P`` (the rounds of
+    earlier versions) runs without pushes, as they did."""
     check_objects(objects)
     if not is_count(retries, 0, MAX_RETRIES):
         raise InputError(f"--retries takes 0..{MAX_RETRIES} retries of a missed grasp, got "
                          f"{retries!r}")
-    return f"{__name__}:clear_round_{int(objects)}" + (f"_retries_{retries}" if retries else "")
+    if not is_count(pushes, 0, MAX_PUSHES):
+        raise InputError(f"--pushes takes 0..{MAX_PUSHES} pushes per attempt, got {pushes!r}")
+    return (f"{__name__}:clear_round_{int(objects)}" + (f"_retries_{retries}" if retries else "")
+            + (f"_pushes_{pushes}" if pushes else ""))
 
 
 def attempt_pick(config: EpisodeConfig) -> dict:
     """The ``PickConfig`` overrides of an attempt: ``config.retries`` retries of a missed
-    grasp (``config.pick`` may override it)."""
-    return {"max_retries": int(config.retries), **(config.pick or {})}
+    grasp, ``config.pushes`` pushes (``config.pick`` may override them)."""
+    return {"max_retries": int(config.retries), "max_pushes": int(config.pushes),
+            **(config.pick or {})}
 
 
 def check_objects(objects: int) -> int:
@@ -115,15 +128,16 @@ def check_objects(objects: int) -> int:
 
 
 def __getattr__(name: str) -> Callable[[EpisodeConfig, int], dict]:
-    """``clear_round_N`` (``_retries_R``): ``run_round`` with ``objects=N`` (and
-    ``retries=R``): the runner's episode function."""
+    """``clear_round_N`` (``_retries_R``) (``_pushes_P``): ``run_round`` with ``objects=N``
+    (``retries=R``, ``pushes=P``; without the suffix 0): the runner's episode function."""
     match = _ROUND_FN.fullmatch(name)
     if match is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    n, retries = int(match.group(1)), int(match.group(2) or 0)
+    n, retries, pushes = (int(g or 0) for g in match.groups())
 
     def round_of_n(config: EpisodeConfig, seed: int) -> dict:
-        return run_round(dataclasses.replace(config, objects=n, retries=retries), seed)
+        return run_round(dataclasses.replace(config, objects=n, retries=retries,
+                                             pushes=pushes), seed)
 
     round_of_n.__name__ = name
     return round_of_n

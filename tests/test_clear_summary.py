@@ -19,7 +19,8 @@ def test_clear_summary(tmp_path):
     from station.evaluation.clear_summary import format_clear_table, plot_clear, summarize_clear
 
     skipped = _round("ours", "pile", [True] * 5, index=0)
-    skipped["attempts"].append({"object": "o9", "success": False, "executed": False})
+    skipped["attempts"].append({"object": "o9", "success": False, "executed": False,
+                                "pushes": ["pushed 80 mm from (0.5, 0.0) towards (0.58, 0.0)"]})
     records = [skipped,
                _round("ours", "packed", [True, False, True, False, False], index=1),
                _round("oracle", "pile", [True] * 4 + [False, True], index=0),
@@ -33,7 +34,7 @@ def test_clear_summary(tmp_path):
     assert oracle["ends"] == {"other": 1, "failed": 1}
     assert list(summary["methods"]) == ["oracle", "ours"]
     assert ours["attempts"] == 10 and ours["grasp_success_rate"] == 0.7
-    assert ours["skipped"] == 1
+    assert ours["skipped"] == 1 and ours["pushes"] == 1
     assert ours["percent_cleared"] == 70.0 and ours["rounds_cleared"] == 1
     assert ours["picks_per_min"] == pytest.approx(60.0 * 7 / 120.0)
     assert ours["by_family"]["packed"]["percent_cleared"] == 40.0

@@ -57,7 +57,7 @@ def test_round_settings(scenario):
         with pytest.raises(InputError, match="1..9 objects"):
             episode_fn_spec(bad)
     fn, config_cls = resolve_episode_fn(episode_fn_spec(3))
-    assert callable(fn) and fn.__name__ == "clear_round_3" and config_cls is EpisodeConfig
+    assert callable(fn) and fn.__name__ == "clear_round_3_pushes_1" and config_cls is EpisodeConfig
     with pytest.raises(AttributeError):
         resolve_episode_fn("station.clear_task:clear_round_x")
 
@@ -339,19 +339,24 @@ def test_a_diverging_simulation_ends_the_round_and_keeps_its_attempts(scenario):
 
 
 def test_retries_name_the_round_function():
-    """``--retries R`` runs rounds whose attempts retry a missed grasp R times; 0 keeps the
-    plain name (so earlier runs resume)."""
+    """``--retries R`` / ``--pushes P`` name the round function; a name without
+    ``_pushes_P`` is a round of before pushes and runs without them."""
     import station.clear_task as clear
 
-    assert clear.episode_fn_spec(5) == "station.clear_task:clear_round_5"
-    assert clear.episode_fn_spec(5, 2) == "station.clear_task:clear_round_5_retries_2"
+    assert clear.episode_fn_spec(5) == "station.clear_task:clear_round_5_pushes_1"
+    assert clear.episode_fn_spec(5, 2, 0) == "station.clear_task:clear_round_5_retries_2"
     seen = {}
     original = clear.run_round
     try:
-        clear.run_round = lambda config, seed: seen.update(objects=config.objects,
-                                                           retries=config.retries)
+        clear.run_round = lambda config, seed: seen.update(
+            objects=config.objects, retries=config.retries, pushes=config.pushes)
         clear.clear_round_3_retries_2(clear.EpisodeConfig(), 1)
+        assert seen == {"objects": 3, "retries": 2, "pushes": 0}  # a name of before pushes
+        clear.clear_round_5_pushes_2(clear.EpisodeConfig(), 1)
+        assert seen == {"objects": 5, "retries": 0, "pushes": 2}
     finally:
         clear.run_round = original
-    assert seen == {"objects": 3, "retries": 2}
-    assert clear.attempt_pick(clear.EpisodeConfig(retries=2))["max_retries"] == 2
+    picked = clear.attempt_pick(clear.EpisodeConfig(retries=2))
+    assert (picked["max_retries"], picked["max_pushes"]) == (2, 1)
+    with pytest.raises(InputError, match="--pushes takes 0..3"):
+        clear.episode_fn_spec(5, 0, 4)

@@ -193,20 +193,43 @@ def test_clear_round_picks_an_object_no_template_explains(scenario):
     assert not off.attempts and off.end.startswith("nothing detected")
 
 
-def test_a_round_whose_objects_left_are_all_refused_says_so(scenario):
-    """Two tea boxes lying side by side, touching: a jaw of every grasp across either lands
-    on the other (raised onto its top, a pad would overlap too little of its own box), and
-    their merged depth blob is wider than the gripper opens. The round ends naming what the
-    planner refused, not as if nothing had been seen."""
-    from station.clear_task import GRASPS_REFUSED, EpisodeConfig, _perception_round, _Round
+def _tea_boxes_side_by_side() -> SceneSpec:
+    """A tea box and its mint look-alike lying side by side, long sides touching."""
     from station.scenes.geometry import half_extent_along, resting
 
     tall, low = get_object("tea_box"), get_object("tea_box_mint")
     gap = half_extent_along(tall, 0.0, 0.5 * math.pi) + half_extent_along(low, 0.0, 0.5 * math.pi)
     objects = [resting(tall, (0.6, -0.04), 0.0), resting(low, (0.6, -0.04 + gap + 5e-4), 0.0)]
-    config = EpisodeConfig(method="ours", objects=2)
+    return SceneSpec(0, tall.name, objects)
+
+
+def test_a_round_whose_objects_left_are_all_refused_says_so(scenario):
+    """Two tea boxes side by side, touching, no pushes: a jaw of every grasp across either
+    lands on the other (raised onto its top, a pad would overlap too little of its own box),
+    and their merged depth blob is wider than the gripper opens. The round ends naming what
+    the planner refused, not as if nothing had been seen."""
+    from station.clear_task import GRASPS_REFUSED, EpisodeConfig, _perception_round, _Round
+
+    config = EpisodeConfig(method="ours", objects=2, pushes=0)
     book = _Round(config)
-    _perception_round(config, scenario, SceneSpec(0, tall.name, objects), book)
+    _perception_round(config, scenario, _tea_boxes_side_by_side(), book)
     assert not any(a["executed"] for a in book.attempts), book.attempts
     assert book.end.startswith(GRASPS_REFUSED), book.end
     assert "tea_box" in book.end and "tea_box_mint" in book.end
+
+
+def test_a_boxed_in_object_is_pushed_out_of_its_row_then_both_are_picked(scenario):
+    """The same two boxes with the default one push per attempt: the first attempt's grasps
+    are all blocked by the neighbour, so the closed gripper slides the box along its long
+    axis (``planning.push_planner``, from the sensed scene only), the camera looks again and
+    the box is picked; then the other one. Real Drake physics and renders."""
+    from station.clear_task import EpisodeConfig, _perception_round, _Round
+
+    config = EpisodeConfig(method="ours", objects=2)
+    book = _Round(config)
+    _perception_round(config, scenario, _tea_boxes_side_by_side(), book)
+    assert book.end == "table clear", (book.end, book.attempts)
+    first = book.attempts[0]
+    assert first["success"] and len(first["pushes"]) == 1, first
+    assert first["pushes"][0].startswith("pushed ")
+    assert len(book.attempts) == 2 and all(a["success"] for a in book.attempts)

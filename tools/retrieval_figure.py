@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import argparse
 
-import cv2
 import numpy as np
 
 from perception.atomic_io import write_image
+from perception.figures import captioned_panel
 from station import attempts, retrieve_task
 from station.camera_io import capture
 
@@ -55,11 +55,7 @@ def main() -> None:
             "failed" if attempt["executed"] else "no grasp executable")
         captions.append(f"{attempt['role']}: {attempt['object']} - {verdict}")
     for frame, text in zip(frames + last, [*captions, "after"], strict=True):
-        img = cv2.resize(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR), (PANEL_W, PANEL_W * 3 // 4))
-        caption = np.full((22, PANEL_W, 3), 255, np.uint8)  # above the image, hiding nothing
-        cv2.putText(caption, text, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1,
-                    cv2.LINE_AA)
-        panels.append(np.vstack([caption, img]))
+        panels.append(captioned_panel(frame, text, PANEL_W))
     write_image(args.out, np.hstack(panels))
     print(f"{args.out}: {len(panels)} attempts, target {record['target']}, "
           f"{record['end_reason']}")

@@ -26,6 +26,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--retries", default=None,
                    help="--task clear: missed grasps an attempt retries inside itself (0..3; "
                         "default 0: every grasp is an attempt)")
+    p.add_argument("--pushes", default=None,
+                   help="--task clear: pushes an attempt may make to slide an object whose "
+                        "grasps a touching neighbour blocks out of its row (0..3; default 1)")
     p.add_argument("--methods", default=",".join(KNOWN_METHODS),
                    help=f"comma-separated, from {','.join(KNOWN_METHODS)}")
     p.add_argument("--visible", default="0.3:1.0",
@@ -97,6 +100,8 @@ def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]
         raise InputError("--declutter needs --task retrieve")
     if args.task != "clear" and args.retries is not None:
         raise InputError("--retries needs --task clear")
+    if args.task != "clear" and args.pushes is not None:
+        raise InputError("--pushes needs --task clear")
     if args.task == "single":
         return args.episodes, args.episode_fn, args.scenes, args.timeout or "120"
     if args.episode_fn != DEFAULT_EPISODE_FN:
@@ -111,8 +116,9 @@ def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]
     from station.clear_task import episode_fn_spec
 
     return (args.rounds or args.episodes,
-            episode_fn_spec(_number(args.objects, "objects"), _number(args.retries or "0",
-                                                                      "retries")),
+            episode_fn_spec(_number(args.objects, "objects"),
+                            _number(args.retries or "0", "retries"),
+                            _number(args.pushes or "1", "pushes")),
             args.scenes or "pile", args.timeout or "900")
 
 

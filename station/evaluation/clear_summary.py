@@ -12,6 +12,7 @@ Per method and per scene family (VGN / GIGA clutter-removal metrics):
 * ``rounds``, ``attempts`` (executed), ``grasps``, ``picks``, ``rounds_cleared`` (table
   clear), ``failed`` (rounds that raised, timed out or crashed: they count as rounds with
   nothing cleared, of as many objects as the method's largest round);
+* ``pushes``: singulating pushes made (``planning.push_planner``), all attempts;
 * ``ends``: how the rounds ended, counted by kind (``END_KINDS``: the table clear, failed
   grasps in a row, every object left refused by the planner, nothing detected, ...).
 """
@@ -68,6 +69,7 @@ def summarize_rounds(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return {
         "rounds": len(records), "attempts": len(attempts), "grasps": grasps, "picks": picks,
         "skipped": len(tried) - len(attempts),
+        "pushes": sum(len(a.get("pushes") or []) for a in tried),
         "grasp_success_rate": round(picks / grasps, _DIGITS) if grasps else None,
         "grasp_success_ci95": None if ci is None else [round(v, _DIGITS) for v in ci],
         "percent_cleared": round(100.0 * binned / objects, 2) if objects else None,
