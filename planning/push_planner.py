@@ -49,13 +49,12 @@ class PushConfig:
 @dataclass
 class PushPlan:
     """A planned push: the trajectory (start -> above -> down -> along -> up), where it
-    pushes from and to (world xy), how far, and why this direction (for the record)."""
+    pushes from and to (world xy) and how far (``describe``: for the record)."""
 
     trajectory: object  # PiecewisePolynomial of the arm's joints
     start_xy: np.ndarray
     end_xy: np.ndarray
     distance: float
-    q_end: np.ndarray
 
     def describe(self) -> str:
         return (f"pushed {1000 * self.distance:.0f} mm from ({self.start_xy[0]:.3f}, "
@@ -87,23 +86,23 @@ def push_geometry(target: np.ndarray, foreign: np.ndarray, table_z: float,
     beside = (np.abs(fv) > half_wid - 0.005) & (np.abs(fv) < half_wid + config.reach) \
         & (np.abs(fu) < half_len + config.reach)
     options, why = [], []
-    for sign in (1.0, -1.0):
+    for sign, name in ((1.0, "+u"), (-1.0, "-u")):
         d_u = sign * fu
         neighbours = d_u[beside]
         last = float(neighbours.max()) if len(neighbours) else 0.0
         distance = max(config.min_distance, last + config.clearance)
         if distance > config.max_distance:
-            why.append(f"{'+-'[sign < 0]}u: the neighbours reach {1000 * last:.0f} mm ahead")
+            why.append(f"{name}: the neighbours reach {1000 * last:.0f} mm ahead")
             continue
         lane = (np.abs(fv) < half_wid - 0.005) & (d_u > half_len) \
             & (d_u < half_len + distance + 0.01)
         start_at = -(half_len + config.standoff)
         behind = (np.abs(d_u - start_at) < config.standoff) & (np.abs(fv) < config.finger_half)
         if lane.any():
-            why.append(f"{'+-'[sign < 0]}u: something lies in the lane ahead")
+            why.append(f"{name}: something lies in the lane ahead")
             continue
         if behind.any():
-            why.append(f"{'+-'[sign < 0]}u: no room for the fingers behind the end")
+            why.append(f"{name}: no room for the fingers behind the end")
             continue
         ahead = d_u[(np.abs(fv) < half_wid) & (d_u > half_len)]
         room = float(ahead.min() - half_len) if len(ahead) else np.inf
@@ -135,12 +134,11 @@ def plan_push(scene, q_start: np.ndarray, planner: PlannerConfig | None = None,
             R = RigidTransform(top_down_frame(direction, np.zeros(3))).rotation()
             poses = [RigidTransform(R, [*xy, h]) for xy, h in
                      ((start, z + config.above), (start, z), (end, z), (end, z + config.above))]
-            plan = _solve(scene, poses, q_start, planner, config, v, a)
-            if isinstance(plan, str):
-                reasons.append(plan)
+            trajectory = _solve(scene, poses, q_start, planner, config, v, a)
+            if isinstance(trajectory, str):
+                reasons.append(trajectory)
                 continue
-            trajectory, q_end = plan
-            return PushPlan(trajectory, start, end, distance, q_end)
+            return PushPlan(trajectory, start, end, distance)
         return "no push: " + "; ".join(reasons)
     finally:
         scene.set_opening(scene.open_width)
@@ -148,7 +146,7 @@ def plan_push(scene, q_start: np.ndarray, planner: PlannerConfig | None = None,
 
 def _solve(scene, poses: list[RigidTransform], q_start: np.ndarray, planner: PlannerConfig,
            config: PushConfig, v: np.ndarray, a: np.ndarray):
-    """(trajectory, last joints) through ``poses`` (above, down, along, up), or why not."""
+    """The arm's trajectory through ``poses`` (above, down, along, up), or why not."""
     plant, frame, arm = scene.plant, scene.grasp_frame, scene.arm
     ctx = scene.plant_context("free")
     above = solve_pose_ik(plant, ctx, frame, poses[0], arm, q_start,
@@ -173,4 +171,4 @@ def _solve(scene, poses: list[RigidTransform], q_start: np.ndarray, planner: Pla
     hit = scene.first_collision("grasp", samples, None, planner.allowed_penetration)
     if hit is not None:
         return f"collision on the push path: {hit[1]}"
-    return move, legs[-1]
+    return move

@@ -113,12 +113,12 @@ def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]
                 args.scenes, args.timeout or "300")
     if args.scenes == "lean":
         raise InputError("--task clear takes --scenes pile or packed")
-    from station.clear_task import episode_fn_spec
+    from station.clear_task import PUSHES, episode_fn_spec
 
     return (args.rounds or args.episodes,
             episode_fn_spec(_number(args.objects, "objects"),
                             _number(args.retries or "0", "retries"),
-                            _number(args.pushes or "1", "pushes")),
+                            _number(args.pushes or str(PUSHES), "pushes")),
             args.scenes or "pile", args.timeout or "900")
 
 

@@ -20,6 +20,7 @@ Per method and per scene family (VGN / GIGA clutter-removal metrics):
 from __future__ import annotations
 
 import os
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -78,7 +79,7 @@ def summarize_rounds(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "mean_round_wall_s": round(wall / len(records), 2) if records else None,
         "mean_round_cpu_s": _mean(r.get("cpu_seconds") for r in records),
         "failed": sum(r.get("status") not in (None, "ok") for r in records),
-        "ends": _counts(end_kind(r) for r in records),
+        "ends": dict(Counter(end_kind(r) for r in records).most_common()),
     }
 
 
@@ -97,13 +98,6 @@ def summarize_clear(records: Iterable[Mapping[str, Any]],
         out[method] = {**summarize_rounds(rounds), "by_family": {
             f: summarize_rounds([r for r in rounds if _family(r) == f]) for f in families}}
     return {"task": "clear", "methods": out}
-
-
-def _counts(kinds: Iterable[str]) -> dict[str, int]:
-    counts: dict[str, int] = {}
-    for kind in kinds:
-        counts[kind] = counts.get(kind, 0) + 1
-    return dict(sorted(counts.items(), key=lambda kv: -kv[1]))
 
 
 def _mean(values: Iterable[float | None]) -> float | None:
