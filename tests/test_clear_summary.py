@@ -48,3 +48,24 @@ def test_clear_summary(tmp_path):
     assert "grasp SR" in table and "packed" in table
     assert "ours rounds ended: 1 table clear, 1 grasps refused" in table
     assert plot_clear(summary, tmp_path / "c.png").stat().st_size > 0
+
+
+def test_every_end_a_round_writes_has_its_kind():
+    """The end reasons ``clear_task._Round`` writes map onto ``END_KINDS``: the two modules
+    spell the texts apart, and a reworded end would otherwise count as ``other``."""
+    from station.clear_task import GRASPS_REFUSED, EpisodeConfig, _Round
+    from station.evaluation.clear_summary import end_kind
+
+    def ended(attempts: list[dict], left: list[str]) -> str:
+        book = _Round(EpisodeConfig(objects=2))
+        for attempt in attempts:
+            book.add(attempt)
+        assert not book.go_on(left)
+        return end_kind({"status": "ok", "end_reason": book.end})
+
+    missed = {"success": False, "executed": True, "target": "o1"}
+    assert ended([], []) == "table clear"
+    assert ended([missed, missed], ["o1"]) == "failed grasps in a row"
+    assert ended([missed, {**missed, "success": True}] * 3, ["o1"]) == "attempt limit"
+    refused = f"{GRASPS_REFUSED}: the planner refused every grasp of o1 (none on the rest)"
+    assert end_kind({"end_reason": refused}) == "grasps refused"
