@@ -55,6 +55,7 @@ class PlannerConfig:
     accel_limit: float = 4.0  # rad/s^2, every joint
     speed_scale: float = 1.0  # fraction of the plant's (datasheet) velocity limits
     approach_speed_scale: float = 0.6  # the straight descent to the grasp and the lift
+    carry_speed_scale: float = 1.0  # the move to the bin holding the object
     check_spacing: float = 0.02  # s between checked configurations
     allowed_penetration: float = 0.001  # m of grazing contact tolerated along the paths
     max_candidates: int = 8
@@ -211,7 +212,8 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
         speed_scale=config.approach_speed_scale))
     lift = path_trajectory([q["grasp"], *paths.get("lift", [q["lift"]])], v, a,
                            speed_scale=config.approach_speed_scale)
-    place = joint_trajectory([q["lift"], q["place"]], v, a)
+    place = joint_trajectory([q["lift"], q["place"]], v, a,
+                             speed_scale=config.carry_speed_scale)
     X_GO = scene.hand_pose("grasp", q["grasp"]).inverse() @ scene.X_WO
     for name, traj, kind, carried in (("approach", approach, "free", None),
                                       ("lift", lift, "grasp", None),

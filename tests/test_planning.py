@@ -178,6 +178,29 @@ def test_trajectories_respect_joint_position_and_velocity_limits(bench):
     assert plan.timings["total"] < 10.0 and set(plan.durations) == {"approach", "lift", "place"}
 
 
+def test_the_carry_to_the_bin_slows_with_its_own_speed_scale(bench):
+    """``carry_speed_scale`` slows only the move to the bin holding the object: half the
+    speed and a quarter of the acceleration take twice as long between the same lift and
+    place configurations, and the limits still hold."""
+    from planning.trajectory import joint_trajectory
+
+    station, context = bench
+    scene = _scene(station, context, move_occluder=True)
+    config = PlannerConfig(carry_speed_scale=0.5)
+    plan = plan_grasp(scene, _target_grasp(), scene.arm_positions(), config)
+    assert isinstance(plan, GraspPlan), plan
+    _, _, v_max = arm_limits(station.plant, station.arm)
+    full = joint_trajectory([plan.q["lift"], plan.q["place"]], v_max,
+                            np.full(7, config.accel_limit))
+    assert plan.durations["place"] == pytest.approx(2.0 * (full.end_time() - full.start_time()),
+                                                    rel=1e-6)
+    np.testing.assert_allclose(plan.place.value(plan.place.end_time()).ravel(),
+                               plan.q["place"], atol=1e-9)
+    times = np.linspace(plan.place.start_time(), plan.place.end_time(), 200)
+    v = np.array([plan.place.EvalDerivative(t, 1).ravel() for t in times])
+    assert np.all(np.abs(v) <= 0.5 * v_max + 1e-6)
+
+
 def test_descent_and_lift_follow_straight_vertical_lines(bench):
     station, context = bench
     scene = _scene(station, context, move_occluder=True)
