@@ -110,6 +110,7 @@ def test_training_fits_16_images(tmp_path):
     ds = toy_dataset(tmp_path, 16)
     samples = [ds.load(i) for i in ds.ids]
     assert all(len(s.positives) >= 5 for s in samples)
+    torch.manual_seed(0)  # the initial weights: not whatever earlier tests left in the RNG
     net = GraspNet(config_for("small"))
     items = [prepare_item(s, net.config.input_size) for s in samples]
     losses = fit(net, items, steps=300, batch_size=8, lr=3e-3, seed=0, progress=False,
