@@ -13,9 +13,10 @@ one off the centre pivots about the jaws' axis under the object's weight.
 from __future__ import annotations
 
 import argparse
+import math
 
 import numpy as np
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 
 from perception.grasp import GraspCandidate
@@ -26,7 +27,8 @@ from station.builder import build_station
 from station.catalog import get_object
 from station.oracle import top_down_rotation
 from station.scenario import load_scenario
-from station.scene_spec import PlacedObject, SceneSpec
+from station.scene_spec import SceneSpec
+from station.scenes.geometry import half_extent_along, long_axis_direction, resting
 
 STEP = 0.01  # s between arm commands
 OPEN = 0.1  # m: the finger opening commanded before the grasp
@@ -64,19 +66,17 @@ def main() -> None:
     args = p.parse_args()
 
     scenario, info = load_scenario(), get_object(args.object)
-    placed = PlacedObject.from_pose(args.object, RigidTransform(
-        RotationMatrix(info.resting_rotation()), [0.6, 0.0, info.resting_height()]))
+    placed = resting(info, (0.6, 0.0), 0.0, lift=0.0)
     station = build_station(scenario, SceneSpec(0, args.object, [placed]))
     context = station.diagram.CreateDefaultContext()
     scene = PlanningScene(station.diagram, station.plant, station.scene_graph, context,
                           station.object_body(args.object))
-    extents = info.extents()
-    along = int(np.argmax(extents))
-    axis = placed.pose().rotation().matrix()[:, along]
+    heading = long_axis_direction(info, 0.0)
+    axis = np.array([math.cos(heading), math.sin(heading), 0.0])
     point = placed.pose().translation() + args.offset * axis
     point[2] = grasp_point_height(2.0 * info.resting_height())
     X_WG = RigidTransform(top_down_rotation(np.array([-axis[1], axis[0]])), point)
-    width = float(max(e for i, e in enumerate(extents) if i != along))
+    width = 2.0 * half_extent_along(info, 0.0, heading + 0.5 * math.pi)
     plan = plan_grasp(scene, GraspCandidate(X_WG.GetAsMatrix4(), 1.0, width, "hold_test"),
                       scene.arm_positions())
     if not isinstance(plan, GraspPlan):
