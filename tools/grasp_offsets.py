@@ -8,8 +8,9 @@ that executed a grasp: the grasped object (the one whose centre lay nearest the 
 when the attempt began), how far the grasp point lay from its true centre along its long
 axis, how far from the sensed planner's estimate of that centre (``X_WO``: the middle of
 the target's visible points), the error of that estimate, and the misses. A diagnostic: it
-wraps ``plan_pick`` and ``advance_attempt`` to read the executed plan and the true poses, and
-changes nothing the rounds do. Prints the grasps and the slips by distance from the centre.
+wraps ``plan_pick`` and each attempt (``episode_hooks.route_attempts``) to read the executed
+plan and the true poses, and changes nothing the rounds do. Prints the grasps and the slips
+by distance from the centre.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import argparse
 import json
 
 import numpy as np
+from episode_hooks import route_attempts
 
 import planning.pick_cycle as pick_cycle
 import station.clear_task as clear_task
@@ -33,11 +35,9 @@ class _Recorder:
 
     def __init__(self) -> None:
         self.records: list[dict] = []
-        self.seed, self.station, self.plans = None, None, []
-        self._plan, self._build = pick_cycle.plan_pick, clear_task.build_station
-        self._advance = clear_task.advance_attempt
-        pick_cycle.plan_pick, clear_task.build_station = self.plan_pick, self.build_station
-        clear_task.advance_attempt = self.advance_attempt
+        self.seed, self.plans = None, []
+        self._plan, pick_cycle.plan_pick = pick_cycle.plan_pick, self.plan_pick
+        route_attempts(clear_task, self.advance_attempt)
 
     def plan_pick(self, scene, candidates, q_start, config=None):
         result = self._plan(scene, candidates, q_start, config)
@@ -46,17 +46,13 @@ class _Recorder:
                                np.asarray(scene.X_WO.translation()).copy()))
         return result
 
-    def build_station(self, *args, **kwargs):
-        self.station = self._build(*args, **kwargs)
-        return self.station
-
-    def advance_attempt(self, simulator, cycle, until):
-        plant = self.station.plant
+    def advance_attempt(self, station, simulator, cycle, until, advance):
+        plant = station.plant
         plant_ctx = plant.GetMyContextFromRoot(simulator.get_context())
-        poses = {n: plant.EvalBodyPoseInWorld(plant_ctx, self.station.object_body(n))
-                 for n in self.station.objects}
+        poses = {n: plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(n))
+                 for n in station.objects}
         self.plans = []
-        status = self._advance(simulator, cycle, until)
+        status = advance(simulator, cycle, until)
         if self.plans:
             self.records.append(self._record(poses, *self.plans[-1], status))
         return status

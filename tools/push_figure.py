@@ -12,10 +12,11 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+from episode_hooks import route_attempts
 
 from perception.atomic_io import write_image
 from perception.figures import captioned_panel
-from station import attempts, clear_task
+from station import clear_task
 from station.camera_io import capture
 
 PANEL_W = 320
@@ -28,16 +29,10 @@ def main() -> None:
     p.add_argument("--out", default="docs/images/push.png")
     args = p.parse_args()
 
-    stations: list = []
     looks: list[list[np.ndarray]] = []  # per attempt: the image at each PERCEIVE, then after
-    build, advance = clear_task.build_station, attempts.advance_attempt
 
-    def keep(*a, **k):
-        stations.append(build(*a, **k))
-        return stations[-1]
-
-    def looking(simulator, cycle, until):
-        station, root = stations[-1], simulator.get_context()
+    def looking(station, simulator, cycle, until, advance):
+        root = simulator.get_context()
 
         def image() -> np.ndarray:
             return capture(station, station.diagram.GetMyContextFromRoot(root)).color
@@ -56,7 +51,7 @@ def main() -> None:
         looks.append([*frames, image()])
         return status
 
-    clear_task.advance_attempt, clear_task.build_station = looking, keep
+    route_attempts(clear_task, looking)
     record = clear_task.run_round(clear_task.EpisodeConfig(
         method="ours", objects=5, scene_family="packed"), args.seed)
     pushed = next((k for k, a in enumerate(record["attempts"]) if a.get("pushes")), None)

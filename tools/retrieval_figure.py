@@ -12,10 +12,11 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+from episode_hooks import route_attempts
 
 from perception.atomic_io import write_image
 from perception.figures import captioned_panel
-from station import attempts, retrieve_task
+from station import retrieve_task
 from station.camera_io import capture
 
 PANEL_W = 320
@@ -29,23 +30,16 @@ def main() -> None:
     args = p.parse_args()
 
     frames: list[np.ndarray] = []
-    stations: list = []
     last: list[np.ndarray] = []  # the image after the latest attempt
-    build, advance = retrieve_task.build_station, attempts.advance_attempt
 
-    def keep(*a, **k):  # the episode's station (its diagram is in the simulator's)
-        stations.append(build(*a, **k))
-        return stations[-1]
-
-    def looking(simulator, cycle, until):  # the camera image before the attempt
-        station = stations[-1]
+    def looking(station, simulator, cycle, until, advance):  # the image before the attempt
         root = simulator.get_context()
         frames.append(capture(station, station.diagram.GetMyContextFromRoot(root)).color)
         status = advance(simulator, cycle, until)
         last[:] = [capture(station, station.diagram.GetMyContextFromRoot(root)).color]
         return status
 
-    retrieve_task.advance_attempt, retrieve_task.build_station = looking, keep
+    route_attempts(retrieve_task, looking)
     record = retrieve_task.run_retrieval(retrieve_task.EpisodeConfig(
         method="ours", visible_fraction=args.visible, scene_family="pile"), args.seed)
     panels = []
