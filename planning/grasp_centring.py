@@ -10,7 +10,9 @@ closing axis, y the approach, pointing down, z across the fingers):
 * ``centre_on_target`` slides the grasp across the fingers (G.z) to the middle of the
   offsets where the target is widest between the jaws, and along the closing axis to the
   middle of the target there, so that both pads touch at once (a box, as wide everywhere,
-  keeps its offset);
+  keeps its offset); given the target's estimated centre of mass it slides instead to the
+  offset nearest it among those widest ones unless the target is round there (a box held
+  far from its centre pivots out of the pads under its own weight);
 * ``rounded_across`` says whether the target's top falls away on both sides of the jaws'
   middle (a round profile): such a target is not raised over (its widest part is lower
   than the camera sees well);
@@ -122,8 +124,8 @@ def chord_shortfall(X_widest: np.ndarray, X_jaws: np.ndarray, target_W: np.ndarr
 
 
 def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,
-                     geometry: GripperGeometry,
-                     min_points: int = MIN_POINTS) -> tuple[np.ndarray, float] | None:
+                     geometry: GripperGeometry, min_points: int = MIN_POINTS,
+                     toward: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
     """(the grasp pose moved onto the target's widest part, the width there) or None when
     the target's points above the fingertips do not say (fewer than ``min_points`` on the
     closing line).
@@ -131,8 +133,10 @@ def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,
     Offsets across the fingers from -``MAX_SHIFT`` to ``MAX_SHIFT``: the target's extent
     along the closing line at each (its points within ``LINE_HALF`` of it); of the
     contiguous offsets around the widest one that come within ``WIDEST_TOL`` of it, the
-    middle one; then the closing axis is centred on the target's extent there. The width
-    is at least ``width``."""
+    middle one, or with ``toward`` (a world point: the target's estimated centre of mass)
+    the one nearest that point's offset unless the target narrows like a circle there (a
+    can keeps its axis); then the closing axis is centred on the target's
+    extent there. The width is at least ``width``."""
     X_WG = np.asarray(X_WG, float)
     pts = _above_tips(X_WG, target_W, geometry)
     half = LINE_HALF
@@ -150,7 +154,12 @@ def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,
             rows[hi + 1][0] >= widest - WIDEST_TOL:
         hi += 1
     dz = 0.5 * (offsets[lo] + offsets[hi])
-    extent, middle = _extent(pts, float(dz), half, min_points) or rows[best]
+    row = _extent(pts, float(dz), half, min_points) or rows[best]
+    if toward is not None and not _narrows(pts - [0.0, 0.0, dz], row, min_points):
+        aim = to_grasp_frame(X_WG, np.asarray(toward, float).reshape(1, 3))[0, 2]
+        dz = float(offsets[lo + int(np.argmin(np.abs(offsets[lo:hi + 1] - aim)))])
+        row = _extent(pts, dz, half, min_points) or rows[best]
+    extent, middle = row
     moved = X_WG.copy()
     moved[:3, 3] = X_WG[:3, 3] + X_WG[:3, 0] * middle + X_WG[:3, 2] * dz
     return moved, max(float(width), extent)

@@ -16,13 +16,14 @@ signed-distance queries of the robot's collision shapes at the points
 its open position to the object's edge must hold no foreign point (a jaw landing on or
 pinching an occluder), nothing foreign may lie between the jaws, and the palm must be clear.
 It chooses the opening (wide, else narrow) and raises the grasp over a low obstacle under a
-jaw while the pads still overlap the target, unless its top is round across the jaws. It
-first tries the grasp moved onto the target's widest part (``planning.grasp_centring``: a
-can's axis, not a chord beside it), then the grasp as perceived, unless the target narrows
-like a circle there (its chords centred on one axis) and the perceived jaws would close on
-a chord, also centred on it, more than ``max_chord_shortfall`` narrower than that widest
-part: where the axis is blocked, a can squeezed on a chord beside it turns out of the hand
-as it is lifted.
+jaw while the pads still overlap the target, unless its top is round across the jaws.
+It first tries the grasp moved onto the target's widest part (``planning.grasp_centring``: a
+can's axis, not a chord beside it; along a box, the place nearest the target's estimated
+centre, ``X_WO``, so that it does not pivot out of the pads), then the grasp as perceived,
+unless the target narrows like a circle there (its chords centred on one axis) and the
+perceived jaws would close on a chord, also centred on it, more than
+``max_chord_shortfall`` narrower than that widest part: where the axis is blocked, a can
+squeezed on a chord beside it turns out of the hand as it is lifted.
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ class SensedSceneConfig:
     min_overlap: float = 0.012  # m of pad below the target's top when raised over an obstacle,
     side_band: float = 0.25  # ... on each pad's side (its outer quarter of the width)
     centre: bool = True  # move each grasp onto the target's widest part first (fallback: as is)
+    toward_centre: bool = True  # ... the widest offset nearest the target's estimated centre
     max_chord_shortfall: float = 0.006  # m: the fallback's jaws close on at most this less
     raise_margin: float = 0.005  # m above the highest obstacle point under a jaw
     min_points: int = 5  # fewer foreign points than this in a volume are sensor noise
@@ -205,8 +207,9 @@ class SensedPlanningScene(PlanningScene):
         cfg = self.config
         X_WG = np.asarray(candidate.X_WG, float)
         poses = [(X_WG, float(candidate.width))]
+        toward = self.X_WO.translation() if cfg.toward_centre else None
         centred = centre_on_target(X_WG, self.cloud.target_points, candidate.width,
-                                   self.geometry, cfg.min_points) if cfg.centre else None
+                                   self.geometry, cfg.min_points, toward) if cfg.centre else None
         if centred is not None:
             poses.insert(0, centred)
         first_why = None

@@ -68,6 +68,26 @@ def test_a_grasp_across_a_box_keeps_its_place_along_the_box():
     assert centre_on_target(far, box_top(), 0.055, GRIPPER) is None  # nothing between jaws
 
 
+def test_a_grasp_across_a_box_slides_toward_its_centre_a_cans_stays_on_its_axis():
+    """Given the target's estimated centre, a grasp 20 mm along a box from it slides onto it
+    (the box is as wide there), one towards a centre beyond the scanned offsets slides the
+    full ``MAX_SHIFT``; a can keeps its axis even when the estimate lies beside it."""
+    from planning.grasp_centring import MAX_SHIFT
+
+    X = top_down_frame(np.array([1.0, 0.0]), np.array([0.006, 0.020, 0.035]))
+    moved, width = centre_on_target(X, box_top(), 0.055, GRIPPER,
+                                    toward=np.array([0.0, 0.0, 0.03]))
+    assert abs(moved[0, 3]) < 0.002 and abs(moved[1, 3]) < 0.003, moved[:3, 3]
+    assert 0.057 < width < 0.062 and moved[2, 3] == X[2, 3]
+    beyond, _ = centre_on_target(X, box_top(), 0.055, GRIPPER,
+                                 toward=np.array([0.0, -0.07, 0.03]))
+    assert abs(beyond[1, 3] - (0.020 - MAX_SHIFT)) < 0.001, beyond[:3, 3]
+    can = top_down_frame(np.array([1.0, 0.0]), np.array([0.004, 0.020, 0.095]))
+    on_axis, _ = centre_on_target(can, standing_can(), 0.053, GRIPPER,
+                                  toward=np.array([0.0, 0.008, 0.06]))
+    assert np.linalg.norm(on_axis[:2, 3]) < 0.004, on_axis[:3, 3]
+
+
 def test_a_can_lying_across_the_jaws_is_round_a_box_is_not():
     X = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.04]))
     assert rounded_across(to_grasp_frame(X, lying_can()), GRIPPER)
