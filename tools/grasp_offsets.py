@@ -7,7 +7,8 @@ Runs ``dev`` clear-the-table rounds of ``ours`` (``station.clear_task.run_round`
 that executed a grasp: the grasped object (the one whose centre lay nearest the grasp point
 when the attempt began), how far the grasp point lay from its true centre along its long
 axis, how far from the sensed planner's estimate of that centre (``X_WO``: the middle of
-the target's visible points), the error of that estimate, and the misses. A diagnostic: it
+the target's visible points), the error of that estimate, the misses, and the candidates
+that PLAN was offered with what it did with each (``offered``). A diagnostic: it
 wraps ``plan_pick`` and each attempt (``episode_hooks.route_attempts``) to read the executed
 plan and the true poses, and changes nothing the rounds do. Prints the grasps and the slips
 by distance from the centre.
@@ -43,7 +44,8 @@ class _Recorder:
         result = self._plan(scene, candidates, q_start, config)
         if result.plan is not None:
             self.plans.append((result.plan.poses.grasp.translation().copy(),
-                               np.asarray(scene.X_WO.translation()).copy()))
+                               np.asarray(scene.X_WO.translation()).copy(),
+                               _offered(scene, candidates, result)))
         return result
 
     def advance_attempt(self, station, simulator, cycle, until, advance):
@@ -57,7 +59,8 @@ class _Recorder:
             self.records.append(self._record(poses, *self.plans[-1], status))
         return status
 
-    def _record(self, poses: dict, p_grasp: np.ndarray, centre: np.ndarray, status) -> dict:
+    def _record(self, poses: dict, p_grasp: np.ndarray, centre: np.ndarray, offered: list,
+                status) -> dict:
         name = min(poses, key=lambda n: np.linalg.norm(poses[n].translation()[:2] - p_grasp[:2]))
         X_WO, info = poses[name], get_object(name)
         axis = X_WO.rotation().matrix()[:, int(np.argmax(info.extents()))]
@@ -66,7 +69,23 @@ class _Recorder:
                 "off_estimate_mm": 1000 * abs(float((p_grasp - centre) @ axis)),
                 "estimate_error_mm": 1000 * float(np.linalg.norm(
                     (centre - X_WO.translation())[:2])),
-                "misses": list(status.misses), "mode": status.mode, "reason": status.reason}
+                "misses": list(status.misses), "mode": status.mode, "reason": status.reason,
+                "offered": offered}
+
+
+def _offered(scene, candidates: list, result) -> list[dict]:
+    """Each candidate of the executed plan's PLAN, in rank order: how far (mm) its grasp
+    point lies from the sensed centre along the main axis of the target's visible points
+    (as offered, before the jaw check moves it), and what the planner did with it (its
+    refusal, "chosen", or "not tried" after the chosen one)."""
+    pts = np.asarray(scene.cloud.target_points)[:, :2]
+    centre = pts.mean(axis=0)
+    axis = np.linalg.svd(pts - centre, full_matrices=False)[2][0]
+    why = dict(result.failures)
+    return [{"off_estimate_mm": 1000 * float((np.asarray(c.X_WG)[:2, 3] - centre) @ axis),
+             "score": float(c.score),
+             "outcome": "chosen" if rank == result.chosen else why.get(rank, "not tried")}
+            for rank, c in enumerate(candidates)]
 
 
 def slid(record: dict) -> bool:
