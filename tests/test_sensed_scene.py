@@ -306,7 +306,7 @@ def test_a_raised_grasp_whose_low_side_pad_barely_overlaps_is_refused(tea_box_ov
                             frame.depth, frame.K, frame.X_WC, "ours")
     best = det.candidates[0]
     refused, why = scene.grasp_check(best)
-    assert refused is None, why  # slid towards the box's centre the palm hits the sponge
+    assert refused is None and "palm" in why, why  # slid towards the box's centre
     where_seen = SensedPlanningScene(station.diagram, station.plant, station.scene_graph, q0,
                                      scene.cloud, config=SensedSceneConfig(toward_centre=False))
     refused, why = where_seen.grasp_check(best)

@@ -75,14 +75,14 @@ class _Recorder:
 
 def _offered(scene, candidates: list, result) -> list[dict]:
     """Each candidate of the executed plan's PLAN, in rank order: how far (mm) its grasp
-    point lies from the sensed centre along the main axis of the target's visible points
-    (as offered, before the jaw check moves it), and what the planner did with it (its
+    point lies from the middle of the target's visible points along their main axis (as
+    offered, before the jaw check moves it), and what the planner did with it (its
     refusal, "chosen", or "not tried" after the chosen one)."""
     pts = np.asarray(scene.cloud.target_points)[:, :2]
     centre = pts.mean(axis=0)
     axis = np.linalg.svd(pts - centre, full_matrices=False)[2][0]
     why = dict(result.failures)
-    return [{"off_estimate_mm": 1000 * float((np.asarray(c.X_WG)[:2, 3] - centre) @ axis),
+    return [{"off_visible_mm": 1000 * float((np.asarray(c.X_WG)[:2, 3] - centre) @ axis),
              "score": float(c.score),
              "outcome": "chosen" if rank == result.chosen else why.get(rank, "not tried")}
             for rank, c in enumerate(candidates)]
