@@ -66,6 +66,15 @@ def needs_push(failures: list[tuple[int, str]]) -> bool:
     return any(BLOCKED_BY_NEIGHBOUR in why for _, why in failures)
 
 
+def main_axis(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(centre, unit direction of the long axis) in xy of (N, 2+) points seen from above:
+    their mean and their first principal direction."""
+    xy = np.asarray(points, float)[:, :2]
+    centre = xy.mean(axis=0)
+    _, _, vt = np.linalg.svd(xy - centre, full_matrices=False)
+    return centre, vt[0] / np.linalg.norm(vt[0])
+
+
 def push_geometry(target: np.ndarray, foreign: np.ndarray, table_z: float,
                   config: PushConfig) -> list[tuple[np.ndarray, np.ndarray, float]] | str:
     """The feasible pushes of an object seen as ``target`` points among ``foreign`` ones:
@@ -74,9 +83,7 @@ def push_geometry(target: np.ndarray, foreign: np.ndarray, table_z: float,
     if len(target) < 10:
         return "too few target points to push"
     xy = target[:, :2]
-    centre = xy.mean(axis=0)
-    _, _, vt = np.linalg.svd(xy - centre, full_matrices=False)
-    u = vt[0] / np.linalg.norm(vt[0])
+    centre, u = main_axis(xy)
     v = np.array([-u[1], u[0]])
     along, across = (xy - centre) @ u, (xy - centre) @ v
     half_len, half_wid = float(np.abs(along).max()), float(np.abs(across).max())

@@ -305,15 +305,16 @@ def test_a_raised_grasp_whose_low_side_pad_barely_overlaps_is_refused(tea_box_ov
     det = detect_candidates(TemplateLibrary.load(DEFAULT_LIBRARY).get("tea_box"), frame.color,
                             frame.depth, frame.K, frame.X_WC, "ours")
     best = det.candidates[0]
+    def checked_with(**config):  # the same cloud, another SensedSceneConfig
+        return SensedPlanningScene(station.diagram, station.plant, station.scene_graph, q0,
+                                   scene.cloud, config=SensedSceneConfig(**config)
+                                   ).grasp_check(best)
+
     refused, why = scene.grasp_check(best)
     assert refused is None and "palm" in why, why  # slid towards the box's centre
-    where_seen = SensedPlanningScene(station.diagram, station.plant, station.scene_graph, q0,
-                                     scene.cloud, config=SensedSceneConfig(toward_centre=False))
-    refused, why = where_seen.grasp_check(best)
+    refused, why = checked_with(toward_centre=False)
     assert refused is None and "raised, a pad would" in why, why
-    old = SensedPlanningScene(station.diagram, station.plant, station.scene_graph, q0,
-                              scene.cloud, config=SensedSceneConfig(side_band=0.0))
-    raised, why = old.grasp_check(best)
+    raised, why = checked_with(side_band=0.0)
     assert raised is not None, why
     assert np.asarray(raised.X_WG)[2, 3] - np.asarray(best.X_WG)[2, 3] > 0.03
     assert _low_pad_overlap(scene, raised) < scene.config.min_overlap

@@ -25,6 +25,7 @@ from episode_hooks import route_attempts
 import planning.pick_cycle as pick_cycle
 import station.clear_task as clear_task
 from perception.atomic_io import atomic_write_text
+from planning.push_planner import main_axis
 from station.catalog import get_object
 from station.evaluation.seeds import episode_seed
 
@@ -78,9 +79,7 @@ def _offered(scene, candidates: list, result) -> list[dict]:
     point lies from the middle of the target's visible points along their main axis (as
     offered, before the jaw check moves it), and what the planner did with it (its
     refusal, "chosen", or "not tried" after the chosen one)."""
-    pts = np.asarray(scene.cloud.target_points)[:, :2]
-    centre = pts.mean(axis=0)
-    axis = np.linalg.svd(pts - centre, full_matrices=False)[2][0]
+    centre, axis = main_axis(scene.cloud.target_points)
     why = dict(result.failures)
     return [{"off_visible_mm": 1000 * float((np.asarray(c.X_WG)[:2, 3] - centre) @ axis),
              "score": float(c.score),
