@@ -21,13 +21,15 @@ from planning.pick_modes import PickConfig
 CYCLE_TO_STATION = ("iiwa.position", "wsg.position")
 MEASURED = ("iiwa.position_measured", "wsg.state_measured")
 CAMERA = {"camera.depth_image": "depth_image", "camera.X_WC": "X_WC"}
-WORKSPACE_MARGIN = 0.12  # m around the scene area: objects reach out of it
+WORKSPACE_MARGIN = 0.24  # m around the scene area: the camera's whole view of the table
 TABLE_CUT = 0.004  # m: cloud points lower than this are the table (a static model)
 
 
 def station_workspace(station) -> Workspace:
     """The sensed cloud's crop box: the scenario's scene area grown by a margin, from just
-    above the table to 0.6 m."""
+    above the table to 0.6 m. The margin takes in all the overhead camera sees of the table
+    (+-0.39 m at 0.8 m): objects roll out of the scene area, and one detected beyond the
+    box would have no points to plan with, its neighbours none to avoid."""
     scene = station.scenario.scene
     c, h = scene.workspace_center, scene.workspace_half_extent
     m = WORKSPACE_MARGIN

@@ -117,7 +117,8 @@ class SensedPlanningScene(PlanningScene):
     # -- the target as perceived ------------------------------------------------------------
     def _target_model(self) -> tuple[RigidTransform, np.ndarray]:
         """(X_WO at the target points' centroid, the carried points in O): the visible points
-        extruded down to the table (the hidden part of a resting object)."""
+        extruded down to the table (the hidden part of a resting object). Without target
+        points X_WO is the identity, unused: ``grasp_check`` refuses every grasp."""
         pts = self.cloud.target_points
         if not len(pts):
             return RigidTransform(), np.zeros((0, 3))
@@ -205,6 +206,11 @@ class SensedPlanningScene(PlanningScene):
     def grasp_check(self, candidate: GraspCandidate) -> tuple[GraspCandidate | None, str]:
         """(the candidate with its opening and height chosen, "") or (None, why it fails)."""
         cfg = self.config
+        n_target = int(self.cloud.target.sum())
+        if n_target < cfg.min_points:
+            return None, (f"the detected target has {n_target} sensed points (fewer than "
+                          f"{cfg.min_points}): it lies outside the cloud's crop box or its "
+                          "depth is missing, so there is nothing to grasp or carry")
         X_WG = np.asarray(candidate.X_WG, float)
         poses = [(X_WG, float(candidate.width))]
         toward = self.X_WO.translation() if cfg.toward_centre else None

@@ -50,9 +50,10 @@ def staged():
     return _sensed(scenario, [target, lean], TARGET)
 
 
-def _sensed(scenario, objects: list[PlacedObject], target: str, **config):
+def _sensed(scenario, objects: list[PlacedObject], target: str, workspace=None, **config):
     """(station, the sensed planning scene of its camera frame with ``target`` detected by
-    ``ours``, the arm's default joints); ``config``: ``SensedSceneConfig`` fields."""
+    ``ours``, the arm's default joints); ``workspace``: the cloud's crop box (default: the
+    station's), ``config``: ``SensedSceneConfig`` fields."""
     from planning.sensed_scene import SensedSceneConfig
 
     station = build_station(scenario, SceneSpec(0, target, objects))
@@ -62,7 +63,7 @@ def _sensed(scenario, objects: list[PlacedObject], target: str, **config):
                             frame.depth, frame.K, frame.X_WC, "ours")
     assert det.diagnostics.get("target_outline"), det.reason
     d = det.diagnostics
-    cloud = sense_cloud(frame.depth, frame.K, frame.X_WC, station_workspace(station),
+    cloud = sense_cloud(frame.depth, frame.K, frame.X_WC, workspace or station_workspace(station),
                         np.asarray(d["target_outline"]), d["target_depth"],
                         seeds=np.asarray(d["target_pixels"]))
     q0 = station.plant.GetDefaultPositions(station.arm)
@@ -107,10 +108,46 @@ def test_jaw_on_the_leaning_occluder_is_rejected_and_the_clear_grasp_planned(sta
     assert get_object(TARGET).extents()[1] < checked.opening <= scene.open_width
     plan = plan_grasp(scene, _across(X0 - 0.05), q0)
     assert isinstance(plan, GraspPlan), plan
-    # the place pose puts the perceived target's centre over the bin from the model
+    _assert_placed_over_the_bin(station, plan)
+
+
+def _assert_placed_over_the_bin(station, plan: GraspPlan) -> None:
+    """The place pose puts the perceived target's centre over the bin from the model."""
     box = bin_box(station.plant, station.scene_graph)
     carried = RigidTransform(plan.poses.place) @ RigidTransform(plan.X_GO)
     assert np.linalg.norm(carried.translation()[:2] - box.center) < 0.03
+
+
+def test_a_can_at_the_edge_of_the_view_is_planned_from_its_own_points():
+    """`dev` clear round 5360: a soup can rolled to y = 0.31 m, beyond the old crop box (the
+    scene area grown by 0.12 m). Its detection got no cloud points, the target's centre
+    estimate stayed at the world origin and the place IK refused every grasp. The box takes
+    in the camera's whole view of the table now: the can's points lie on the can and the
+    grasp on its axis is planned into the bin. With the old box the grasp is refused, and the
+    reason says why."""
+    from perception.grasp3d import grasp_point_height
+    from perception.scene_cloud import Workspace
+    from station.scenes.geometry import resting
+
+    info = get_object("soup_can")
+    xy = np.array([0.70, 0.305])
+    can = resting(info, tuple(xy), 0.0)
+    X = RigidTransform(top_down_rotation(np.array([1.0, 0.0])),
+                       [*xy, grasp_point_height(2 * can.position[2])])
+    grasp = GraspCandidate(X.GetAsMatrix4(), 1.0, info.extents()[0], "test")
+    station, scene, q0 = _sensed(load_scenario(), [can], "soup_can")
+    t = scene.cloud.target_points
+    assert len(t) > 50
+    assert np.all(np.linalg.norm(t[:, :2] - xy, axis=1) < 0.5 * info.extents()[0] + 0.01)
+    plan = plan_grasp(scene, grasp, q0)
+    assert isinstance(plan, GraspPlan), plan
+    _assert_placed_over_the_bin(station, plan)
+    old = station_workspace(station)
+    old = Workspace((old.lo[0] + 0.12, old.lo[1] + 0.12, old.lo[2]),
+                    (old.hi[0] - 0.12, old.hi[1] - 0.12, old.hi[2]))
+    _, narrow, _ = _sensed(load_scenario(), [can], "soup_can", workspace=old)
+    refused, why = narrow.grasp_check(grasp)
+    assert refused is None and "0 sensed points" in why and "crop box" in why, why
 
 
 def test_a_grasp_beside_a_standing_cans_axis_is_planned_on_the_axis():
