@@ -59,7 +59,6 @@ class PlannerConfig:
     check_spacing: float = 0.02  # s between checked configurations
     allowed_penetration: float = 0.001  # m of grazing contact tolerated along the paths
     max_candidates: int = 8
-    centre_first: float | None = None  # m: see ``centre_first_order`` (None: rank order)
     lean_angles: tuple[float, ...] = (math.radians(15.0), math.radians(25.0))  # see below
     max_leaned: int = 4  # candidates retried leaning when all failed top-down for reach
 
@@ -292,29 +291,11 @@ def _solve_stage(scene: PlanningScene, stage: str, X: RigidTransform, seed: np.n
                          restarts=restarts, **args)
 
 
-def centre_first_order(scene: PlanningScene, candidates: list[GraspCandidate],
-                       radius: float) -> list[int]:
-    """Ranks of ``candidates``: first those whose grasp, as the jaw check would move it,
-    lies within ``radius`` (m, in the table's plane) of the target's estimated centre, then
-    the others, each group in rank order. A grasp far from the centre of a long object
-    pivots out of the pads; the first feasible candidate wins, so a central one ranked
-    lower is otherwise never tried."""
-    centre = np.asarray(scene.X_WO.translation())[:2]
-    near = []
-    for rank, candidate in enumerate(candidates):
-        checked, _ = scene.grasp_check(candidate)
-        X_WG = np.asarray((checked or candidate).X_WG, float)
-        if np.linalg.norm(X_WG[:2, 3] - centre) <= radius:
-            near.append(rank)
-    return near + [rank for rank in range(len(candidates)) if rank not in near]
-
-
 def plan_pick(scene: PlanningScene, candidates: list[GraspCandidate], q_start: np.ndarray,
               config: PlannerConfig | None = None) -> PlanResult:
-    """Try ``candidates`` in the order given (at most ``config.max_candidates``; with
-    ``config.centre_first``, in ``centre_first_order``): every grasp source ranks its output
-    best first, and that ranking is more than the score (the detector puts partly blocked
-    "tight" grasps after all clear ones). First feasible wins;
+    """Try ``candidates`` in the order given (at most ``config.max_candidates``): every grasp
+    source ranks its output best first, and that ranking is more than the score (the
+    detector puts partly blocked "tight" grasps after all clear ones). First feasible wins;
     ranks in the result are indices into ``candidates``. When none is feasible, the first
     ``max_leaned`` that failed for reach are tried again leaning by each of ``lean_angles``
     (``planning.tilted_grasps``).
@@ -322,10 +303,7 @@ def plan_pick(scene: PlanningScene, candidates: list[GraspCandidate], q_start: n
     config = config or PlannerConfig()
     t0 = time.perf_counter()
     failures, far = [], []
-    order = (centre_first_order(scene, candidates, config.centre_first)
-             if config.centre_first is not None else range(len(candidates)))
-    for rank in list(order)[:config.max_candidates]:
-        candidate = candidates[rank]
+    for rank, candidate in enumerate(candidates[:config.max_candidates]):
         outcome = plan_grasp(scene, candidate, q_start, config)
         if isinstance(outcome, GraspPlan):
             return PlanResult(outcome, failures, rank, time.perf_counter() - t0)
