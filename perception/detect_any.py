@@ -9,9 +9,13 @@ The score of a template's detection (0 when it failed or transferred no grasp)::
     score = inliers * quality * (1 + min(clear, CLEAR_CAP)) / (1 + CLEAR_CAP)
 
 * ``inliers``: RANSAC inliers of its homography (how well-supported the match is);
-* ``quality``: the best transferred grasp's ``visibility * support`` (1 = the rectangle lies
-  on the visible target and nothing is above its jaws); a tight fallback (not ``clear``)
-  counts ``TIGHT_WEIGHT`` of it;
+* ``quality``: the best transferred grasp's ``visibility * support * centring **
+  CENTRING_POWER`` (1 = the rectangle lies on the visible target, nothing is above its jaws
+  and it straddles the object's centre); a tight fallback (not ``clear``) counts
+  ``TIGHT_WEIGHT`` of it. ``centring`` (``transfer.centring``, from the template's whole
+  outline; 1 for transfers that do not estimate it) defers an object whose only free
+  grasps are at one end: such a grasp pivots the object in the hand and it slides out, while
+  once its neighbours are gone a grasp across its middle is free;
 * ``clear``: how many transferred grasps are clear (more choices for the planner), capped;
 * with depth, times ``(1 - covered) ** COVER_POWER``: ``covered`` is the fraction of the
   template's outline, mapped into the scene, where the depth shows something above the
@@ -46,6 +50,7 @@ from perception.transfer import Detection, covered_fraction, detect, matched_vie
 
 NOTHING_DETECTED = "nothing_detected"
 TIGHT_WEIGHT = 0.5
+CENTRING_POWER = 2.0
 CLEAR_CAP = 3
 COVER_POWER = 2.0
 RANKING_SHOWN = 5
@@ -68,8 +73,8 @@ def detection_score(det: Detection, mask: np.ndarray | None = None,
     matched view's template mask) and the scene ``depth`` give the cover factor."""
     if det.reason is not None or not det.grasps:
         return 0.0
-    quality = max(g.visibility * g.support * (1.0 if g.clear else TIGHT_WEIGHT)
-                  for g in det.grasps)
+    quality = max(g.visibility * g.support * g.centring ** CENTRING_POWER
+                  * (1.0 if g.clear else TIGHT_WEIGHT) for g in det.grasps)
     clear = sum(bool(g.clear) for g in det.grasps)
     cover = 1.0
     if mask is not None and depth is not None:

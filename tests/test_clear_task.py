@@ -200,6 +200,30 @@ def test_detect_any_picks_the_object_on_top_first(scenario, library):
     assert out.diagnostics["target"] == "tuna_can", out.diagnostics["ranking"]
 
 
+def test_detect_any_defers_an_object_whose_free_grasps_are_at_its_ends(scenario, library,
+                                                                       monkeypatch):
+    """Scissors with a tea box alongside their middle (dev packed round 2657: such end grasps
+    pivoted and slid out): only grasps near their ends are free, so a soda can whose grasps
+    straddle its centre is picked first, though the scissors have more inliers (without the
+    centring factor they came first)."""
+    import perception.detect_any as detect_any_module
+    from perception.detect_any import detect_any
+    from perception.transfer import detect
+
+    station, frame = _rendered(scenario, [("scissors", (0.6, -0.05), 0.0),
+                                          ("tea_box", (0.6, 0.0245), 0.0),
+                                          ("soda_can", (0.55, 0.17), 0.0)])
+    names = ["scissors", "soda_can"]
+    best = {n: max(g.centring for g in detect(library.get(n), frame.color, frame.depth,
+                                              "ours").grasps) for n in names}
+    assert best["scissors"] < 0.7 < 0.95 < best["soda_can"], best
+    picked = detect_any(library, frame.color, frame.depth, frame.K, frame.X_WC, "ours", names)
+    assert picked.diagnostics["target"] == "soda_can", picked.diagnostics["ranking"]
+    monkeypatch.setattr(detect_any_module, "CENTRING_POWER", 0.0)
+    before = detect_any(library, frame.color, frame.depth, frame.K, frame.X_WC, "ours", names)
+    assert before.diagnostics["target"] == "scissors", before.diagnostics["ranking"]
+
+
 def test_grasp_detector_any_target(scenario, library):
     from pydrake.systems.framework import DiagramBuilder
 
