@@ -160,12 +160,21 @@ def test_what_lies_on_the_detected_object_is_picked_first(scenario, grasper):
                          plain.diagnostics["target_pixels"]) is None
 
 
-def test_an_object_under_one_that_cannot_be_grasped_is_left_for_another(scenario, grasper):
+def test_an_object_under_one_that_cannot_be_grasped_is_left_for_another(scenario, grasper,
+                                                                       monkeypatch):
     """With unknown objects excluded (the jello box's grasps were refused), the book under
     it is not picked (the jello box would go along): the detector takes the soup can, whose
     detection scores below the book's; with nothing else to take, the book is still output
-    (a grasp is better than none)."""
+    (a grasp is better than none). The detection score's centring factor is off here: with
+    it the can outranks the book anyway (the jello box hides the book's middle, so its free
+    grasps lie towards its ends), and the pass-over would not be exercised."""
+    import perception.detect_any as detect_any_module
+
     can = ("soup_can", CAN[1])
+    centred, = _any_target_detections(_jello_on_book(scenario, _upright(*can))[0], grasper,
+                                      (False, []))
+    assert centred.diagnostics["target"] == can[0], centred.diagnostics["ranking"]
+    monkeypatch.setattr(detect_any_module, "CENTRING_POWER", 0.0)
     station, _ = _jello_on_book(scenario, _upright(*can))
     plain, first = _any_target_detections(station, grasper, (False, []), (True, ["unknown"]))
     assert plain.diagnostics["target"] == "book"  # the best-supported template
