@@ -210,7 +210,7 @@ def test_detect_any_defers_an_object_whose_free_grasps_are_at_its_ends(scenario,
     from perception.detect_any import detect_any
     from perception.transfer import detect
 
-    station, frame = _rendered(scenario, [("scissors", (0.6, -0.05), 0.0),
+    _, frame = _rendered(scenario, [("scissors", (0.6, -0.05), 0.0),
                                           ("tea_box", (0.6, 0.0245), 0.0),
                                           ("soda_can", (0.55, 0.17), 0.0)])
     names = ["scissors", "soda_can"]
