@@ -211,8 +211,8 @@ def test_detect_any_defers_an_object_whose_free_grasps_are_at_its_ends(scenario,
     from perception.transfer import detect
 
     _, frame = _rendered(scenario, [("scissors", (0.6, -0.05), 0.0),
-                                          ("tea_box", (0.6, 0.0245), 0.0),
-                                          ("soda_can", (0.55, 0.17), 0.0)])
+                                    ("tea_box", (0.6, 0.0245), 0.0),
+                                    ("soda_can", (0.55, 0.17), 0.0)])
     names = ["scissors", "soda_can"]
     best = {n: max(g.centring for g in detect(library.get(n), frame.color, frame.depth,
                                               "ours").grasps) for n in names}
