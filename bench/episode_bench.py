@@ -9,7 +9,7 @@ SEEDS = (3, 5, 8)
 
 def bench_pick_cycle(methods=("oracle", "ours"), seeds=SEEDS) -> dict:
     """Mean wall seconds per stage of full headless pick episodes, and sim s / wall s."""
-    from station.episode import EpisodeConfig, run_episode
+    from station.tasks.single import EpisodeConfig, run_episode
 
     figures: dict[str, float] = {}
     for method in methods:
@@ -41,7 +41,7 @@ THROUGHPUT_SEEDS = (11, 12, 13, 14)
 
 
 def _episode(args: tuple) -> dict:
-    from station.episode import EpisodeConfig, run_episode
+    from station.tasks.single import EpisodeConfig, run_episode
 
     method, seed, pick = args
     return run_episode(EpisodeConfig(method=method, pick=pick), seed)

@@ -27,7 +27,7 @@ def bench_network_inference(repeats: int = 20) -> dict:
 
     from perception.network import GraspNet
     from perception.network.fcgn import to_tensor
-    from station.paths import DEFAULT_WEIGHTS
+    from station.sim.paths import DEFAULT_WEIGHTS
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)

@@ -21,7 +21,7 @@ CACHE = Path("out/bench/occlusion/scenes")
 def run(scenes: int = 30, out: Path = Path("out/bench/ablation")) -> dict[str, dict]:
     """{variant: {level: success}} for the four variants."""
     import perception.transfer as transfer
-    import station.occlusion_bench as bench
+    import station.evaluation.occlusion_bench as bench
     from perception.matching import make_matcher
 
     table: dict[str, dict] = {}

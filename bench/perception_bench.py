@@ -14,10 +14,10 @@ def bench_matching(seeds=range(5), level: float = 0.5, repeats: int = 2) -> dict
     and ``ours`` with 1 and 10 templates on seeded 640x480 station scenes, and the
     ``ours``/``sift`` time ratio measured in the same run (best of ``repeats``)."""
     from perception.templates import TemplateLibrary
-    from station.bench_scenes import get_scene
-    from station.occlusion_bench import MATCHERS, score_scene
-    from station.paths import DEFAULT_LIBRARY
-    from station.scenario import load_scenario
+    from station.evaluation.occlusion_bench import MATCHERS, score_scene
+    from station.scenes.bench_scenes import get_scene
+    from station.sim.paths import DEFAULT_LIBRARY
+    from station.sim.scenario import load_scenario
 
     scenario = load_scenario()
     lib = TemplateLibrary.load(DEFAULT_LIBRARY)

@@ -26,12 +26,12 @@ def bench_planning_scenes(seeds=SEEDS, per_scene: int = PER_SCENE) -> dict:
     from planning.planning_scene import PlanningScene
     from planning.run_pick import station_workspace
     from planning.sensed_scene import SensedPlanningScene
-    from station.builder import build_station
-    from station.camera_io import capture
-    from station.episode import worker_library
-    from station.paths import DEFAULT_LIBRARY
-    from station.scenario import load_scenario
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
+    from station.sim.builder import build_station
+    from station.sim.camera_io import capture
+    from station.sim.paths import DEFAULT_LIBRARY
+    from station.sim.scenario import load_scenario
+    from station.tasks.single import worker_library
 
     torch.set_num_threads(1)
     scenario = load_scenario()

@@ -9,10 +9,10 @@ import numpy as np
 
 def bench_render(repeats: int = 10) -> dict:
     """Wall time of one RGB + depth + label render of a seeded cluttered scene."""
-    from station.builder import build_station
-    from station.camera_io import capture
-    from station.scenario import load_scenario
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
+    from station.sim.builder import build_station
+    from station.sim.camera_io import capture
+    from station.sim.scenario import load_scenario
 
     scenario = load_scenario()
     station = build_station(scenario, generate_scene(scenario, seed=8))
@@ -30,8 +30,8 @@ def bench_render(repeats: int = 10) -> dict:
 
 def bench_scene_generation(seeds=(1, 2, 3)) -> dict:
     """Wall seconds to compose, settle and measure one occluded scene."""
-    from station.scenario import load_scenario
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
+    from station.sim.scenario import load_scenario
 
     scenario = load_scenario()
     times = []
@@ -47,10 +47,9 @@ def bench_pile_settling(seeds=tuple(range(8)), visible=(0.3, 0.5)) -> dict:
     the legacy settle (1 s at 0.01 s, the baseline) on the same seeds: wall seconds per
     scene, and how far the saved objects still move when started again at the station's
     step for 1 s (the most-moved object of each scene, mean and max)."""
-    from station.scenario import load_scenario
-    from station.scene_generator import generate_scene
-    from station.scenes import FAMILIES
+    from station.scenes import FAMILIES, generate_scene
     from station.scenes.rig import scene_rig
+    from station.sim.scenario import load_scenario
 
     scenario = load_scenario()
     check = scene_rig(scenario, station_step=True)
@@ -81,15 +80,15 @@ def bench_parallel_generation(seeds=tuple(range(8)), level: float = 0.5,
                               workers: int = 2) -> dict:
     """``pile`` benchmark scenes (generated, rendered, cached) at one visible level on
     ``dev`` seeds: one process (the baseline) against ``workers`` processes
-    (``station.scene_prefetch``, what ``bench occlusion --workers`` runs), each into an empty
+    (``station.scenes.prefetch``, what ``bench occlusion --workers`` runs), each into an empty
     cache in the same run; wall seconds per scene and whether both caches hold the same
     scenes."""
     import tempfile
     from pathlib import Path
 
-    from station.bench_scenes import get_scene, load_scene, scene_dir
-    from station.scenario import load_scenario
-    from station.scene_prefetch import prefetch_scenes
+    from station.scenes.bench_scenes import get_scene, load_scene, scene_dir
+    from station.scenes.prefetch import prefetch_scenes
+    from station.sim.scenario import load_scenario
 
     scenario, jobs = load_scenario(), [(level, seed, None) for seed in seeds]
     with tempfile.TemporaryDirectory() as tmp:

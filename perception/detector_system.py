@@ -8,7 +8,7 @@ matched against one shared scene SIFT pass and the best-supported detection is o
 (``perception.detect_any``; ``diagnostics["target"]`` names the template), leaving out the
 templates named in the optional abstract ``exclude`` input (a list of names) and preferring
 those within ``NEAR_PX`` of the optional abstract ``near`` input (a scene-pixel outline,
-(P, 2) as a list: the object being retrieved, ``station.retrieve_task``); with an
+(P, 2) as a list: the object being retrieved, ``station.tasks.retrieve``); with an
 ``UnknownObjects`` grasper, what no template explains is grasped model-free
 (``perception.unknown_objects``, ``diagnostics["target"] == "unknown"``), and so is what
 lies on the detected object (``perception.on_top``: it is picked first; when it has no

@@ -324,7 +324,7 @@ def default_camera(height: float = 0.80, fov_y_deg: float = 40.0,
 
     The principal point follows Drake's ``CameraInfo`` from a field of view: the centre of
     the pixel grid, ((w - 1) / 2, (h - 1) / 2). The station's own camera comes from its
-    scenario's ``CameraConfig`` (``station.camera_io.camera_model``)."""
+    scenario's ``CameraConfig`` (``station.sim.camera_io.camera_model``)."""
     f = size[1] / 2 / math.tan(math.radians(fov_y_deg) / 2)
     K = np.array([[f, 0, (size[0] - 1) / 2], [0, f, (size[1] - 1) / 2], [0, 0, 1.0]])
     X_WC = np.eye(4)

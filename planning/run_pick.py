@@ -42,7 +42,7 @@ def add_pick_cycle(builder: DiagramBuilder, station, target_name: str | None = N
                    truth: bool = False) -> PickCycle:
     """Add a ``PickCycle`` to ``builder`` and connect it to ``station``'s ports.
 
-    ``station`` is a ``station.builder.Station``; ``station_system`` the system its diagram
+    ``station`` is a ``station.sim.builder.Station``; ``station_system`` the system its diagram
     was added as in ``builder`` (default: ``station.diagram`` itself, added here when it is
     not yet in ``builder``). Connects the cycle's arm/gripper commands to the station's
     ``iiwa.position`` / ``wsg.position`` inputs and the measured arm and gripper state to the

@@ -11,7 +11,7 @@ warnings.filterwarnings("ignore", category=DeprecationWarning)
 
 @pytest.fixture(scope="session")
 def scenario():
-    from station.scenario import load_scenario
+    from station.sim.scenario import load_scenario
 
     return load_scenario()
 
@@ -19,6 +19,6 @@ def scenario():
 @pytest.fixture(scope="session")
 def occluded_scene(scenario):
     """Seed 8 at 40-60 % visible: the scene most station/perception tests share."""
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
 
     return generate_scene(scenario, seed=8, visible=(0.4, 0.6))

@@ -1,6 +1,6 @@
 """Small episode functions for the evaluation tests (imported by spawned workers).
 
-Each takes ``(config, seed)`` like ``station.episode.run_episode``; ``config`` has ``method``,
+Each takes ``(config, seed)`` like ``station.tasks.single.run_episode``; ``config`` has ``method``,
 ``visible_fraction`` and ``scenario``.
 """
 

@@ -255,7 +255,7 @@ def test_atomic_writes_keep_the_old_file_on_error(tmp_path):
 
 def test_synth_overwrite_and_append_touch_only_the_dataset(tmp_path):
     from perception.cornell import read_mapping
-    from station.synthetic_dataset import commit_staged, prepare_output
+    from station.datagen.synthetic_dataset import commit_staged, prepare_output
 
     data = tmp_path / "data"
     data.mkdir()

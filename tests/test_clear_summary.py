@@ -53,8 +53,8 @@ def test_clear_summary(tmp_path):
 def test_every_end_a_round_writes_has_its_kind():
     """The end reasons ``clear_task._Round`` writes map onto ``END_KINDS``: the two modules
     spell the texts apart, and a reworded end would otherwise count as ``other``."""
-    from station.clear_task import GRASPS_REFUSED, EpisodeConfig, _Round
     from station.evaluation.clear_summary import end_kind
+    from station.tasks.clear import GRASPS_REFUSED, EpisodeConfig, _Round
 
     def ended(attempts: list[dict], left: list[str]) -> str:
         book = _Round(EpisodeConfig(objects=2))

@@ -18,7 +18,7 @@ def _box():
 
 
 def test_judge_attempt():
-    from station.clear_judge import judge_attempt, on_table
+    from station.truth.clear_judge import judge_attempt, on_table
 
     box = _box()
     start = {"a": np.array([0.6, 0.0, 0.03]), "b": np.array([0.6, 0.1, 0.03]),
@@ -45,8 +45,8 @@ def test_judge_attempt():
 
 
 def test_round_settings(scenario):
-    from station.clear_task import EpisodeConfig, clear_scenario, episode_fn_spec
     from station.evaluation.runner import resolve_episode_fn
+    from station.tasks.clear import EpisodeConfig, clear_scenario, episode_fn_spec
 
     two = clear_scenario(scenario, 2, seed=5)
     assert len(two.scene.objects) == 2 and two.scene.objects == clear_scenario(
@@ -59,12 +59,12 @@ def test_round_settings(scenario):
     fn, config_cls = resolve_episode_fn(episode_fn_spec(3))
     assert callable(fn) and fn.__name__ == "clear_round_3_pushes_1" and config_cls is EpisodeConfig
     with pytest.raises(AttributeError):
-        resolve_episode_fn("station.clear_task:clear_round_x")
+        resolve_episode_fn("station.tasks.clear:clear_round_x")
 
 
 def test_round_stop_rule():
     """Two executed misses in a row end a round; a failed plan skips its object instead."""
-    from station.clear_task import EpisodeConfig, _Round
+    from station.tasks.clear import EpisodeConfig, _Round
 
     book = _Round(EpisodeConfig(objects=2))
     miss = {"success": False, "executed": True, "target": "a"}
@@ -83,7 +83,7 @@ def test_an_attempt_is_one_grasp_by_default():
     """Rounds count grasps as VGN does: a missed grasp ends its attempt (no retry inside it)
     unless ``retries`` or the pick overrides say otherwise."""
     from planning.pick_modes import pick_config
-    from station.clear_task import EpisodeConfig, attempt_pick
+    from station.tasks.clear import EpisodeConfig, attempt_pick
 
     assert pick_config(attempt_pick(EpisodeConfig())).max_retries == 0
     assert pick_config(attempt_pick(EpisodeConfig(retries=2))).max_retries == 2
@@ -94,8 +94,8 @@ def test_a_retry_whose_grasps_were_all_refused_skips_its_object():
     """A missed grasp counts as a failure; the object the look after it found, with every
     grasp refused by the planner, is skipped by the next looks (cleared by a pick)."""
     from planning.pick_modes import PickStatus
-    from station.attempts import attempt_entry, plan_failed
-    from station.clear_task import EpisodeConfig, _Round
+    from station.tasks.attempts import attempt_entry, plan_failed
+    from station.tasks.clear import EpisodeConfig, _Round
 
     looks = ["HOME", "PERCEIVE", "PLAN", "APPROACH", "CLOSE", "RETREAT", "RESET", "PERCEIVE",
              "PLAN", "FAILED"]
@@ -125,11 +125,11 @@ def test_a_retry_whose_grasps_were_all_refused_skips_its_object():
 
 def _rendered(scenario, objects):
     """A station of ``objects`` (name, xy, yaw) resting on the table, and its camera frame."""
-    from station.builder import build_station
-    from station.camera_io import capture
-    from station.catalog import get_object
-    from station.scene_spec import SceneSpec
     from station.scenes.geometry import resting
+    from station.sim.builder import build_station
+    from station.sim.camera_io import capture
+    from station.sim.catalog import get_object
+    from station.sim.scene_spec import SceneSpec
 
     placed = [resting(get_object(n), xy, yaw) for n, xy, yaw in objects]
     station = build_station(scenario, SceneSpec(seed=0, target=objects[0][0], objects=placed))
@@ -139,7 +139,7 @@ def _rendered(scenario, objects):
 @pytest.fixture(scope="module")
 def library():
     from perception.templates import TemplateLibrary
-    from station.paths import DEFAULT_LIBRARY
+    from station.sim.paths import DEFAULT_LIBRARY
 
     return TemplateLibrary.load(DEFAULT_LIBRARY)
 
@@ -149,7 +149,7 @@ def test_detect_any_picks_the_right_lookalike(scenario, library, box):
     """A box and a can, the box's look-alike template in the library: the detector names
     the box that is there and its best grasp lies on it."""
     from perception.detect_any import detect_any
-    from station.catalog import lookalikes
+    from station.sim.catalog import lookalikes
 
     twin = lookalikes(box, library.names())
     assert twin, f"{box} has no look-alike template"
@@ -175,11 +175,11 @@ def test_detect_any_picks_the_object_on_top_first(scenario, library):
     from perception.detect_any import detect_any
     from perception.features import extract
     from perception.transfer import covered_fraction, detect, matched_view
-    from station.builder import build_station
-    from station.camera_io import capture
-    from station.catalog import get_object
-    from station.scene_spec import PlacedObject, SceneSpec
     from station.scenes.geometry import resting, yawed
+    from station.sim.builder import build_station
+    from station.sim.camera_io import capture
+    from station.sim.catalog import get_object
+    from station.sim.scene_spec import PlacedObject, SceneSpec
 
     under = resting(get_object("cracker_box"), (0.6, 0.0), 0.3)
     top = get_object("tuna_can")
@@ -228,7 +228,7 @@ def test_grasp_detector_any_target(scenario, library):
     from pydrake.systems.framework import DiagramBuilder
 
     from perception.detector_system import GraspDetector
-    from station.camera_io import connect_camera
+    from station.sim.camera_io import connect_camera
 
     station, _ = _rendered(scenario, [("tea_box_mint", (0.6, -0.06), 0.4),
                                       ("soda_can", (0.62, 0.1), 0.0)])
@@ -260,10 +260,10 @@ def test_round_scenes_keep_every_object_in_view(scenario):
     view (the scissors on one machine, the water bottle on another: floating-point rounding
     differs between CPUs and the tumbling objects amplify it); the round's scene
     (``in_view``) keeps every object's centre inside it."""
-    from station.clear_task import VISIBLE, EpisodeConfig, clear_scenario, round_scene
-    from station.scene_generator import generate_scene
-    from station.scenes.measure import out_of_view
+    from station.scenes import generate_scene
     from station.scenes.rig import scene_rig
+    from station.tasks.clear import VISIBLE, EpisodeConfig, clear_scenario, round_scene
+    from station.truth.scene_measure import out_of_view
 
     rig = scene_rig(scenario)
     free = generate_scene(clear_scenario(scenario, 5, 10), 10, VISIBLE, None, "pile")
@@ -276,10 +276,10 @@ def test_round_scenes_keep_every_object_in_view(scenario):
 def test_oracle_round_runs_to_the_end_and_resumes(tmp_path):
     """A 2-object round with the oracle through the runner; a torn last line (kill -9 in a
     write) is repaired and the finished round is not run again; the report summarises it."""
-    from station.clear_task import episode_fn_spec
     from station.evaluation.config import EvaluationConfig
     from station.evaluation.report import write_report
     from station.evaluation.runner import run_batch
+    from station.tasks.clear import episode_fn_spec
 
     scenario = tmp_path / "two.yaml"
     scenario.write_text("scene:\n  family: pile\n  objects: [soda_can, toothpaste_box]\n")
@@ -338,9 +338,9 @@ def test_a_diverging_simulation_ends_the_round_and_keeps_its_attempts(scenario):
     context) is ``SimulationDiverged``, which ends a round with the reason, not an error."""
     from pydrake.systems.analysis import Simulator
 
-    from station.attempts import SimulationDiverged, advance_attempt
-    from station.clear_task import EpisodeConfig, _diverged, _Round
-    from station.episode import build_episode_diagram
+    from station.tasks.attempts import SimulationDiverged, advance_attempt
+    from station.tasks.clear import EpisodeConfig, _diverged, _Round
+    from station.tasks.single import build_episode_diagram
 
     station, _ = _rendered(scenario, [("cracker_box", (0.6, 0.0), 0.3),
                                       ("soda_can", (0.6, 0.15), 0.0)])
@@ -365,10 +365,10 @@ def test_a_diverging_simulation_ends_the_round_and_keeps_its_attempts(scenario):
 def test_retries_name_the_round_function():
     """``--retries R`` / ``--pushes P`` name the round function; a name without
     ``_pushes_P`` is a round of before pushes and runs without them."""
-    import station.clear_task as clear
+    import station.tasks.clear as clear
 
-    assert clear.episode_fn_spec(5) == "station.clear_task:clear_round_5_pushes_1"
-    assert clear.episode_fn_spec(5, 2, 0) == "station.clear_task:clear_round_5_retries_2"
+    assert clear.episode_fn_spec(5) == "station.tasks.clear:clear_round_5_pushes_1"
+    assert clear.episode_fn_spec(5, 2, 0) == "station.tasks.clear:clear_round_5_retries_2"
     seen = {}
     original = clear.run_round
     try:

@@ -20,7 +20,7 @@ from perception.grasp3d import (
 )
 from perception.labeler import default_camera
 from station.cli import main
-from station.paths import DEFAULT_LIBRARY
+from station.sim.paths import DEFAULT_LIBRARY
 
 K, X_WC = default_camera()
 
@@ -37,8 +37,8 @@ def test_grasp_point_height_rule():
 def test_oracle_shares_height_rule():
     from pydrake.math import RigidTransform, RotationMatrix
 
-    from station.catalog import get_object
-    from station.oracle import grasp_height
+    from station.sim.catalog import get_object
+    from station.truth.oracle import grasp_height
 
     info = get_object("cracker_box")
     X_WO = RigidTransform(RotationMatrix(info.resting_rotation()),
@@ -76,8 +76,8 @@ def _detector_diagram(scenario, scene, library):
     from pydrake.systems.framework import DiagramBuilder
 
     from perception.detector_system import GraspDetector
-    from station.builder import build_station
-    from station.camera_io import connect_camera
+    from station.sim.builder import build_station
+    from station.sim.camera_io import connect_camera
 
     station = build_station(scenario, scene)
     builder = DiagramBuilder()
@@ -183,7 +183,7 @@ def test_bad_input_exit_code_2(tmp_path, capsys):
 
 def test_templates_build_two_objects(tmp_path, capsys):
     from perception.templates import TemplateLibrary
-    from station.occlusion_bench import true_homography
+    from station.evaluation.occlusion_bench import true_homography
 
     code, _ = _run_cli(["templates", "build", "--objects", "soda_can,cracker_box",
                         "--out", tmp_path / "lib", "--grasps", "analytic", "--rolls", "4"],
@@ -242,9 +242,9 @@ def test_bench_occlusion_cli(tmp_path, capsys):
 def test_bench_occlusion_workers_cache_the_serial_scenes(tmp_path, capsys):
     """``--workers 2`` generates the level's scenes in two processes: the cache then holds
     the scenes a serial run generates for those seeds (same spec, same depth image)."""
-    from station.bench_scenes import get_scene, load_scene, scene_dir
     from station.evaluation.seeds import split_seed
-    from station.scenario import load_scenario
+    from station.scenes.bench_scenes import get_scene, load_scene, scene_dir
+    from station.sim.scenario import load_scenario
 
     out = tmp_path / "par"
     code, _ = _run_cli(["bench", "occlusion", "--scenes", "2", "--levels", "0.6",

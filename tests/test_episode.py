@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from station.episode import EpisodeConfig, run_episode
+from station.tasks.single import EpisodeConfig, run_episode
 
 TIMING_KEYS = ("wall_seconds",)
 

@@ -7,8 +7,8 @@ import numpy as np
 
 from perception.labeler import AntipodalLabeler, Primitive, default_camera, diverse_subset, project
 from perception.metric import is_correct
-from station.catalog import get_object
-from station.ground_truth import grasp_is_usable, visible_ground_truth
+from station.sim.catalog import get_object
+from station.truth.ground_truth import grasp_is_usable, visible_ground_truth
 
 TARGET, OBSTACLE = 5, 9
 

@@ -9,10 +9,10 @@ import pytest
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
-from station.builder import build_station
-from station.catalog import get_object
-from station.episode import EpisodeConfig, build_episode_diagram, run_episode
-from station.scene_spec import PlacedObject, SceneSpec
+from station.sim.builder import build_station
+from station.sim.catalog import get_object
+from station.sim.scene_spec import PlacedObject, SceneSpec
+from station.tasks.single import EpisodeConfig, build_episode_diagram, run_episode
 
 TARGET = "mustard_bottle"
 LIFT = 0.15  # m

@@ -7,10 +7,10 @@ import pytest
 from pydrake.math import RigidTransform
 
 from planning.cell_model import bin_box
-from station.builder import build_station
-from station.outcome import pick_outcome
-from station.scenario import load_scenario
-from station.scene_generator import generate_scene
+from station.scenes import generate_scene
+from station.sim.builder import build_station
+from station.sim.scenario import load_scenario
+from station.truth.outcome import pick_outcome
 
 
 @pytest.fixture(scope="module")

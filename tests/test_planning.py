@@ -32,13 +32,13 @@ from planning.pick_modes import (
 )
 from planning.planning_scene import PlanningScene
 from planning.run_pick import add_pick_cycle
-from station.builder import build_station
-from station.camera_io import capture
-from station.catalog import get_object
-from station.oracle import oracle_candidates, top_down_rotation
-from station.scenario import load_scenario
-from station.scene_generator import generate_scene
-from station.scene_spec import PlacedObject, SceneSpec
+from station.scenes import generate_scene
+from station.sim.builder import build_station
+from station.sim.camera_io import capture
+from station.sim.catalog import get_object
+from station.sim.scenario import load_scenario
+from station.sim.scene_spec import PlacedObject, SceneSpec
+from station.truth.oracle import oracle_candidates, top_down_rotation
 
 TARGET = "mustard_bottle"  # lies with its 8 cm side along world y
 TARGET_XY = (0.6, 0.0)

@@ -11,7 +11,7 @@ import pytest
 from perception.compound_primitive import CompoundPrimitive
 from perception.cornell import read_mapping
 from perception.labeler import AntipodalLabeler, Gripper, Primitive, default_camera
-from station.procedural_objects import FAMILIES, make_object, parse_object_name
+from station.sim.procedural_objects import FAMILIES, make_object, parse_object_name
 
 GRIPPER = Gripper()
 MIN_GAP = GRIPPER.clearance + GRIPPER.finger_thickness  # a finger fits a wider gap
@@ -112,7 +112,7 @@ def test_urdf_has_one_collision_and_visual_per_part(family, drake_plant_of, tmp_
 def test_each_family_renders_on_the_table():
     from pydrake.math import RigidTransform
 
-    from station.procedural_render import ProceduralRenderer
+    from station.sim.procedural_render import ProceduralRenderer
 
     renderer = ProceduralRenderer()
     for family in FAMILIES:
@@ -221,7 +221,7 @@ def test_ring_jaws_never_close_across_its_hole():
 
 
 def test_dataset_with_procedural_images(tmp_path):
-    from station.synthetic_dataset import generate_dataset
+    from station.datagen.synthetic_dataset import generate_dataset
 
     out = tmp_path / "synth"
     mapping = generate_dataset(out, 4, seed=2, objects=["tuna_can"], progress=False,

@@ -1,4 +1,4 @@
-"""Retrieving a buried target (``station.retrieve_task``): the detector's ``near`` preference on
+"""Retrieving a buried target (``station.tasks.retrieve``): the detector's ``near`` preference on
 a real render, the bookkeeping's stop rules, whole episodes on a pile scene and the CLI."""
 
 from __future__ import annotations
@@ -11,11 +11,11 @@ SEED, VISIBLE = 8196, 0.49381800463745895
 
 
 def _near_scene(scenario):
-    from station.builder import build_station
-    from station.camera_io import capture
-    from station.catalog import get_object
-    from station.scene_spec import SceneSpec
     from station.scenes.geometry import resting
+    from station.sim.builder import build_station
+    from station.sim.camera_io import capture
+    from station.sim.catalog import get_object
+    from station.sim.scene_spec import SceneSpec
 
     objects = [("jello_box", (0.60, 0.10), 0.0), ("soup_can", (0.60, 0.175), 0.0),
                ("cracker_box", (0.62, -0.10), 0.3)]
@@ -33,7 +33,7 @@ def test_detector_prefers_the_objects_next_to_the_named_one(scenario):
 
     from perception.detection import detect_candidates
     from perception.detector_system import GraspDetector
-    from station.paths import DEFAULT_LIBRARY
+    from station.sim.paths import DEFAULT_LIBRARY
 
     station, frame = _near_scene(scenario)
     detector = GraspDetector(DEFAULT_LIBRARY, intrinsics=station.intrinsics(), any_target=True)
@@ -68,12 +68,12 @@ def test_the_oracle_is_not_blocked_by_what_lies_below_its_fingertips(scenario):
     from pydrake.math import RigidTransform
 
     from perception.grasp3d import FINGERTIP_BELOW
-    from station.builder import build_station
-    from station.camera_io import capture
-    from station.catalog import get_object
-    from station.oracle import oracle_candidates, pixel_heights
-    from station.scene_spec import PlacedObject, SceneSpec
     from station.scenes.geometry import resting
+    from station.sim.builder import build_station
+    from station.sim.camera_io import capture
+    from station.sim.catalog import get_object
+    from station.sim.scene_spec import PlacedObject, SceneSpec
+    from station.truth.oracle import oracle_candidates, pixel_heights
 
     can = get_object("soda_can")
     standing = PlacedObject.from_pose(can.name, RigidTransform(
@@ -92,7 +92,7 @@ def test_the_oracle_is_not_blocked_by_what_lies_below_its_fingertips(scenario):
 
 
 def _book(declutter=2, max_failures=2):
-    from station.retrieve_task import EpisodeConfig, _Retrieval
+    from station.tasks.retrieve import EpisodeConfig, _Retrieval
 
     return _Retrieval(EpisodeConfig(declutter=declutter, max_failures=max_failures), "tea_box")
 
@@ -146,7 +146,7 @@ def test_ours_moves_the_cracker_box_off_the_tuna_can_then_picks_it():
     axis blocked by the scissors beside it and refuses the chord beside the axis (a can
     squeezed there turns out of the hand), the scissors go into the bin, and the third look
     picks the tuna can."""
-    from station.retrieve_task import EpisodeConfig, run_retrieval
+    from station.tasks.retrieve import EpisodeConfig, run_retrieval
 
     record = run_retrieval(EpisodeConfig(method="ours", visible_fraction=VISIBLE,
                                          scene_family="pile", declutter=3), SEED)
@@ -170,7 +170,7 @@ def test_ours_moves_the_cracker_box_off_the_tuna_can_then_picks_it():
 def test_oracle_retrieves_the_tuna_can_on_ground_truth():
     """The oracle on the same scene: its target grasps are all blocked, it removes the
     most graspable object touching the tuna can's pixels and then picks the tuna can."""
-    from station.retrieve_task import EpisodeConfig, run_retrieval
+    from station.tasks.retrieve import EpisodeConfig, run_retrieval
 
     record = run_retrieval(EpisodeConfig(method="oracle", visible_fraction=VISIBLE,
                                          scene_family="pile"), SEED)

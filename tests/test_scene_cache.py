@@ -6,14 +6,14 @@ import json
 
 import pytest
 
-from station.scene_cache import cached_scene, scene_key
 from station.scenes import SceneUnreachable
+from station.scenes.cache import cached_scene, scene_key
 
 SEED, VISIBLE = 3, (0.45, 0.55)
 
 
 def test_a_cached_scene_is_the_generated_one_and_is_read_back(scenario, tmp_path, monkeypatch):
-    import station.scene_generator as generator
+    import station.scenes as generator
 
     first = cached_scene(tmp_path, scenario, SEED, VISIBLE)
     assert first.to_dict() == generator.generate_scene(scenario, SEED, VISIBLE).to_dict()
@@ -32,7 +32,7 @@ def test_a_cached_scene_is_the_generated_one_and_is_read_back(scenario, tmp_path
 
 
 def test_a_seed_without_a_scene_is_remembered(scenario, tmp_path, monkeypatch):
-    import station.scene_generator as generator
+    import station.scenes as generator
 
     calls = []
 
@@ -48,7 +48,7 @@ def test_a_seed_without_a_scene_is_remembered(scenario, tmp_path, monkeypatch):
 
 
 def test_the_key_names_everything_the_scene_depends_on(scenario):
-    from station.scenario import replace_scene
+    from station.sim.scenario import replace_scene
 
     base = scene_key(scenario, SEED, VISIBLE, None, None)
     assert base == scene_key(scenario, SEED, VISIBLE, None, None)
@@ -60,7 +60,7 @@ def test_the_key_names_everything_the_scene_depends_on(scenario):
 
 
 def test_an_episode_from_the_cache_has_the_same_record(tmp_path):
-    from station.episode import EpisodeConfig, run_episode
+    from station.tasks.single import EpisodeConfig, run_episode
 
     config = EpisodeConfig(method="oracle", visible_fraction=0.5)
     cached = EpisodeConfig(method="oracle", visible_fraction=0.5, scene_cache=str(tmp_path))

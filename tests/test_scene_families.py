@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from perception.errors import InputError
-from station.scenario import load_scenario, replace_scene
+from station.sim.scenario import load_scenario, replace_scene
 
 WIDE = (0.3, 1.0)  # a visible range every family reaches on the first settle
 PILE_SEEDS = (3, 6, 9)  # a fixed handful: at least 2 objects touch the target in each
@@ -17,14 +17,14 @@ PILE_SEEDS = (3, 6, 9)  # a fixed handful: at least 2 objects touch the target i
 @cache
 def _scene(family: str, seed: int, visible: tuple[float, float] = WIDE,
            target: str | None = None):
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
 
     return generate_scene(load_scenario(), seed, visible, target, family=family)
 
 
 @pytest.mark.parametrize("family", ["lean", "pile", "packed"])
 def test_each_family_is_deterministic_for_a_seed(family):
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
 
     visible = (0.4, 0.6) if family == "lean" else WIDE
     first = _scene(family, 3, visible)
@@ -60,7 +60,7 @@ def test_packed_objects_touch_side_by_side():
 
 
 def test_pile_and_packed_draw_the_lookalike_and_the_category():
-    from station.catalog import get_object
+    from station.sim.catalog import get_object
 
     for family in ("pile", "packed"):
         spec = _scene(family, 2, (0.6, 1.0), "cereal_box")
@@ -72,9 +72,9 @@ def test_pile_and_packed_draw_the_lookalike_and_the_category():
 def test_lookalike_is_rendered_and_the_detector_picks_the_right_box():
     from perception.templates import TemplateLibrary
     from perception.transfer import detect
-    from station.builder import build_station
-    from station.camera_io import capture
-    from station.paths import DEFAULT_LIBRARY
+    from station.sim.builder import build_station
+    from station.sim.camera_io import capture
+    from station.sim.paths import DEFAULT_LIBRARY
 
     spec = _scene("pile", 2, (0.6, 1.0), "cereal_box")
     station = build_station(load_scenario(), spec)
@@ -89,7 +89,7 @@ def test_lookalike_is_rendered_and_the_detector_picks_the_right_box():
 
 
 def test_unreachable_level_says_why():
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
 
     scenario = replace_scene(load_scenario(), max_subseeds=2)
     with pytest.raises(RuntimeError) as err:
@@ -105,17 +105,17 @@ def test_family_comes_from_the_scenario_and_is_checked():
     assert load_scenario().scene.family == "lean"
     with pytest.raises(InputError, match="family"):
         load_scenario(overrides="scene: {family: heap}")
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
 
     with pytest.raises(InputError, match="scene family"):
         generate_scene(scenario, 1, family="heap")
 
 
 def test_rig_visible_fraction_equals_the_station_measure():
-    """The rig's kept "alone" context gives the measure of ``station.occlusion`` (a copy of
+    """The rig's kept "alone" context gives the measure of ``station.truth.occlusion`` (a copy of
     the scene context per call), for each object in turn (the last target parked again)."""
-    from station.occlusion import visible_fraction
     from station.scenes.rig import scene_rig
+    from station.truth.occlusion import visible_fraction
 
     scene = _scene("pile", PILE_SEEDS[0])
     rig = scene_rig(load_scenario())

@@ -22,13 +22,13 @@ from planning.ik import solve_pose_ik
 from planning.pick_modes import Mode
 from planning.run_pick import station_workspace
 from planning.sensed_scene import SensedPlanningScene
-from station.builder import build_station
-from station.camera_io import capture
-from station.catalog import get_object
-from station.oracle import top_down_rotation
-from station.paths import DEFAULT_LIBRARY
-from station.scenario import load_scenario
-from station.scene_spec import PlacedObject, SceneSpec
+from station.sim.builder import build_station
+from station.sim.camera_io import capture
+from station.sim.catalog import get_object
+from station.sim.paths import DEFAULT_LIBRARY
+from station.sim.scenario import load_scenario
+from station.sim.scene_spec import PlacedObject, SceneSpec
+from station.truth.oracle import top_down_rotation
 
 TARGET, OCCLUDER = "mustard_bottle", "jello_box"
 X0, Y0 = 0.6, 0.0
@@ -221,8 +221,8 @@ def test_cloud_collision_queries_see_a_finger_in_the_occluder(staged):
 def test_perception_cycles_have_no_pose_input_and_only_the_oracle_reads_poses():
     """Structural: the diagram of a perception method gives its cycle camera images, the
     camera pose and the robot's measured state -- no port that carries object poses."""
-    from station.episode import build_episode_diagram
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
+    from station.tasks.single import build_episode_diagram
 
     scenario = load_scenario()
     spec = generate_scene(scenario, 3)
@@ -276,8 +276,8 @@ def test_forced_miss_reperceives_from_a_new_image_with_the_real_detector():
     """Sensed cycle + the real GraspDetector: the miss sends the arm home and the detector's
     output is computed again, at a later time, from the camera's new image."""
     from planning.run_pick import add_pick_cycle
-    from station.episode import add_grasp_source, simulate_until_done
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
+    from station.tasks.single import add_grasp_source, simulate_until_done
 
     scenario = load_scenario()
     spec = generate_scene(scenario, 3)  # the toothpaste box, partly under a jello box
@@ -364,7 +364,7 @@ def test_the_tea_box_over_the_sponge_is_picked_at_the_first_grasp():
     """The whole camera-only attempt on dev round 5814's scene (real detector over every
     template, sensed planner, simulated grasp, judge): the first grasp takes the tea box
     into the bin (it slid out while the pad overlap was measured at the highest point)."""
-    from station.clear_task import EpisodeConfig, _perception_round, _Round
+    from station.tasks.clear import EpisodeConfig, _perception_round, _Round
 
     book = _Round(EpisodeConfig(method="ours", objects=5, max_attempts=1))
     _perception_round(book.config, load_scenario(), _fixture_scene("scene_dev5814_clear.json"),

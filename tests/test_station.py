@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from perception.errors import InputError
-from station.builder import build_station
-from station.camera_io import capture
-from station.scenario import load_scenario
+from station.sim.builder import build_station
+from station.sim.camera_io import capture
+from station.sim.scenario import load_scenario
 
 
 def test_default_scenario_builds_and_renders(scenario, occluded_scene):
@@ -42,7 +42,7 @@ def test_arm_home_keeps_workspace_in_view(scenario):
 
 
 def test_scene_generator_is_deterministic_and_hits_visibility(scenario, occluded_scene):
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
 
     again = generate_scene(scenario, seed=8, visible=(0.4, 0.6))
     assert again.to_dict() == occluded_scene.to_dict()
@@ -55,7 +55,7 @@ def test_scene_generator_is_deterministic_and_hits_visibility(scenario, occluded
 
 @pytest.mark.parametrize("visible", [(0.7, 0.9), (1.0, 1.0)])
 def test_scene_generator_other_ranges(scenario, visible):
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
 
     spec = generate_scene(scenario, seed=3, visible=visible)
     assert visible[0] - 0.05 <= spec.visible_fraction <= visible[1] + 0.05

@@ -174,8 +174,8 @@ def _distinct(grasps: list[Grasp]) -> bool:
 def test_shipped_library_holds_network_grasps():
     """The shipped library's grasps come from the shipped weights (named and hashed in each
     manifest), >= 10 distinct ones per view; the analytic library ships beside it."""
-    from station.paths import DEFAULT_WEIGHTS
-    from station.template_builder import weights_info
+    from station.datagen.template_builder import weights_info
+    from station.sim.paths import DEFAULT_WEIGHTS
 
     info = weights_info(DEFAULT_WEIGHTS)
     lib = TemplateLibrary.load(SHIPPED)
@@ -192,9 +192,9 @@ def test_shipped_library_holds_network_grasps():
 
 
 def test_network_template_of_a_rendered_object_has_10_distinct_grasps():
-    from station.paths import DEFAULT_WEIGHTS
-    from station.single_object import SingleObjectRenderer
-    from station.template_builder import network_grasp_fn, render_view
+    from station.datagen.template_builder import network_grasp_fn, render_view
+    from station.sim.paths import DEFAULT_WEIGHTS
+    from station.sim.single_object import SingleObjectRenderer
 
     renderer = SingleObjectRenderer()
     network = network_grasp_fn(DEFAULT_WEIGHTS)

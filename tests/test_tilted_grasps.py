@@ -18,10 +18,10 @@ from planning.pick_modes import Mode
 from planning.planning_scene import PlanningScene
 from planning.run_pick import add_pick_cycle
 from planning.tilted_grasps import arm_base_xy, lean_sign, leaned, out_of_reach
-from station.builder import build_station
-from station.catalog import get_object
-from station.oracle import top_down_rotation
-from station.scene_spec import PlacedObject, SceneSpec
+from station.sim.builder import build_station
+from station.sim.catalog import get_object
+from station.sim.scene_spec import PlacedObject, SceneSpec
+from station.truth.oracle import top_down_rotation
 
 TARGET = "mustard_bottle"  # lies with its 8 cm side along world y at zero yaw
 FAR = (0.86, 0.0)  # beyond the top-down reach

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from station.catalog import get_object
-from station.scene_spec import PlacedObject, SceneSpec
+from station.sim.catalog import get_object
+from station.sim.scene_spec import PlacedObject, SceneSpec
 
 ON_SIDE = ("jello_box", (0.60, 0.05))  # stood on a long side: a face no template view holds
 CAN = ("soda_can", (0.52, -0.12))
@@ -30,8 +30,8 @@ def _upright(name: str, xy) -> PlacedObject:
 
 @pytest.fixture(scope="module")
 def rendered(scenario):
-    from station.builder import build_station
-    from station.camera_io import capture
+    from station.sim.builder import build_station
+    from station.sim.camera_io import capture
 
     spec = SceneSpec(0, ON_SIDE[0], [_on_side(*ON_SIDE), _upright(*CAN)])
     station = build_station(scenario, spec)
@@ -40,7 +40,7 @@ def rendered(scenario):
 
 @pytest.fixture(scope="module")
 def grasper(scenario):
-    from station.clear_task import unknown_grasper
+    from station.tasks.clear import unknown_grasper
 
     return unknown_grasper(scenario)
 
@@ -74,8 +74,8 @@ def test_detector_falls_back_only_when_no_template_is_detected(rendered, grasper
 
     from perception.detector_system import GraspDetector
     from perception.templates import TemplateLibrary
-    from station.camera_io import connect_camera
-    from station.paths import DEFAULT_LIBRARY
+    from station.sim.camera_io import connect_camera
+    from station.sim.paths import DEFAULT_LIBRARY
 
     station, _ = rendered
     library = TemplateLibrary.load(DEFAULT_LIBRARY)
@@ -99,9 +99,9 @@ def test_detector_falls_back_only_when_no_template_is_detected(rendered, grasper
 def _jello_on_book(scenario, *others: PlacedObject):
     """A station with a jello box on its side lying on a book (and ``others``), and its
     camera frame."""
-    from station.builder import build_station
-    from station.camera_io import capture
-    from station.staged_scenes import jello_on_book
+    from station.scenes.staged import jello_on_book
+    from station.sim.builder import build_station
+    from station.sim.camera_io import capture
 
     station = build_station(scenario, jello_on_book(*others))
     return station, capture(station, station.diagram.CreateDefaultContext())
@@ -114,8 +114,8 @@ def _any_target_detections(station, grasper, *specs: tuple[bool, list[str]]):
 
     from perception.detector_system import GraspDetector
     from perception.templates import TemplateLibrary
-    from station.camera_io import connect_camera
-    from station.paths import DEFAULT_LIBRARY
+    from station.sim.camera_io import connect_camera
+    from station.sim.paths import DEFAULT_LIBRARY
 
     library = TemplateLibrary.load(DEFAULT_LIBRARY)
     builder = DiagramBuilder()
@@ -187,7 +187,7 @@ def test_an_object_under_one_that_cannot_be_grasped_is_left_for_another(scenario
 
 @pytest.mark.slow  # ~30 s: a whole simulated round
 def test_clear_round_picks_an_object_no_template_explains(scenario):
-    from station.clear_task import EpisodeConfig, _perception_round, _Round
+    from station.tasks.clear import EpisodeConfig, _perception_round, _Round
 
     spec = SceneSpec(0, ON_SIDE[0], [_on_side(*ON_SIDE)])
     config = EpisodeConfig(method="ours", objects=1)
@@ -217,7 +217,7 @@ def test_a_round_whose_objects_left_are_all_refused_says_so(scenario):
     lands on the other (raised onto its top, a pad would overlap too little of its own box),
     and their merged depth blob is wider than the gripper opens. The round ends naming what
     the planner refused, not as if nothing had been seen."""
-    from station.clear_task import GRASPS_REFUSED, EpisodeConfig, _perception_round, _Round
+    from station.tasks.clear import GRASPS_REFUSED, EpisodeConfig, _perception_round, _Round
 
     config = EpisodeConfig(method="ours", objects=2, pushes=0)
     book = _Round(config)
@@ -232,7 +232,7 @@ def test_a_boxed_in_object_is_pushed_out_of_its_row_then_both_are_picked(scenari
     are all blocked by the neighbour, so the closed gripper slides the box along its long
     axis (``planning.push_planner``, from the sensed scene only), the camera looks again and
     the box is picked; then the other one. Real Drake physics and renders."""
-    from station.clear_task import EpisodeConfig, _perception_round, _Round
+    from station.tasks.clear import EpisodeConfig, _perception_round, _Round
 
     config = EpisodeConfig(method="ours", objects=2)
     book = _Round(config)

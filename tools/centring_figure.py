@@ -23,13 +23,13 @@ from perception.labeler import project
 from perception.scene_cloud import sense_cloud
 from planning.run_pick import station_workspace
 from planning.sensed_scene import SensedPlanningScene
-from station.builder import build_station
-from station.camera_io import capture
-from station.catalog import get_object
-from station.oracle import top_down_rotation
-from station.scenario import load_scenario
-from station.scene_spec import SceneSpec
 from station.scenes.geometry import resting
+from station.sim.builder import build_station
+from station.sim.camera_io import capture
+from station.sim.catalog import get_object
+from station.sim.scenario import load_scenario
+from station.sim.scene_spec import SceneSpec
+from station.truth.oracle import top_down_rotation
 
 CAN = (0.6, 0.0)
 CROP = (slice(140, 340), slice(220, 420))  # rows, columns around the can

@@ -1,6 +1,6 @@
 """Hooks for the figure and diagnostic scripts: see each attempt of a task's episode.
 
-A task module (``station.clear_task``, ``station.retrieve_task``) builds its station with
+A task module (``station.tasks.clear``, ``station.tasks.retrieve``) builds its station with
 ``build_station`` and runs each attempt with ``advance_attempt``; ``route_attempts`` swaps
 both, for the rest of the process, so that a script sees the episode's station and runs
 each attempt itself. Nothing the episode does changes unless the script's ``attempt`` does.

@@ -2,7 +2,7 @@
 
     python tools/grasp_offsets.py --rounds 20 --seed 5 --out out/grasp_offsets_s5.jsonl
 
-Runs ``dev`` clear-the-table rounds of ``ours`` (``station.clear_task.run_round``, the seeds
+Runs ``dev`` clear-the-table rounds of ``ours`` (``station.tasks.clear.run_round``, the seeds
 ``occgrasp evaluate --task clear --split dev --seed S`` uses) and records, for every attempt
 that executed a grasp: the grasped object (the one whose centre lay nearest the grasp point
 when the attempt began), how far the grasp point lay from its true centre along its long
@@ -23,11 +23,11 @@ import numpy as np
 from episode_hooks import route_attempts
 
 import planning.pick_cycle as pick_cycle
-import station.clear_task as clear_task
+import station.tasks.clear as clear_task
 from perception.atomic_io import atomic_write_text
 from planning.push_planner import main_axis
-from station.catalog import get_object
 from station.evaluation.seeds import episode_seed
+from station.sim.catalog import get_object
 
 BINS_MM = (0, 10, 20, 30, 50, 1000)
 

@@ -23,12 +23,12 @@ from perception.grasp import GraspCandidate
 from perception.grasp3d import grasp_point_height
 from planning.grasp_planner import GraspPlan, plan_grasp
 from planning.planning_scene import PlanningScene
-from station.builder import build_station
-from station.catalog import get_object
-from station.oracle import top_down_rotation
-from station.scenario import load_scenario
-from station.scene_spec import SceneSpec
 from station.scenes.geometry import half_extent_along, long_axis_direction, resting
+from station.sim.builder import build_station
+from station.sim.catalog import get_object
+from station.sim.scenario import load_scenario
+from station.sim.scene_spec import SceneSpec
+from station.truth.oracle import top_down_rotation
 
 STEP = 0.01  # s between arm commands
 OPEN = 0.1  # m: the finger opening commanded before the grasp

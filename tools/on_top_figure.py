@@ -21,12 +21,12 @@ from perception.detector_system import GraspDetector
 from perception.figures import draw_grasp
 from perception.on_top import covering_blob
 from perception.templates import TemplateLibrary
-from station.builder import build_station
-from station.camera_io import capture, connect_camera
-from station.clear_task import unknown_grasper
-from station.paths import DEFAULT_LIBRARY
-from station.scenario import load_scenario
-from station.staged_scenes import jello_on_book
+from station.scenes.staged import jello_on_book
+from station.sim.builder import build_station
+from station.sim.camera_io import capture, connect_camera
+from station.sim.paths import DEFAULT_LIBRARY
+from station.sim.scenario import load_scenario
+from station.tasks.clear import unknown_grasper
 
 CROP = (slice(120, 360), slice(160, 480))  # rows, columns around the two objects
 

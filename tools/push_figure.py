@@ -16,8 +16,8 @@ from episode_hooks import route_attempts
 
 from perception.atomic_io import write_image
 from perception.figures import captioned_panel
-from station import clear_task
-from station.camera_io import capture
+from station.sim.camera_io import capture
+from station.tasks import clear as clear_task
 
 PANEL_W = 320
 STEP = 0.05  # s of simulated time between checks of the cycle's mode

@@ -2,7 +2,7 @@
 
     python tools/retrieval_figure.py [--seed 8196] [--out docs/images/retrieval.png]
 
-Runs ``station.retrieve_task.run_retrieval`` (method ``ours``, a ``pile`` scene of the
+Runs ``station.tasks.retrieve.run_retrieval`` (method ``ours``, a ``pile`` scene of the
 ``dev`` split) and saves the colour image at the start of each attempt, side by side, each
 captioned with the attempt's role, object and outcome, and the image after the last one.
 """
@@ -16,8 +16,8 @@ from episode_hooks import route_attempts
 
 from perception.atomic_io import write_image
 from perception.figures import captioned_panel
-from station import retrieve_task
-from station.camera_io import capture
+from station.sim.camera_io import capture
+from station.tasks import retrieve as retrieve_task
 
 PANEL_W = 320
 

@@ -54,7 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def occlusion(args: argparse.Namespace) -> int:
     """Run the occlusion benchmark; returns the exit code."""
     from perception.errors import InputError
-    from station.occlusion_bench import METHODS, format_table, run_occlusion_bench
+    from station.evaluation.occlusion_bench import METHODS, format_table, run_occlusion_bench
 
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     bad = [m for m in methods if m not in METHODS]

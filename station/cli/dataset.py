@@ -39,9 +39,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _synth(args: argparse.Namespace) -> int:
-    from station.scenario import load_scenario
-    from station.synthetic_dataset import generate_dataset, prepare_output
-    from station.template_builder import object_names
+    from station.datagen.synthetic_dataset import generate_dataset, prepare_output
+    from station.datagen.template_builder import object_names
+    from station.sim.scenario import load_scenario
 
     objects = object_names(args.objects)
     mode = "overwrite" if args.overwrite else "append" if args.append else "new"

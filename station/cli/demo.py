@@ -27,9 +27,9 @@ def _demo(args: argparse.Namespace) -> int:
     import logging
 
     from perception.atomic_io import atomic_write_json, output_folder
-    from station.episode import EpisodeConfig, run_episode, visible_range
-    from station.recording import make_meshcat
-    from station.scenario import load_scenario
+    from station.sim.recording import make_meshcat
+    from station.sim.scenario import load_scenario
+    from station.tasks.single import EpisodeConfig, run_episode, visible_range
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     out = output_folder(args.out, "--out", create=False)  # made when the first file is written

@@ -17,8 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--task", choices=("single", "retrieve", "clear"), default="single",
                    help="single: one named target per episode (default); retrieve: the same "
                         "target, moving up to --declutter objects off it first "
-                        "(station.retrieve_task); clear: clear-the-table rounds, no target "
-                        "named (station.clear_task)")
+                        "(station.tasks.retrieve); clear: clear-the-table rounds, no target "
+                        "named (station.tasks.clear)")
     p.add_argument("--declutter", default=None,
                    help="--task retrieve: removal grasps allowed before the target (4)")
     p.add_argument("--objects", default="5", help="objects per clear-the-table round (5)")
@@ -91,8 +91,8 @@ def parse_methods(text: str) -> tuple[str, ...]:
 
 def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]:
     """(episodes, episode function, scene family, timeout) for ``--task``: ``retrieve`` runs
-    ``station.retrieve_task`` with ``--declutter`` removals; ``clear`` runs
-    ``station.clear_task``'s round of ``--objects`` objects, ``--rounds`` times, on ``pile``
+    ``station.tasks.retrieve`` with ``--declutter`` removals; ``clear`` runs
+    ``station.tasks.clear``'s round of ``--objects`` objects, ``--rounds`` times, on ``pile``
     unless ``--scenes`` says ``packed``."""
     if args.task != "clear" and args.rounds is not None:
         raise InputError("--rounds needs --task clear (use --episodes)")
@@ -107,13 +107,13 @@ def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]
     if args.episode_fn != DEFAULT_EPISODE_FN:
         raise InputError(f"--task {args.task} sets the episode function; drop --episode-fn")
     if args.task == "retrieve":
-        from station.retrieve_task import episode_fn_spec as retrieve_spec
+        from station.tasks.retrieve import episode_fn_spec as retrieve_spec
 
         return (args.episodes, retrieve_spec(_number(args.declutter or "4", "declutter")),
                 args.scenes, args.timeout or "300")
     if args.scenes == "lean":
         raise InputError("--task clear takes --scenes pile or packed")
-    from station.clear_task import PUSHES, episode_fn_spec
+    from station.tasks.clear import PUSHES, episode_fn_spec
 
     return (args.rounds or args.episodes,
             episode_fn_spec(_number(args.objects, "objects"),

@@ -59,8 +59,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def build(args: argparse.Namespace) -> int:
     """Build station templates; returns the exit code."""
     from perception.errors import InputError
-    from station.paths import DEFAULT_WEIGHTS
-    from station.template_builder import CYLINDER_ROLLS, build_library, object_names
+    from station.datagen.template_builder import CYLINDER_ROLLS, build_library, object_names
+    from station.sim.paths import DEFAULT_WEIGHTS
 
     names = object_names(args.objects)
     rolls = CYLINDER_ROLLS if args.rolls is None else args.rolls
@@ -105,8 +105,8 @@ def add(args: argparse.Namespace) -> int:
     if args.grasps:
         grasps, source = read_user_grasps(args.grasps, image.shape[:2]), "user"
     else:
-        from station.paths import DEFAULT_WEIGHTS
-        from station.template_builder import network_grasp_fn
+        from station.datagen.template_builder import network_grasp_fn
+        from station.sim.paths import DEFAULT_WEIGHTS
 
         predict = network_grasp_fn(args.weights or DEFAULT_WEIGHTS)
         rgb = image if image.ndim == 3 else image[:, :, None].repeat(3, axis=2)

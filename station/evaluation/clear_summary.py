@@ -47,8 +47,8 @@ def end_kind(record: Mapping[str, Any]) -> str:
 
 def is_clear(records: Iterable[Mapping[str, Any]], episode_fn: str | None = None) -> bool:
     """Whether the records are clear-the-table rounds: the batch's ``episode_fn`` is one of
-    ``station.clear_task``, or a record says so."""
-    return (episode_fn or "").startswith("station.clear_task:") or any(
+    ``station.tasks.clear``, or a record says so."""
+    return (episode_fn or "").startswith("station.tasks.clear:") or any(
         r.get("task") == "clear" for r in records)
 
 

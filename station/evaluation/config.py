@@ -28,7 +28,7 @@ from perception.atomic_io import atomic_write_json
 from perception.errors import InputError
 
 KNOWN_METHODS = ("oracle", "sift", "paper", "ours")
-DEFAULT_EPISODE_FN = "station.episode:run_episode"
+DEFAULT_EPISODE_FN = "station.tasks.single:run_episode"
 CONFIG_NAME = "config.json"
 EPISODES_NAME = "episodes.jsonl"
 # Settings that must match when resuming (they change what an episode produces).

@@ -7,7 +7,7 @@ success is averaged over the records that report it (failed episodes do not). Re
 by the measured ``visible_fraction``, or by the requested ``visible_target`` when the episode did
 not measure one. ``episodes_per_min`` is ``60 * workers / mean wall_seconds``: the steady-state
 rate of the batch's worker count running that method alone. Clear-the-table batches
-(``station.clear_task``) get ``station.evaluation.clear_summary``'s summary, table and plot.
+(``station.tasks.clear``) get ``station.evaluation.clear_summary``'s summary, table and plot.
 ``write_combined_report`` summarises several directories' batches in one folder.
 """
 
@@ -93,7 +93,7 @@ def summarize_method(records: Sequence[Mapping[str, Any]], *, workers: int = 1,
         "occluder_disturbed": _mean_flag(records, "occluder_disturbed"),
         "occluder_lifted": _mean_flag(records, "occluder_lifted"),
         "mean_retries": _round(mean(r.get("retries") for r in records)),
-        # retrieval (station.retrieve_task): grasps that moved other objects off the target
+        # retrieval (station.tasks.retrieve): grasps that moved other objects off the target
         "mean_removal_grasps": _round(mean(r.get("removal_grasps") for r in records)),
         "mean_wall_s": _round(wall),
         "mean_sim_s": _round(mean(r.get("sim_seconds") for r in records)),

@@ -1,5 +1,5 @@
 # occgrasp default scenario (loaded with pydrake.common.yaml.yaml_load_typed into
-# station.scenario.Scenario; every field not given here keeps its dataclass default).
+# station.sim.scenario.Scenario; every field not given here keeps its dataclass default).
 robot: bundled            # or drake_models: the real iiwa14 + WSG 50 (needs internet)
 seed: 7
 plant_config:

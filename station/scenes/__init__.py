@@ -16,13 +16,13 @@ import logging
 from dataclasses import dataclass, field
 
 from perception.errors import InputError
-from station.scenario import Scenario
-from station.scene_spec import SceneSpec
 from station.scenes.geometry import on_table
 from station.scenes.lean import Lean
-from station.scenes.measure import clear_grasps, out_of_view, touching
 from station.scenes.pile import Packed, Pile
 from station.scenes.rig import scene_rig
+from station.sim.scenario import Scenario
+from station.sim.scene_spec import SceneSpec
+from station.truth.scene_measure import clear_grasps, out_of_view, touching
 
 log = logging.getLogger(__name__)
 FAMILIES = {"lean": Lean(), "pile": Pile(), "packed": Packed()}

@@ -7,9 +7,9 @@ import math
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from station.catalog import ObjectInfo
-from station.scenario import Scenario
-from station.scene_spec import PlacedObject
+from station.sim.catalog import ObjectInfo
+from station.sim.scenario import Scenario
+from station.sim.scene_spec import PlacedObject
 
 FREE_END_ASPECT = 1.4  # lean targets: long side / short side of the footprint at least this
 TABLE_RADIUS = 0.35  # m: a settled object farther than this from the workspace centre fell off

@@ -15,9 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.math import RigidTransform
 
-from station.catalog import ObjectInfo, base_objects, get_object
-from station.scenario import Scenario
-from station.scene_spec import PlacedObject
 from station.scenes.geometry import (
     footprint_radius,
     half_extent_along,
@@ -28,6 +25,9 @@ from station.scenes.geometry import (
     scatter,
     yawed,
 )
+from station.sim.catalog import ObjectInfo, base_objects, get_object
+from station.sim.scenario import Scenario
+from station.sim.scene_spec import PlacedObject
 
 OCCLUDER_YAW_SPREAD = 0.35  # rad: occluders lie within this of the target's long axis
 END_OVERLAP = 0.01  # m: the least an occluder overlaps the target's end

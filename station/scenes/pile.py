@@ -18,9 +18,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from station.catalog import ObjectInfo, get_object, load_catalog, lookalikes
-from station.scenario import Scenario
-from station.scene_spec import PlacedObject
 from station.scenes.geometry import (
     footprint_radius,
     half_extent_along,
@@ -28,6 +25,9 @@ from station.scenes.geometry import (
     resting,
     yawed,
 )
+from station.sim.catalog import ObjectInfo, get_object, load_catalog, lookalikes
+from station.sim.scenario import Scenario
+from station.sim.scene_spec import PlacedObject
 
 TARGET_SPREAD = 0.15  # m: the target lies within this of the workspace centre (x and y)
 ON_OVERLAP = 0.01  # m: an object "on" the target overlaps its edge at least this much at d = 1

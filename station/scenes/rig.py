@@ -31,11 +31,11 @@ from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from station.camera_io import render_label
-from station.catalog import get_object, load_catalog
-from station.occlusion import visible_counts
-from station.scenario import Scenario
-from station.scene_spec import PlacedObject
+from station.sim.camera_io import render_label
+from station.sim.catalog import get_object, load_catalog
+from station.sim.scenario import Scenario
+from station.sim.scene_spec import PlacedObject
+from station.truth.occlusion import visible_counts
 
 OBJECT_BODY = "base_link"
 TABLE_URL = "package://occgrasp/table/table.urdf"
@@ -169,7 +169,7 @@ class SceneRig:
 
     def visible_fraction(self, target: str, context) -> tuple[float, int, int, np.ndarray]:
         """(fraction, target pixels in the scene, target pixels alone, scene label image):
-        the measure of ``station.occlusion.visible_fraction``, with the "alone" render made
+        the measure of ``station.truth.occlusion.visible_fraction``, with the "alone" render made
         in one context the rig keeps (the target at its pose there, every other object
         parked out of view) instead of a copy of ``context`` per call."""
         label = self.label(context)
@@ -196,8 +196,8 @@ def scene_rig(scenario: Scenario, station_step: bool = False) -> SceneRig:
     """The process's rig for ``scenario``'s camera and plant configuration (built once per
     step): stepped at ``SETTLE_TIME_STEP`` at least, or with ``station_step`` at the
     station's own plant step (what a pile needs to come to rest)."""
-    from station.builder import _add_camera
-    from station.paths import register_packages
+    from station.sim.builder import _add_camera
+    from station.sim.paths import register_packages
 
     step = scenario.plant_config.time_step
     step = step if station_step else max(step, SETTLE_TIME_STEP)

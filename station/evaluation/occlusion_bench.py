@@ -3,7 +3,7 @@
 For each visible fraction, N scenes of a scene family (default ``lean``) from the seeds of a
 split (``test``: ``1_000_000, 1_000_001, ...``, held out; ``dev``: ``0, 1, ...``, the seeds
 the parameters were tuned on; ``station.evaluation.seeds``) are cached
-(``station.bench_scenes``); the targets are the library's objects that are not look-alikes,
+(``station.scenes.bench_scenes``); the targets are the library's objects that are not look-alikes,
 in turn, and a seed whose scene cannot be generated is replaced by the next one after the
 range. Every method scores each scene: ``sift``, ``paper``, ``ours`` (template matching +
 transfer, ``perception.detection``) and ``network`` (the grasp network on the whole scene).
@@ -33,7 +33,7 @@ from perception.features import extract
 from perception.matching import corner_error, make_matcher
 from perception.metric import is_correct, topk_correct
 from perception.templates import Template, TemplateLibrary
-from station.bench_scenes import BenchScene, get_scene
+from station.scenes.bench_scenes import BenchScene, get_scene
 
 log = logging.getLogger(__name__)
 LEVELS = (1.0, 0.8, 0.6, 0.5, 0.4, 0.3)
@@ -45,7 +45,7 @@ MAX_EXTRA_SEEDS = 20  # seeds beyond N tried when some scenes cannot be generate
 def _top_face(template: Template) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(X_WO of the template render, plane normal n_O and point p_O of the object's top face
     in the object frame): the face whose normal points most nearly up in the render."""
-    from station.catalog import get_object
+    from station.sim.catalog import get_object
 
     X_WO = np.asarray(template.meta["X_WO"], float)
     ext = get_object(template.name).extents()
@@ -173,14 +173,14 @@ def run_occlusion_bench(out_dir: str | Path, scenes: int = 30,
     Scenes are cached under ``cache`` (default ``out_dir/scenes``); ``cached_only`` scores
     only the scenes already there (a missing one is skipped and noted). With ``workers`` > 1
     each level's uncached scenes are first generated in that many processes
-    (``station.scene_prefetch``; the same scenes as a serial run)."""
+    (``station.scenes.prefetch``; the same scenes as a serial run)."""
     from tqdm import tqdm
 
-    from station.catalog import base_objects
     from station.evaluation.seeds import check_split, split_seed
-    from station.paths import DEFAULT_LIBRARY, DEFAULT_WEIGHTS
-    from station.scenario import load_scenario
     from station.scenes import get_family
+    from station.sim.catalog import base_objects
+    from station.sim.paths import DEFAULT_LIBRARY, DEFAULT_WEIGHTS
+    from station.sim.scenario import load_scenario
 
     out = output_folder(out_dir, "--out")
     cache = Path(cache) if cache is not None else out / "scenes"
@@ -243,7 +243,7 @@ def _prefetch(scenario, cache: Path, levels: Sequence[float], scenes: int, names
     notes the wall time per generated scene (the throughput, worker start-up included; each
     scene's own time is its ``generation_s``)."""
     from station.evaluation.seeds import split_seed
-    from station.scene_prefetch import prefetch_scenes
+    from station.scenes.prefetch import prefetch_scenes
 
     jobs = [(float(level), split_seed(split, i), names[i % len(names)])
             for level in levels for i in range(scenes)]

@@ -11,7 +11,6 @@ ground-truth code; when that code changes it is recomputed from the cached label
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import time
@@ -23,7 +22,7 @@ import numpy as np
 
 from perception.atomic_io import atomic_output, atomic_write_json, write_image
 from perception.grasp import Grasp
-from station.scene_spec import SceneSpec
+from station.sim.scene_spec import SceneSpec
 
 log = logging.getLogger(__name__)
 CACHE_VERSION = 1
@@ -55,21 +54,18 @@ class BenchScene:
 
 
 def ground_truth_key() -> str:
-    """Hash of the code that defines the ground truth (labeler + ground_truth modules)."""
-    import perception.labeler
-    import station.ground_truth
+    """Hash of the code that defines the ground truth (``station.truth.ground_truth``'s import
+    closure: the labeler, the catalog and all they import)."""
+    from station.sim.code_version import code_hash
 
-    h = hashlib.sha1()
-    for module in (perception.labeler, station.ground_truth):
-        h.update(Path(module.__file__).read_bytes())
-    return h.hexdigest()[:16]
+    return code_hash(["station.truth.ground_truth"])[:16]
 
 
 def compute_ground_truth(spec: SceneSpec, label: np.ndarray, target_label: int,
                          obstacles: list[int], K: np.ndarray, X_WC: np.ndarray) -> list[Grasp]:
     """The target's visible analytic grasps in this scene (``visible_ground_truth``)."""
-    from station.catalog import get_object
-    from station.ground_truth import visible_ground_truth
+    from station.sim.catalog import get_object
+    from station.truth.ground_truth import visible_ground_truth
 
     X_WO = next(o for o in spec.objects if o.name == spec.target).pose().GetAsMatrix4()
     return visible_ground_truth(get_object(spec.target), X_WO, label, target_label, obstacles,
@@ -134,8 +130,8 @@ def load_scene(folder: Path) -> BenchScene | None:
 
 def render_scene(scenario, spec: SceneSpec) -> BenchScene:
     """Render a settled scene with the station camera and compute its visible ground truth."""
-    from station.builder import build_station
-    from station.camera_io import capture
+    from station.sim.builder import build_station
+    from station.sim.camera_io import capture
 
     station = build_station(scenario, spec)
     frame = capture(station, station.diagram.CreateDefaultContext())
@@ -156,7 +152,7 @@ def get_scene(scenario, root: Path, level: float, seed: int, target: str | None,
     that cannot be generated retries as ``seed + 1000 k``. None when all fail (remembered,
     with the reasons, in ``failed.json`` so reruns do not search again). ``generate=False``
     only reads the cache."""
-    from station.scene_generator import generate_scene
+    from station.scenes import generate_scene
 
     folder = scene_dir(root, level, seed, family)
     cached = load_scene(folder)

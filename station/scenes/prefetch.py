@@ -1,7 +1,7 @@
 """Generate benchmark scenes into the cache in parallel worker processes.
 
 ``prefetch_scenes(scenario, cache, jobs, family, workers)`` runs
-``station.bench_scenes.get_scene`` for every (level, seed, target) of ``jobs`` not cached
+``station.scenes.bench_scenes.get_scene`` for every (level, seed, target) of ``jobs`` not cached
 yet, all in one pool of ``workers`` spawned processes (each builds its own settling rig and
 station, as one process does). The scenes land in the cache exactly as a serial run writes
 them (the same seeds give the same scenes, atomically written), so the benchmark then reads
@@ -25,8 +25,8 @@ def _generate(scenario_yaml: str, cache: str, level: float, seed: int, target: s
     """Worker: generate and cache one scene; its generation time (None: no scene)."""
     from pydrake.common.yaml import yaml_load_typed
 
-    from station.bench_scenes import get_scene
-    from station.scenario import Scenario
+    from station.scenes.bench_scenes import get_scene
+    from station.sim.scenario import Scenario
 
     logging.basicConfig(level=logging.ERROR)
     scenario = yaml_load_typed(schema=Scenario, data=scenario_yaml)
@@ -39,7 +39,7 @@ Job = tuple[float, int, "str | None"]  # (visible level, seed, target)
 
 def missing_jobs(cache: Path, jobs: Sequence[Job], family: str) -> list[Job]:
     """The jobs whose scene folder holds neither a scene nor a failure note."""
-    from station.bench_scenes import FAILED, scene_dir
+    from station.scenes.bench_scenes import FAILED, scene_dir
 
     return [(level, seed, target) for level, seed, target in jobs
             if not (scene_dir(cache, level, seed, family) / "scene.json").is_file()

@@ -7,9 +7,9 @@ import math
 
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from station.catalog import get_object
-from station.scene_spec import PlacedObject, SceneSpec
 from station.scenes.geometry import resting
+from station.sim.catalog import get_object
+from station.sim.scene_spec import PlacedObject, SceneSpec
 
 JELLO_ON_BOOK_YAW = 0.3  # rad: the book's and the jello box's heading
 

@@ -40,9 +40,9 @@ from pydrake.systems.sensors import RgbdSensor
 
 from perception.errors import InputError
 from perception.gripper_model import default_gripper
-from station.paths import register_packages, resolve_package_url
-from station.scenario import Scenario
-from station.scene_spec import SceneSpec
+from station.sim.paths import register_packages, resolve_package_url
+from station.sim.scenario import Scenario
+from station.sim.scene_spec import SceneSpec
 
 ARM = "iiwa"
 GRIPPER = "wsg"
@@ -108,7 +108,7 @@ def _add_scene_objects(parser: Parser, plant: MultibodyPlant, scene: SceneSpec |
         return []
     names = []
     for placed in scene.objects:
-        from station.catalog import get_object
+        from station.sim.catalog import get_object
 
         info = get_object(placed.name)
         (instance,) = parser.AddModels(url=info.model_url)

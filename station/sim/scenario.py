@@ -19,7 +19,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.sensors import CameraConfig
 
 from perception.errors import InputError
-from station.paths import DEFAULT_SCENARIO
+from station.sim.paths import DEFAULT_SCENARIO
 
 
 def _default_camera() -> CameraConfig:

@@ -38,8 +38,11 @@ from perception.detector_system import NEAR_PX
 from perception.errors import InputError, is_count
 from perception.scene_cloud import grown_mask
 from planning.cell_model import bin_box
-from station import episode
-from station.attempts import (
+from station.sim.builder import Station, build_station
+from station.sim.scenario import Scenario, load_scenario
+from station.sim.scene_spec import SceneSpec
+from station.tasks import single as episode
+from station.tasks.attempts import (
     SimulationDiverged,
     advance_attempt,
     attempt_entry,
@@ -47,10 +50,7 @@ from station.attempts import (
     sensed_simulator,
     truth_attempt,
 )
-from station.builder import Station, build_station
-from station.clear_judge import in_bin, judge_attempt, object_positions
-from station.scenario import Scenario, load_scenario
-from station.scene_spec import SceneSpec
+from station.truth.clear_judge import in_bin, judge_attempt, object_positions
 
 MAX_DECLUTTER = 8
 _RETRIEVE_FN = re.compile(r"retrieve_(\d+)")
@@ -139,7 +139,7 @@ def _perception_retrieval(config: EpisodeConfig, scenario: Scenario, scene: Scen
     """Every attempt in one simulator; the detector's ``target``, ``exclude`` and ``near``
     inputs say what to look for. Returns the station and the final object positions."""
     from perception.detector_system import GraspDetector
-    from station.paths import DEFAULT_LIBRARY
+    from station.sim.paths import DEFAULT_LIBRARY
 
     station = build_station(scenario, scene)
     detector = GraspDetector(
@@ -197,8 +197,8 @@ def _oracle_removal(station: Station, context, book: _Retrieval,
                     failed: dict[str, int]) -> str | None:
     """The object the oracle removes next: the most graspable one near the target, else
     the most graspable other one; None when no object has a ground-truth grasp."""
-    from station.camera_io import render_label
-    from station.clear_task import oracle_choice
+    from station.sim.camera_io import render_label
+    from station.tasks.clear import oracle_choice
 
     near = near_objects(station, render_label(station, context), book.target)
     skip = [book.target, *book.skip]

@@ -23,7 +23,7 @@ from perception.grasp3d import grasp_point_height
 from perception.gripper_model import default_gripper
 from perception.labeler import project
 from perception.scene_cloud import world_image
-from station.catalog import ObjectInfo
+from station.sim.catalog import ObjectInfo
 
 MAX_OPENING = default_gripper().max_opening
 FIT_MARGIN = 0.015  # the object must be this much narrower than the full opening

@@ -35,8 +35,8 @@ from pydrake.math import RollPitchYaw, RotationMatrix
 
 from perception.compound_primitive import CompoundPrimitive, primitive_volume
 from perception.labeler import Primitive
-from station.catalog import ObjectInfo
-from station.resting import resting_rotations
+from station.sim.catalog import ObjectInfo
+from station.sim.resting import resting_rotations
 
 Rgb = tuple[float, float, float]
 Vec3 = tuple[float, float, float]

@@ -1,10 +1,10 @@
 """Rendering a procedural object alone on the table with the station camera.
 
-The catalog path (``station.single_object``) builds a full station per object; a procedural
+The catalog path (``station.sim.single_object``) builds a full station per object; a procedural
 object is new for (almost) every image, so it gets a light diagram instead: MultibodyPlant +
 SceneGraph from the scenario's plant configuration, the table welded as in
 ``station.scenes.rig``, the object parsed from its URDF text and the station camera
-(``station.builder._add_camera``). Building one takes ~15 ms against ~90 ms for its first
+(``station.sim.builder._add_camera``). Building one takes ~15 ms against ~90 ms for its first
 render (measured on this machine), so diagrams are built per object and the last few are
 kept for redraws of the same object (a pose without a positive grasp).
 """
@@ -20,12 +20,12 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
 
-from station.builder import OBJECT_BODY, _add_camera
-from station.camera_io import CameraFrame, capture
-from station.paths import register_packages
-from station.procedural_objects import ProceduralObject
-from station.scenario import Scenario, load_scenario
 from station.scenes.rig import TABLE_URL
+from station.sim.builder import OBJECT_BODY, _add_camera
+from station.sim.camera_io import CameraFrame, capture
+from station.sim.paths import register_packages
+from station.sim.procedural_objects import ProceduralObject
+from station.sim.scenario import Scenario, load_scenario
 
 
 @dataclass

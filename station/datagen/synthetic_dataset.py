@@ -7,7 +7,7 @@ mask. Positive/negative rectangles come from ``perception.labeler.AntipodalLabel
 object's known primitive and pose. Files: Cornell's ``pcdXXXXr.png``, ``pcdXXXXd.tiff``
 (metres), ``pcdXXXXcpos.txt``, ``pcdXXXXcneg.txt`` and a ``z.txt`` image->object mapping.
 A ``procedural`` fraction of the images shows instead a new procedural object
-(``station.procedural_objects``: mugs, L-shapes, tools, rings, shoes, plain primitives),
+(``station.sim.procedural_objects``: mugs, L-shapes, tools, rings, shoes, plain primitives),
 labelled on its compound geometry and named ``proc_<family>_<index>`` in ``z.txt``.
 """
 
@@ -38,13 +38,13 @@ from perception.cornell import (
 )
 from perception.errors import InputError
 from perception.labeler import AntipodalLabeler, Primitive
-from station.catalog import ObjectInfo, get_object, load_catalog
-from station.domain_randomization import look_at_camera, randomize_frame
-from station.procedural_objects import FAMILIES, make_object, parse_object_name
-from station.procedural_render import ProceduralRenderer
-from station.resting import resting_rotations
-from station.scenario import Scenario, load_scenario
-from station.single_object import SingleObjectRenderer
+from station.datagen.domain_randomization import look_at_camera, randomize_frame
+from station.sim.catalog import ObjectInfo, get_object, load_catalog
+from station.sim.procedural_objects import FAMILIES, make_object, parse_object_name
+from station.sim.procedural_render import ProceduralRenderer
+from station.sim.resting import resting_rotations
+from station.sim.scenario import Scenario, load_scenario
+from station.sim.single_object import SingleObjectRenderer
 
 MAX_EMPTY_DRAWS = 50  # consecutive poses without a positive before giving up on an object
 POSITIVES_PER_IMAGE = 20  # dense labels: fewer graspable spots are trained as background
@@ -207,7 +207,7 @@ def generate_dataset(out_dir: str | Path, n_images: int, seed: int,
                      randomize: bool = False, procedural: float = 0.0) -> dict[int, str]:
     """Render ``n_images`` labelled images to ``out_dir``; returns the image->object map of
     the whole dataset. ``randomize``: oblique look-at cameras and the domain randomization
-    of ``station.domain_randomization`` instead of the station camera's jitter (for all but
+    of ``station.datagen.domain_randomization`` instead of the station camera's jitter (for all but
     ``PLAIN_FRACTION`` of the images). ``procedural``: the fraction of the images (spread
     evenly) that shows a procedural object instead of a catalog object (0: none, and the
     images are those of the same seed without procedural objects).

@@ -18,23 +18,19 @@ from functools import cache
 from pathlib import Path
 
 from perception.atomic_io import atomic_write_json
-from station.scene_spec import SceneSpec
+from station.sim.code_version import code_hash
+from station.sim.scene_spec import SceneSpec
 
 log = logging.getLogger(__name__)
-_ROOT = Path(__file__).resolve().parent
-_CODE = ("scene_generator.py", "scene_spec.py", "catalog.py", "scenes")
 
 
 @cache
 def _code_hash() -> str:
-    from station.catalog import CATALOG_FILE
+    """Every module scene generation imports (``station.scenes``' import closure) and the
+    object catalog's file."""
+    from station.sim.catalog import CATALOG_FILE
 
-    files = sorted(p for name in _CODE for p in ([_ROOT / name] if name.endswith(".py")
-                                                  else (_ROOT / name).glob("*.py")))
-    digest = hashlib.sha256()
-    for path in [*files, Path(CATALOG_FILE)]:
-        digest.update(path.name.encode() + path.read_bytes())
-    return digest.hexdigest()
+    return code_hash(["station.scenes"], [CATALOG_FILE])
 
 
 def scene_key(scenario, seed: int, visible: tuple[float, float], target: str | None,
@@ -53,8 +49,7 @@ def cached_scene(cache_dir: str | Path, scenario, seed: int, visible: tuple[floa
     """``generate_scene(scenario, seed, visible, target, family)``, read from ``cache_dir``
     when an earlier call stored it; a seed without a scene raises ``SceneUnreachable`` again
     with the stored reason."""
-    from station.scene_generator import generate_scene
-    from station.scenes import SceneUnreachable
+    from station.scenes import SceneUnreachable, generate_scene
 
     path = Path(cache_dir) / f"{scene_key(scenario, seed, visible, target, family)}.json"
     try:

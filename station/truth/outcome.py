@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from planning.cell_model import bin_box
-from station.scene_spec import SceneSpec
+from station.sim.scene_spec import SceneSpec
 
 DISTURB_M = 0.02  # an object moved more than this counts as moved
 LIFT_M = 0.03  # ... and one raised more than this as lifted

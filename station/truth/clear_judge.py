@@ -15,7 +15,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from planning.cell_model import BinBox
-from station.outcome import DISTURB_M, LIFT_M
+from station.truth.outcome import DISTURB_M, LIFT_M
 
 FALLEN_Z = -0.05  # m: an object below this (the table top is z = 0) fell off the table
 PILED_ABOVE_RIM = 0.15  # m: an object this far above the bin's rim, within its walls, rests

@@ -15,7 +15,7 @@ import numpy as np
 
 from perception.grasp import Grasp, GraspCandidate
 from perception.labeler import AntipodalLabeler, Primitive, diverse_subset, project
-from station.catalog import ObjectInfo
+from station.sim.catalog import ObjectInfo
 
 FINGER_WIDTH = 0.025  # m, the rectangle's h (the pad width, as the labeler)
 PAD_CLEARANCE = 0.008  # m per side, as the labeler's rectangles

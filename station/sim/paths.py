@@ -6,11 +6,11 @@ from pathlib import Path
 
 from perception.errors import InputError
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+REPO_ROOT = Path(__file__).resolve().parents[2]
 MODELS_DIR = REPO_ROOT / "models"
 PACKAGE_XML = MODELS_DIR / "package.xml"
 PACKAGE_NAME = "occgrasp"
-SCENARIOS_DIR = Path(__file__).resolve().parent / "scenarios"
+SCENARIOS_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 DEFAULT_SCENARIO = SCENARIOS_DIR / "default.yaml"
 
 

@@ -1,9 +1,9 @@
 """One pick attempt in a running simulator: advance until the cycle ends, and its record entry.
 
-Shared by the multi-attempt tasks (``station.clear_task``, ``station.retrieve_task``): an
+Shared by the multi-attempt tasks (``station.tasks.clear``, ``station.tasks.retrieve``): an
 attempt advances the simulator in ``CHUNK_S`` steps until the ``PickCycle`` is DONE/FAILED
 (a non-finite plant state is ``SimulationDiverged``), then the judge's verdict
-(``station.clear_judge.judge_attempt``) and the cycle's status make one ``attempt_entry``.
+(``station.truth.clear_judge.judge_attempt``) and the cycle's status make one ``attempt_entry``.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from station.camera_io import connect_camera
+from station.sim.camera_io import connect_camera
 
 CHUNK_S = 0.25  # sim seconds per AdvanceTo between status checks
 
@@ -47,7 +47,7 @@ def truth_attempt(scenario, station, target: str, library: str | None,
     """The oracle's attempt on ``target``: a fresh simulator of ``station`` (built from the
     objects' current poses) with the truth ``PickCycle``, advanced to its end or sim time
     ``until``. Returns (status, root context); ``SimulationDiverged`` as ``advance_attempt``."""
-    from station.episode import build_episode_diagram
+    from station.tasks.single import build_episode_diagram
 
     diagram, _, _, cycle = build_episode_diagram(station, "oracle", target, library, pick)
     simulator = Simulator(diagram)
@@ -59,7 +59,7 @@ def truth_attempt(scenario, station, target: str, library: str | None,
 def placed_objects(station, plant_context) -> list:
     """Every object of ``station`` as a ``PlacedObject`` at its pose in ``plant_context``
     (the scene the next attempt's station is built from)."""
-    from station.scene_spec import PlacedObject
+    from station.sim.scene_spec import PlacedObject
 
     return [PlacedObject.from_pose(n, station.plant.EvalBodyPoseInWorld(
         plant_context, station.object_body(n))) for n in station.objects]

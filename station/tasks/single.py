@@ -16,14 +16,14 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from perception.errors import InputError
-from station.builder import Station, build_station
-from station.camera_io import connect_camera
-from station.outcome import pick_outcome
-from station.recording import start_recording, write_recording
-from station.scenario import Scenario, load_scenario
-from station.scene_cache import cached_scene
-from station.scene_generator import generate_scene
-from station.scene_spec import SceneSpec
+from station.scenes import generate_scene
+from station.scenes.cache import cached_scene
+from station.sim.builder import Station, build_station
+from station.sim.camera_io import connect_camera
+from station.sim.recording import start_recording, write_recording
+from station.sim.scenario import Scenario, load_scenario
+from station.sim.scene_spec import SceneSpec
+from station.truth.outcome import pick_outcome
 
 log = logging.getLogger(__name__)
 METHODS = ("oracle", "sift", "paper", "ours")
@@ -42,7 +42,7 @@ class EpisodeConfig:
     visible_tolerance: float = 0.05
     pick: dict | None = None  # PickConfig field overrides ("planner": PlannerConfig fields)
     scene_family: str | None = None  # lean | pile | packed (None: the scenario's)
-    scene_cache: str | None = None  # folder shared by a batch's methods (station.scene_cache)
+    scene_cache: str | None = None  # folder shared by a batch's methods (station.scenes.cache)
 
 
 def visible_range(config: EpisodeConfig, scenario: Scenario) -> tuple[float, float]:
@@ -58,7 +58,7 @@ def visible_range(config: EpisodeConfig, scenario: Scenario) -> tuple[float, flo
 
 def episode_scene(config: EpisodeConfig, scenario: Scenario, seed: int) -> SceneSpec:
     """The seed's settled single-target scene: from the batch's scene cache when the config
-    names one (``station.scene_cache``), else generated."""
+    names one (``station.scenes.cache``), else generated."""
     if config.scene_cache:
         return cached_scene(config.scene_cache, scenario, seed, visible_range(config, scenario),
                             config.target, config.scene_family)
@@ -70,7 +70,7 @@ def add_grasp_source(builder: DiagramBuilder, station: Station, station_system, 
                      target: str, library: str | None):
     """Add the method's grasp source wired to the station camera; returns the system."""
     if method == "oracle":
-        from station.oracle_system import OracleGraspSource
+        from station.truth.oracle_system import OracleGraspSource
 
         source = builder.AddSystem(OracleGraspSource(station, target))
         builder.Connect(station_system.GetOutputPort("camera.label_image"),
@@ -83,7 +83,7 @@ def add_grasp_source(builder: DiagramBuilder, station: Station, station_system, 
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     from perception.detector_system import GraspDetector
-    from station.paths import DEFAULT_LIBRARY
+    from station.sim.paths import DEFAULT_LIBRARY
 
     lib = worker_library(library or DEFAULT_LIBRARY)
     source = builder.AddSystem(GraspDetector(lib, matcher=method, target=target,
@@ -203,8 +203,8 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
 def detection_success(station: Station, status, scene: SceneSpec) -> bool | None:
     """Cornell metric of the best perceived grasp vs the scene's visible ground truth."""
     from perception.metric import is_correct
-    from station.catalog import get_object
-    from station.ground_truth import candidate_image_grasp, visible_ground_truth
+    from station.sim.catalog import get_object
+    from station.truth.ground_truth import candidate_image_grasp, visible_ground_truth
 
     candidates = list(status.perceived)
     if not candidates:
@@ -225,7 +225,7 @@ def detection_success(station: Station, status, scene: SceneSpec) -> bool | None
 
 def scene_label(station: Station) -> np.ndarray:
     """The label image of the settled scene (the station's default context holds it)."""
-    from station.camera_io import render_label
+    from station.sim.camera_io import render_label
 
     return render_label(station, station.diagram.CreateDefaultContext())
 
@@ -236,14 +236,14 @@ def save_camera_images(station: Station, out_dir: str | Path, method: str = "ora
     """The settled scene as the camera sees it before the pick (color/depth/label PNGs) and,
     for the perception methods, the paper's Fig.-8-style matching figure (``perception.png``).
     """
-    from station.camera_io import capture, save_frame
+    from station.sim.camera_io import capture, save_frame
 
     frame = capture(station, station.diagram.CreateDefaultContext())
     paths = save_frame(frame, out_dir)
     if method != "oracle" and target:
         from perception.figures import detection_figure, save_figure
         from perception.transfer import detect
-        from station.paths import DEFAULT_LIBRARY
+        from station.sim.paths import DEFAULT_LIBRARY
 
         template = worker_library(library or DEFAULT_LIBRARY).get(target)
         det = detect(template, frame.color, frame.depth, method)

@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from station.builder import Station, build_station
-from station.camera_io import CameraFrame, capture
-from station.catalog import get_object
-from station.scenario import Scenario, load_scenario
-from station.scene_spec import PlacedObject, SceneSpec
+from station.sim.builder import Station, build_station
+from station.sim.camera_io import CameraFrame, capture
+from station.sim.catalog import get_object
+from station.sim.scenario import Scenario, load_scenario
+from station.sim.scene_spec import PlacedObject, SceneSpec
 
 
 class SingleObjectRenderer:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.math import RigidTransform
 
-from station.camera_io import render_label
+from station.sim.camera_io import render_label
 
 PARK_POSITION = np.array([5.0, 5.0, -2.0])  # far outside the camera's view
 

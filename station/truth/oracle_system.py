@@ -18,8 +18,8 @@ from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I
 
 from perception.grasp import GraspDetections
 from perception.grasp3d import FINGERTIP_BELOW
-from station.catalog import get_object
-from station.oracle import oracle_candidates, pixel_heights
+from station.sim.catalog import get_object
+from station.truth.oracle import oracle_candidates, pixel_heights
 
 
 class OracleGraspSource(LeafSystem):

@@ -2,7 +2,7 @@
 collision-free top-down grasp on it at all (``graspable``).
 
 A grasp counts as collision-free when it survives the oracle's label-image checks
-(``station.oracle.oracle_candidates``) and, in the rendered point cloud, nothing stands in
+(``station.truth.oracle.oracle_candidates``) and, in the rendered point cloud, nothing stands in
 either finger's column below the palm down to the fingertips, nor under the palm.
 """
 
@@ -13,10 +13,10 @@ import numpy as np
 from perception.grasp3d import FINGERTIP_BELOW
 from perception.gripper_model import default_gripper
 from perception.scene_cloud import depth_to_points
-from station.catalog import get_object
-from station.oracle import oracle_candidates, pixel_heights, pregrasp_opening
-from station.scene_spec import PlacedObject
 from station.scenes.rig import SceneRig
+from station.sim.catalog import get_object
+from station.sim.scene_spec import PlacedObject
+from station.truth.oracle import oracle_candidates, pixel_heights, pregrasp_opening
 
 CLEARANCE = 0.002  # m: a point this far above the fingertips' lowest reach collides
 NEAR = 0.25  # m: only points within this of the target (horizontally) are checked

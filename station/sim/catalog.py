@@ -10,7 +10,7 @@ import numpy as np
 import yaml
 
 from perception.errors import InputError
-from station.paths import MODELS_DIR
+from station.sim.paths import MODELS_DIR
 
 CATALOG_FILE = MODELS_DIR / "objects" / "catalog.yaml"
 

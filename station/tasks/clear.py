@@ -20,7 +20,7 @@ succeeds). An attempt whose plan fails executes no grasp: it is no failed grasp,
 object is skipped by the next looks until a pick succeeds; with ``retries`` > 0, so is the
 object of a retry's look (after a missed grasp, which may find another object) when the
 planner refused all its grasps (the attempt's ``blocked``). After each attempt the judge
-(``station.clear_judge``) reads the simulator. The record has ``task: "clear"``, ``family``,
+(``station.truth.clear_judge``) reads the simulator. The record has ``task: "clear"``, ``family``,
 ``objects`` (names), ``attempts`` (one dict each: object, success, reason, collateral,
 executed, grasps, wall_s, sim_s, ...), ``cleared`` (fraction of the objects in the bin at
 the end), ``grasp_success_rate`` (picks / executed grasps), ``picks`` and ``left_on_table`` (name:
@@ -46,7 +46,11 @@ import numpy as np
 
 from perception.errors import InputError, is_count
 from planning.cell_model import bin_box
-from station.attempts import (
+from station.scenes import generate_scene
+from station.sim.builder import Station, build_station
+from station.sim.scenario import Scenario, load_scenario, replace_scene
+from station.sim.scene_spec import SceneSpec
+from station.tasks.attempts import (
     SimulationDiverged,
     advance_attempt,
     attempt_entry,
@@ -55,12 +59,8 @@ from station.attempts import (
     sensed_simulator,
     truth_attempt,
 )
-from station.builder import Station, build_station
-from station.clear_judge import in_bin, judge_attempt, object_positions, on_table
-from station.episode import METHODS, worker_library
-from station.scenario import Scenario, load_scenario, replace_scene
-from station.scene_generator import generate_scene
-from station.scene_spec import SceneSpec
+from station.tasks.single import METHODS, worker_library
+from station.truth.clear_judge import in_bin, judge_attempt, object_positions, on_table
 
 log = logging.getLogger(__name__)
 FAMILIES = ("pile", "packed")
@@ -149,7 +149,7 @@ def clear_scenario(scenario: Scenario, objects: int, seed: int) -> Scenario:
     least 4 others, clipped to what the pool holds)."""
     if check_objects(objects) >= PILE_MIN:
         return replace_scene(scenario, min_objects=objects, max_objects=objects)
-    from station.catalog import load_catalog
+    from station.sim.catalog import load_catalog
 
     pool = sorted(scenario.scene.objects or load_catalog())
     if len(pool) < objects:
@@ -219,7 +219,7 @@ def unknown_grasper(scenario: Scenario):
     workspace centre (the bin lies beyond it)."""
     from perception.network.grasp_net import GraspNet
     from perception.unknown_objects import UnknownObjects
-    from station.paths import DEFAULT_WEIGHTS
+    from station.sim.paths import DEFAULT_WEIGHTS
 
     if "net" not in _NET:
         _NET["net"] = GraspNet.load_weights(DEFAULT_WEIGHTS)
@@ -232,7 +232,7 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
                       book: _Round) -> Station:
     """Every attempt in one simulator: reset the cycle, look, pick, judge."""
     from perception.detector_system import GraspDetector
-    from station.paths import DEFAULT_LIBRARY
+    from station.sim.paths import DEFAULT_LIBRARY
 
     station = build_station(scenario, scene)
     detector = GraspDetector(
@@ -277,9 +277,9 @@ def oracle_choice(station: Station, context, failures: dict[str, int],
     of the objects on the table but ``skip``, the one with the best analytic grasp (label
     image + true pose), those it failed on more often last; None when none has a grasp."""
     from perception.grasp3d import FINGERTIP_BELOW
-    from station.camera_io import render_label
-    from station.catalog import get_object
-    from station.oracle import oracle_candidates, pixel_heights
+    from station.sim.camera_io import render_label
+    from station.sim.catalog import get_object
+    from station.truth.oracle import oracle_candidates, pixel_heights
 
     plant = station.plant
     plant_ctx = plant.GetMyContextFromRoot(context)

@@ -21,7 +21,7 @@ import numpy as np
 from perception.errors import InputError
 from perception.grasp import Grasp
 from perception.templates import Template, TemplateLibrary
-from station.catalog import get_object, load_catalog
+from station.sim.catalog import get_object, load_catalog
 
 GRASP_SOURCES = ("network", "analytic")  # the first is the default
 # network settings for templates: candidates of 12 views (rotations, half-cell shifts) with
@@ -189,7 +189,7 @@ def render_view(renderer, name: str, X_WO, grasps: str = "network",
                 network: Callable | None = None, seed: int = 0) -> dict:
     """Render ``name`` at ``X_WO`` (a RigidTransform), crop it and label its grasps: the
     keyword arguments of ``TemplateLibrary.add_template`` / ``add_view``."""
-    from station.single_object import object_mask
+    from station.sim.single_object import object_mask
 
     frame, label = renderer.render(name, X_WO)
     mask = object_mask(frame, label) > 0
@@ -245,8 +245,8 @@ def build_library(out: str | Path, names: Sequence[str], grasps: str = "network"
     grasps come from ``weights`` (default: the shipped weights)."""
     from tqdm import tqdm
 
-    from station.paths import DEFAULT_WEIGHTS
-    from station.single_object import SingleObjectRenderer
+    from station.sim.paths import DEFAULT_WEIGHTS
+    from station.sim.single_object import SingleObjectRenderer
 
     if grasps not in GRASP_SOURCES:
         raise InputError(f"unknown grasp source {grasps!r}; choose from {GRASP_SOURCES}")

@@ -1,14 +1,14 @@
 """Stable resting rotations of a catalog-style box or cylinder on the table.
 
 Shared by the synthetic dataset (catalog objects) and the procedural objects' plain
-families (``station.procedural_objects``).
+families (``station.sim.procedural_objects``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from station.catalog import ObjectInfo
+from station.sim.catalog import ObjectInfo
 
 
 def resting_rotations(info: ObjectInfo) -> list[tuple[np.ndarray, float]]:

@@ -1,0 +1,1 @@
+"""Data generation: synthetic Cornell-format datasets, domain randomization, template libraries."""

@@ -1,0 +1,1 @@
+"""The tasks as episode functions of the runner: single target, retrieve, clear the table."""
