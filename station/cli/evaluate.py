@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from perception.errors import InputError
 from station.evaluation.config import DEFAULT_EPISODE_FN, KNOWN_METHODS
@@ -65,6 +66,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="with several DIRs: the folder for the combined summary and plots "
                         "(not an evaluation directory; the DIRs are left as they are)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    r.add_argument("--markdown", default=None, metavar="FILE",
+                   help="instead: write FILE (docs/results.md) from result folders DIR "
+                        "(an evaluate batch's summary.json + config.json, or a bench "
+                        "occlusion run's occlusion.json)")
+    r.add_argument("--headline", default=None, metavar="README",
+                   help="with --markdown: also rewrite README's headline-figures block")
     r.set_defaults(func=_report)
 
 
@@ -148,6 +155,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from station.evaluation.report import write_combined_report, write_report
 
+    if args.markdown is not None:
+        return _markdown(args)
+
     if args.out is None and len(args.dir) > 1:
         raise InputError(f"{len(args.dir)} directories given: --out names the folder for "
                          "their combined summary")
@@ -155,4 +165,19 @@ def _report(args: argparse.Namespace) -> int:
         write_report(args.dir[0], plots=not args.no_plots)
     else:
         write_combined_report(args.dir, args.out, plots=not args.no_plots)
+    return 0
+
+
+def _markdown(args: argparse.Namespace) -> int:
+    """``report --markdown FILE [--headline README] DIR...``: the measured-figures page."""
+    from perception.atomic_io import atomic_write_text
+    from station.evaluation import markdown
+
+    results = markdown.load_results(args.dir)
+    atomic_write_text(args.markdown, markdown.results_markdown(results))
+    if args.headline is not None:
+        readme = Path(args.headline)
+        table = markdown.headline_table([r for r in results if r.split == "test"])
+        atomic_write_text(readme, markdown.replace_headline(readme.read_text(), table))
+    print(f"{args.markdown}: {len(results)} results")
     return 0
