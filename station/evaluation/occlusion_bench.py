@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import logging
 import math
+import shlex
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -262,6 +264,7 @@ def _write_report(out: Path, rows: dict, details: list, notes: list, n_templates
     report = {"methods": {m: {k: aggregate(v) for k, v in per.items()}
                           for m, per in rows.items()}, "scenes_per_level": scenes,
               "split": split, "family": family,
+              "command": shlex.join(["occgrasp", *sys.argv[1:]]),
               "generation_s": {k: _mean(d["generation_s"] for d in details if d["level"] == k)
                                for k in keys}}
     atomic_write_json(out / "occlusion.json", report)
