@@ -32,14 +32,14 @@ from typing import Any
 
 from perception.errors import InputError
 from station.evaluation.config import EvaluationConfig
-from station.evaluation.records import failure_record, record_key
-from station.evaluation.runner import (
+from station.evaluation.jobs import (
     STARTUP_TIMEOUT_S,
     limit_threads,
     resolve_episode_fn,
     run_job,
     timeout_record,
 )
+from station.evaluation.records import failure_record, record_key
 from station.evaluation.seeds import Job
 
 INSTALL_HINT = "pip install 'occgrasp[ray]'"

@@ -14,16 +14,14 @@ batch goes on. Only the driver writes the file, one fsync'd line per finished ep
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import multiprocessing as mp
 import os
 import signal
 import sys
 import threading
 import time
-import traceback
 from collections import Counter, deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import wait as wait_for
 from pathlib import Path
@@ -32,16 +30,22 @@ from typing import Any, Protocol
 from perception.errors import InputError
 from station.evaluation.config import (
     EPISODES_NAME,
-    EpisodeRequest,
     EvaluationConfig,
     check_directory,
     prepare_directory,
 )
+from station.evaluation.jobs import (  # also importable from here
+    STARTUP_TIMEOUT_S,
+    check_episode_fn,
+    limit_threads,
+    resolve_episode_fn,
+    run_job,
+    timeout_record,
+)
 from station.evaluation.progress import Progress
+from station.evaluation.ray_backend import RayPool
 from station.evaluation.records import (
-    UNSCORED,
     EpisodeLog,
-    episode_record,
     failure_record,
     latest_by_key,
     read_records,
@@ -50,10 +54,8 @@ from station.evaluation.records import (
 from station.evaluation.seeds import Job, episode_seed, job_list, seed_table
 
 SCENE_CACHE = "scene_cache"  # under the output folder: scenes shared by the methods
-STARTUP_TIMEOUT_S = 300.0  # spawning + importing the episode module (pydrake, torch)
 MAX_STARTUP_FAILURES = 3  # consecutive workers that die before becoming ready
 _KILL_GRACE_S = 2.0
-_THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 BACKENDS = ("local", "ray")
 
 
@@ -88,68 +90,6 @@ class BatchResult:
     def episodes_per_min(self) -> float:
         """Episodes finished per minute of wall clock in this run."""
         return 60.0 * self.ran / self.elapsed_s if self.elapsed_s > 0 else 0.0
-
-
-def resolve_episode_fn(spec: str) -> tuple[Callable[[Any, int], Any], type]:
-    """Import ``"module:function"``; returns the function and the episode config class.
-
-    The config class is the module's ``EpisodeConfig`` when it has one, else ``EpisodeRequest``.
-    """
-    module_name, _, attr = spec.partition(":")
-    module = importlib.import_module(module_name)
-    fn = getattr(module, attr)
-    if not callable(fn):
-        raise TypeError(f"{spec} is not callable")
-    return fn, getattr(module, "EpisodeConfig", None) or EpisodeRequest
-
-
-def check_episode_fn(spec: str) -> None:
-    """InputError unless the episode function ``spec`` imports in this process."""
-    try:
-        resolve_episode_fn(spec)
-    except Exception as err:  # any failure to import the user's module is bad input
-        raise InputError(f"cannot load episode function {spec!r}: "
-                         f"{type(err).__name__}: {err}") from err
-
-
-def run_job(fn: Callable[[Any, int], Any], config_cls: type, job: dict[str, Any],
-            scenario: str | None = None) -> dict[str, Any]:
-    """Run one job in this process; returns its record (status ``ok`` or ``error``)."""
-    start = time.perf_counter()
-    try:
-        extra = {"scene_family": job["scene_family"]} if job.get("scene_family") else {}
-        if job.get("scene_cache") and "scene_cache" in _fields(config_cls):
-            extra["scene_cache"] = job["scene_cache"]
-        config = config_cls(method=job["method"], visible_fraction=job["visible_target"],
-                            scenario=scenario, **extra)
-        result = fn(config, job["seed"])
-        return episode_record(job, result, time.perf_counter() - start)
-    except (Exception, SystemExit) as err:
-        status = getattr(err, "record_status", None)
-        if status in UNSCORED:  # the seed has no scene: recorded, scored for no method
-            return failure_record(job, status, f"{status}: {err}"[:500],
-                                  time.perf_counter() - start)
-        reason = f"error: {type(err).__name__}: {err}"[:500]
-        return failure_record(job, "error", reason, time.perf_counter() - start,
-                              traceback.format_exc()[-4000:])
-
-
-def _fields(config_cls: type) -> set[str]:
-    return {f.name for f in dataclasses.fields(config_cls)} if dataclasses.is_dataclass(
-        config_cls) else set()
-
-
-def timeout_record(job: dict[str, Any], timeout_s: float, elapsed_s: float) -> dict[str, Any]:
-    """The record of an episode stopped for running past ``timeout_s``."""
-    return failure_record(job, "timeout", f"timeout: episode exceeded {timeout_s:g} s wall clock",
-                          elapsed_s)
-
-
-def limit_threads() -> None:
-    """One BLAS/OpenMP thread per worker unless the environment says otherwise (W workers
-    share W cores); call before the episode module imports numpy/torch."""
-    for name in _THREAD_ENV:
-        os.environ.setdefault(name, "1")
 
 
 def _worker_main(conn: Any, spec: str, sys_path: list[str], parent_pid: int,
@@ -336,8 +276,6 @@ def open_backend(name: str, config: EvaluationConfig, address: str | None = None
     ``InputError`` for an unknown backend, Ray options given to ``local``, or Ray missing.
     """
     if name == "ray":
-        from station.evaluation.ray_backend import RayPool
-
         return RayPool(config, address=address, runtime_env=runtime_env)
     if name != "local":
         raise InputError(f"unknown backend {name!r} (known: {', '.join(BACKENDS)})")
