@@ -20,15 +20,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, TypeAlias
+from typing import Protocol
 
 import numpy as np
 
 from perception.grasp import Grasp, angle_difference
 from perception.gripper_model import default_gripper
-
-if TYPE_CHECKING:
-    from perception.compound_primitive import CompoundPrimitive
 
 _MODEL = default_gripper()
 
@@ -104,7 +101,19 @@ class Primitive:
                                 (rng.random(n) * 2 - 1) * half])
 
 
-Shape: TypeAlias = "Primitive | CompoundPrimitive"  # what the labeler labels
+class Shape(Protocol):
+    """What the labeler labels: a ``Primitive``, or anything with its four geometric queries
+    (``perception.compound_primitive.CompoundPrimitive``; the labeler imports neither)."""
+
+    def contains(self, p: np.ndarray) -> np.ndarray: ...
+
+    def corners(self) -> np.ndarray: ...
+
+    def sample_interior(self, n: int, rng: np.random.Generator) -> np.ndarray: ...
+
+    def jaw_contacts(self, lines: np.ndarray, d: np.ndarray, min_gap: float = 0.0): ...
+
+
 _E = np.eye(3)
 
 

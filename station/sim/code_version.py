@@ -31,7 +31,7 @@ def _module_file(name: str) -> Path | None:
     return Path(spec.origin)
 
 
-def _imported_names(path: Path, module: str) -> set[str]:
+def imported_names(path: Path, module: str) -> set[str]:
     """Every module name ``path`` imports, with ``from pkg import sub`` giving ``pkg.sub`` too."""
     names: set[str] = set()
     is_pkg = path.name == "__init__.py"
@@ -65,7 +65,7 @@ def source_closure(roots: tuple[str, ...]) -> tuple[Path, ...]:
         seen[name] = path
         parts = name.split(".")
         todo.extend(".".join(parts[:i]) for i in range(1, len(parts)))
-        todo.extend(_imported_names(path, name))
+        todo.extend(imported_names(path, name))
     return tuple(sorted(set(seen.values())))
 
 

@@ -21,6 +21,10 @@ from pydrake.systems.sensors import CameraConfig
 from perception.errors import InputError
 from station.sim.paths import DEFAULT_SCENARIO
 
+# The scene families a scenario may name (``station.scenes.FAMILIES`` implements each; a test
+# keeps the two equal). Kept here so that the scenario imports nothing of the scenes.
+SCENE_FAMILIES = ("lean", "pile", "packed")
+
 
 def _default_camera() -> CameraConfig:
     """Overhead 640x480 RGB-D + label camera, 0.8 m above the workspace, looking down."""
@@ -100,10 +104,8 @@ def load_scenario(path: str | Path | None = None, overrides: str | None = None) 
     if scenario.robot not in ("bundled", "drake_models"):
         raise InputError(f"{path}: robot must be 'bundled' or 'drake_models', "
                          f"not {scenario.robot!r}")
-    from station.scenes import FAMILIES
-
-    if scenario.scene.family not in FAMILIES:
-        raise InputError(f"{path}: scene.family must be one of {', '.join(FAMILIES)}, "
+    if scenario.scene.family not in SCENE_FAMILIES:
+        raise InputError(f"{path}: scene.family must be one of {', '.join(SCENE_FAMILIES)}, "
                          f"not {scenario.scene.family!r}")
     lo, hi = scenario.scene.visible_fraction
     if not 0.0 < lo <= hi <= 1.0:
