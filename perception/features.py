@@ -3,6 +3,8 @@
 ``Features`` holds everything the matchers need (positions, sizes, orientations and
 descriptors) as numpy arrays, so a template's features can be saved to ``.npz`` and a scene's
 features can be shared by every template and every sliding window without re-extraction.
+``kind`` names the extractor (``"sift"`` here; ``"xfeat"`` from ``perception.matching.xfeat``):
+features of different kinds are never matched against each other.
 """
 
 from __future__ import annotations
@@ -17,14 +19,16 @@ RATIO = 0.75  # Lowe's ratio test threshold (the paper's "original SIFT")
 
 @dataclass(frozen=True)
 class Features:
-    """SIFT features of one image: ``pts`` (N,2) x/y pixels, ``sizes`` (N,) keypoint diameters,
-    ``angles`` (N,) OpenCV orientations in degrees, ``descriptors`` (N,128) float32."""
+    """Features of one image: ``pts`` (N,2) x/y pixels, ``sizes`` (N,) keypoint diameters,
+    ``angles`` (N,) OpenCV orientations in degrees, ``descriptors`` (N,D) float32 (D = 128 for
+    SIFT); ``kind`` names the extractor."""
 
     pts: np.ndarray
     sizes: np.ndarray
     angles: np.ndarray
     descriptors: np.ndarray
     image_shape: tuple[int, int]  # (height, width) of the source image
+    kind: str = "sift"
 
     def __len__(self) -> int:
         return int(self.pts.shape[0])
@@ -32,7 +36,7 @@ class Features:
     def subset(self, idx: np.ndarray) -> Features:
         """The features at ``idx`` (an index array or boolean mask)."""
         return Features(self.pts[idx], self.sizes[idx], self.angles[idx],
-                        self.descriptors[idx], self.image_shape)
+                        self.descriptors[idx], self.image_shape, self.kind)
 
     def to_arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
         """Arrays for ``np.savez`` (keys ``{prefix}pts`` ... ``{prefix}image_shape``)."""
@@ -41,21 +45,26 @@ class Features:
                 f"{prefix}image_shape": np.asarray(self.image_shape, dtype=np.int64)}
 
     @classmethod
-    def from_arrays(cls, arrays, prefix: str = "") -> Features:
-        """Inverse of :meth:`to_arrays`; raises ``KeyError``/``ValueError`` on bad arrays."""
+    def from_arrays(cls, arrays, prefix: str = "", descriptor_dim: int = 128,
+                    kind: str = "sift") -> Features:
+        """Inverse of :meth:`to_arrays` (``descriptor_dim`` and ``kind`` of the stored
+        features); raises ``KeyError``/``ValueError`` on bad arrays."""
         pts = np.asarray(arrays[f"{prefix}pts"], dtype=np.float32).reshape(-1, 2)
         n = pts.shape[0]
         sizes = np.asarray(arrays[f"{prefix}sizes"], dtype=np.float32).reshape(n)
         angles = np.asarray(arrays[f"{prefix}angles"], dtype=np.float32).reshape(n)
-        desc = np.asarray(arrays[f"{prefix}descriptors"], dtype=np.float32).reshape(n, 128)
+        desc = np.asarray(arrays[f"{prefix}descriptors"], dtype=np.float32).reshape(
+            n, descriptor_dim)
         h, w = (int(v) for v in np.asarray(arrays[f"{prefix}image_shape"]).reshape(2))
-        return cls(pts, sizes, angles, desc, (h, w))
+        return cls(pts, sizes, angles, desc, (h, w), kind)
 
     @classmethod
-    def empty(cls, image_shape: tuple[int, int]) -> Features:
+    def empty(cls, image_shape: tuple[int, int], descriptor_dim: int = 128,
+              kind: str = "sift") -> Features:
+        """No features (of ``kind``, with ``descriptor_dim``-long descriptors)."""
         z = np.zeros(0, np.float32)
         return cls(np.zeros((0, 2), np.float32), z, z.copy(),
-                   np.zeros((0, 128), np.float32), image_shape)
+                   np.zeros((0, descriptor_dim), np.float32), image_shape, kind)
 
 
 # Both sides use the same type; the aliases document which image a value came from.

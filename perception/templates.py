@@ -10,20 +10,34 @@ axis): the manifest's ``views`` lists sub-folders (``views/<id>``) that each hol
 version-2 template folder without further views. ``TemplateLibrary.get(name)`` still returns
 the primary view; its ``views`` field holds the others (``Template.all_views``: primary
 first). Version-1 manifests (no ``views``) still load.
+
+Features of other kinds (XFeat, ``perception.matching.xfeat``) are made on first use by
+:meth:`Template.features_for` and cached beside SIFT's in ``features-<kind>.npz``, keyed by the
+extractor's versioned ``feature_key`` and a digest of the image and mask; a cache whose key or
+digest differs is recomputed. The manifest does not list them: a library without them is
+complete, and ``add_template`` (which replaces the folder) drops stale ones.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import cv2
 import numpy as np
 
-from perception.atomic_io import STAGING_PREFIX, atomic_folder, atomic_write_json, output_folder
+from perception.atomic_io import (
+    STAGING_PREFIX,
+    atomic_folder,
+    atomic_output,
+    atomic_write_json,
+    output_folder,
+)
 from perception.errors import InputError
 from perception.features import Features, extract
 from perception.grasp import Grasp
@@ -44,6 +58,17 @@ MANIFEST = "template.json"
 MIN_FEATURES = 20
 _NAME_RE = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
 VIEWS_DIR = "views"
+EXTRA_FEATURES = "features-{kind}.npz"  # cached features of a non-SIFT kind, in a view folder
+
+
+class FeatureSource(Protocol):
+    """What :meth:`Template.features_for` needs (every ``perception.matching`` matcher is one):
+    the ``Features.kind`` it reads, a versioned key of its settings, and its extractor."""
+
+    feature_kind: str
+    feature_key: str
+
+    def extract(self, image: np.ndarray, mask: np.ndarray | None = None) -> Features: ...
 
 
 @dataclass
@@ -60,11 +85,45 @@ class Template:
     grasp_source: str = "user"
     meta: dict = field(default_factory=dict)  # free-form (e.g. how a station render was made)
     views: list[Template] = field(default_factory=list)  # extra views (primary excluded)
+    folder: Path | None = None  # where it was loaded from (None: in memory only)
+    _extra: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def all_views(self) -> list[Template]:
         """The primary view first, then the extra views in manifest order."""
         return [self, *self.views]
+
+    def features_for(self, source: FeatureSource) -> Features:
+        """This view's features of ``source.feature_kind``: ``features`` for SIFT; any other
+        kind is loaded from ``features-<kind>.npz`` when its key and image digest match, else
+        computed once with ``source.extract(image, mask)`` and written there atomically (kept
+        in memory only when the folder is read-only or unknown)."""
+        kind = source.feature_kind
+        if kind == self.features.kind:
+            return self.features
+        key = str(source.feature_key)
+        cached = self._extra.get(kind)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        digest = self._digest()
+        path = None if self.folder is None else self.folder / EXTRA_FEATURES.format(kind=kind)
+        feats = None if path is None else _read_extra(path, kind, key, digest)
+        if feats is None:
+            feats = source.extract(self.image, self.mask)
+            if path is not None:
+                _write_extra(path, feats, key, digest)
+        self._extra[kind] = (key, feats)
+        return feats
+
+    def _digest(self) -> str:
+        """sha256 of the image and mask (what extra features are computed from)."""
+        h = hashlib.sha256()
+        for arr in (self.image, self.mask):
+            if arr is not None:
+                a = np.ascontiguousarray(arr)
+                h.update(f"{a.dtype}{a.shape}".encode())
+                h.update(a.tobytes())
+        return h.hexdigest()
 
 
 def check_name(name: str, what: str = "template name") -> str:
@@ -286,7 +345,35 @@ class TemplateLibrary:
                                  f"expected {name!r}")
             views.append(view)
         return Template(name, image, feats, grasps, depth, mask, K,
-                        str(man.get("grasp_source", "user")), meta, views)
+                        str(man.get("grasp_source", "user")), meta, views, folder)
+
+
+def _read_extra(path: Path, kind: str, key: str, digest: str) -> Features | None:
+    """Cached features of ``kind`` at ``path`` when present with this ``key`` and ``digest``
+    (None when missing, stale or unreadable: the caller recomputes them)."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as arrays:
+            if (str(arrays["kind"]) != kind or str(arrays["key"]) != key
+                    or str(arrays["digest"]) != digest):
+                return None
+            return Features.from_arrays(arrays, descriptor_dim=int(arrays["descriptor_dim"]),
+                                        kind=kind)
+    except ARCHIVE_ERRORS:
+        return None
+
+
+def _write_extra(path: Path, feats: Features, key: str, digest: str) -> None:
+    """Write cached features atomically; a folder that cannot be written is left alone."""
+    try:
+        with atomic_output(path) as tmp:
+            np.savez_compressed(tmp, kind=np.str_(feats.kind), key=np.str_(key),
+                                digest=np.str_(digest),
+                                descriptor_dim=np.int64(feats.descriptors.shape[1]),
+                                **feats.to_arrays())
+    except (OSError, InputError):
+        pass
 
 
 def _view_dirs(man: dict, is_view: bool) -> list[str]:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from perception.features import SceneFeatures, TemplateFeatures, ratio_match
+from perception.features import Features, SceneFeatures, TemplateFeatures, extract, ratio_match
 
 # Failure tags (``MatchResult.reason``)
 NO_FEATURES = "no_features"
@@ -45,9 +45,15 @@ class MatchResult:
 
 class Matcher:
     """Base class: shared ratio matching and result bookkeeping; subclasses implement
-    :meth:`_estimate` on the initial (template idx, scene idx) ratio-test matches."""
+    :meth:`_estimate` on the initial (template idx, scene idx) ratio-test matches.
+
+    ``feature_kind`` / ``feature_key`` name the features the matcher reads (``Features.kind``;
+    the key also versions cached copies) and :meth:`extract` computes them; a learned matcher
+    overrides these and :meth:`pair_match` (the descriptor matching) only."""
 
     name = "base"
+    feature_kind = "sift"
+    feature_key = "sift"
 
     def __init__(self, ratio: float = 0.75, descriptor_matcher: str = "bf",
                  min_inliers: int = 8, seed: int = 0) -> None:
@@ -56,15 +62,31 @@ class Matcher:
         self.min_inliers = min_inliers
         self.seed = seed
 
+    def extract(self, image: np.ndarray, mask: np.ndarray | None = None) -> Features:
+        """This matcher's features of ``image`` (SIFT; ``mask`` nonzero = where to detect)."""
+        return extract(image, mask)
+
+    def pair_match(self, a: Features, b: Features) -> np.ndarray:
+        """Descriptor matches (a idx, b idx) of ``a`` to ``b``: Lowe's ratio test for SIFT."""
+        return ratio_match(a, b, self.ratio, self.descriptor_matcher)
+
     def initial_matches(self, template: TemplateFeatures, scene: SceneFeatures) -> np.ndarray:
-        """The ratio-test (template idx, scene idx) pairs that :meth:`match` starts from."""
-        return ratio_match(template, scene, self.ratio, self.descriptor_matcher)
+        """The (template idx, scene idx) pairs that :meth:`match` starts from."""
+        self._check_kind(template, scene)
+        return self.pair_match(template, scene)
+
+    def _check_kind(self, *features: Features) -> None:
+        kinds = {getattr(f, "kind", "sift") for f in features}
+        if kinds != {self.feature_kind}:
+            raise ValueError(f"matcher {self.name!r} reads {self.feature_kind!r} features, got "
+                             f"{sorted(kinds)} (make them with its extract())")
 
     def match(self, template: TemplateFeatures, scene: SceneFeatures,
               pairs: np.ndarray | None = None) -> MatchResult:
         """Estimate the template->scene homography; never raises on bad data, sets a reason.
         ``pairs`` = precomputed :meth:`initial_matches` (else computed here)."""
         t0 = time.perf_counter()
+        self._check_kind(template, scene)
         diag: dict = {"matcher": self.name, "template_features": len(template),
                       "scene_features": len(scene), "reason": None}
         empty = np.zeros(scene.image_shape[:2], dtype=bool)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from perception.features import SceneFeatures, TemplateFeatures, ratio_match
+from perception.features import SceneFeatures, TemplateFeatures
 from perception.matching import filters, guided
 from perception.matching.base import IMPLAUSIBLE, TARGET_ABSENT, Matcher, MatchResult
 from perception.matching.geometry import apply_h, implausibility
@@ -53,8 +53,7 @@ class _WindowedMatcher(Matcher):
         if self.rematch:
             t_idx = np.flatnonzero(filters.in_box(template.pts, t_box))
             s_idx = np.flatnonzero(filters.in_box(scene.pts, s_box))
-            sub = ratio_match(template.subset(t_idx), scene.subset(s_idx), self.ratio,
-                              self.descriptor_matcher)
+            sub = self.pair_match(template.subset(t_idx), scene.subset(s_idx))
             crop_pairs = np.c_[t_idx[sub[:, 0]], s_idx[sub[:, 1]]] if len(sub) else sub
         else:
             inside = (filters.in_box(template.pts[pairs[:, 0]], t_box)
@@ -103,7 +102,9 @@ class OursMatcher(_WindowedMatcher):
     fewer than ``guide_below`` matches survive: the template features the global ratio test
     lost, looked up near where the surviving matches put them; ``perception.matching.guided``),
     MAGSAC++, plausibility check; the occluded-window mask is recomputed from the final
-    inliers."""
+    inliers. ``vote=False`` skips the vote (features without keypoint orientation/scale);
+    ``guide_max_dist`` / ``guide_max_angle_deg`` bound guided matching's descriptor distance
+    and orientation change (defaults: SIFT's, ``perception.matching.guided``)."""
 
     name = "ours"
 
@@ -112,13 +113,17 @@ class OursMatcher(_WindowedMatcher):
                  crop_quantile: float = 0.02, crop_margin: float = 48.0,
                  rematch: bool = False, plausibility: dict | None = None,
                  guided: bool = True, guide_radii: tuple[float, float] = (12.0, 4.0),
-                 guide_below: int = 40, **kw) -> None:
+                 guide_below: int = 40, vote: bool = True,
+                 guide_max_dist: float = guided.MAX_DESCRIPTOR_DIST,
+                 guide_max_angle_deg: float = guided.MAX_ANGLE_DEG, **kw) -> None:
         super().__init__(crop_quantile=crop_quantile, crop_margin=crop_margin,
                          rematch=rematch, **kw)
         self.angle_bin_deg, self.scale_bin = angle_bin_deg, scale_bin
         self.max_iters, self.confidence = max_iters, confidence
         self.plausibility = plausibility or {}
         self.guided, self.guide_radii, self.guide_below = guided, guide_radii, guide_below
+        self.vote = vote
+        self.guide_max_dist, self.guide_max_angle_deg = guide_max_dist, guide_max_angle_deg
 
     def _magsac(self, src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray | None,
                                                                   np.ndarray | None]:
@@ -140,7 +145,8 @@ class OursMatcher(_WindowedMatcher):
         for k, radius in enumerate(self.guide_radii):
             if M is None:
                 break
-            found = guided.guided_matches(template, scene, M, rot, radius)
+            found = guided.guided_matches(template, scene, M, rot, radius,
+                                          self.guide_max_dist, self.guide_max_angle_deg)
             if k + 1 < len(self.guide_radii):  # the last lookup's map is the final estimate
                 M = (self._magsac(template.pts[found[:, 0]], scene.pts[found[:, 1]])[0]
                      if len(found) >= 4 else None)
@@ -150,9 +156,10 @@ class OursMatcher(_WindowedMatcher):
     def _estimate(self, template, scene, pairs, diag) -> MatchResult:
         pairs, s_box = self._crop(template, scene, pairs, diag)
         t, s = pairs[:, 0], pairs[:, 1]
-        kept = filters.orientation_scale_vote(
+        kept = (filters.orientation_scale_vote(
             template.angles[t], scene.angles[s], template.sizes[t], scene.sizes[s],
-            self.angle_bin_deg, float(np.log(self.scale_bin)))
+            self.angle_bin_deg, float(np.log(self.scale_bin))) if self.vote
+            else np.arange(len(pairs)))
         diag["after_vote"] = len(kept)
         # Guided matching needs only a few seeds; without it RANSAC needs min_inliers.
         need = 4 if self.guided else max(4, self.min_inliers)
