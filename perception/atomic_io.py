@@ -16,7 +16,7 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -189,3 +189,98 @@ def swap_in(staging: Path, dest: Path) -> None:
     _fsync_dir(dest.parent)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
+
+
+# --- outputs that would destroy inputs ---------------------------------------------------------
+
+Flagged = tuple[str, "str | os.PathLike | None"]  # (the flag that named it, the path)
+
+# What kind of folder a command's output folder already is, by the files it holds: a command
+# refuses to write into a folder of another kind (its files would be overwritten or mixed).
+FOLDER_MARKERS = (
+    ("a combined report", ("combined_from.json",)),
+    ("an evaluation batch", ("episodes.jsonl", "config.json")),
+    ("an occlusion benchmark", ("occlusion.json", "occlusion_details.json")),
+    ("a demo folder", ("result.json", "recording.html")),
+)
+
+
+def resolved(path: str | os.PathLike, what: str = "path") -> Path:
+    """``path`` with every symlink resolved (it need not exist); InputError naming ``what``
+    for a symlink loop on the way."""
+    try:
+        return Path(os.path.realpath(path, strict=False))
+    except (OSError, RuntimeError) as err:
+        raise InputError(f"{what} {path}: cannot resolve it ({err})") from None
+
+
+def _check_loop(path: Path, what: str) -> None:
+    """InputError when ``path`` or one of its parents is a symlink that loops."""
+    for p in (path, *path.parents):
+        if p.is_symlink():
+            try:
+                p.resolve(strict=True)
+            except FileNotFoundError:
+                continue  # a dangling link: whatever writes there says so
+            except (OSError, RuntimeError):
+                raise InputError(f"{what} {path}: {p} is a symlink loop") from None
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    return path == folder or folder in path.parents
+
+
+def refuse_overwriting_inputs(outputs: Iterable[Flagged], inputs: Iterable[Flagged] = (),
+                              input_dirs: Iterable[Flagged] = ()) -> None:
+    """InputError (exit 2) when an output path (symlinks resolved) is one of the command's
+    ``inputs`` (files), lies inside one of its ``input_dirs`` (a template library, a dataset,
+    an evaluation folder), is given twice, or passes through a symlink loop. Each entry is
+    ``(flag, path)``; a ``None`` path is skipped. Checks only; writes nothing."""
+    outs = [(flag, Path(p)) for flag, p in outputs if p is not None]
+    for flag, p in outs:
+        _check_loop(p.absolute(), flag)
+    ins = [(flag, resolved(p, flag), p) for flag, p in inputs if p is not None]
+    dirs = [(flag, resolved(p, flag), p) for flag, p in input_dirs if p is not None]
+    seen: dict[Path, str] = {}
+    for flag, p in outs:
+        real = resolved(p, flag)
+        if real in seen:
+            raise InputError(f"{flag} {p} is also the {seen[real]} output: give two paths")
+        seen[real] = flag
+        for in_flag, in_real, given in ins:
+            if real == in_real:
+                raise InputError(f"{flag} {p} is the {in_flag} input {given}: refusing to "
+                                 "overwrite an input (give another output path)")
+        for in_flag, in_real, given in dirs:
+            if _inside(real, in_real):
+                raise InputError(f"{flag} {p} lies inside the {in_flag} input {given}: "
+                                 "refusing to write into an input (give another output path)")
+
+
+def folder_kind(path: str | os.PathLike) -> str | None:
+    """What the existing folder ``path`` holds (``FOLDER_MARKERS``, a template library, a
+    Cornell dataset), or None for a missing, empty or unknown folder."""
+    p = Path(path)
+    if not p.is_dir():
+        return None
+    for kind, markers in FOLDER_MARKERS:
+        if any((p / m).is_file() for m in markers):
+            return kind
+    with contextlib.suppress(OSError):
+        if any(c.is_dir() and (c / "template.json").is_file() for c in p.iterdir()):
+            return "a template library"
+        if (p / "z.txt").is_file() or any(p.glob("pcd*r.png")) or any(p.glob("*/pcd*r.png")):
+            return "a Cornell dataset"
+    return None
+
+
+def refuse_other_kind(path: str | os.PathLike | None, flag: str, kind: str) -> None:
+    """InputError when the folder ``path`` already holds something other than ``kind`` (one
+    of the kinds ``folder_kind`` names): a command never writes over another's folder."""
+    if path is None:
+        return
+    _check_loop(Path(path).absolute(), flag)
+    found = folder_kind(path)
+    if found is not None and found != kind:
+        raise InputError(f"{flag} {path} holds {found}, not {kind}: refusing to write into "
+                         "it (give a new folder)")

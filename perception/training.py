@@ -143,6 +143,12 @@ def train_sources(data: Sequence[str], split_mode: str, fold: int, n_folds: int,
     return sources
 
 
+def best_path(out: Path | str) -> Path:
+    """Where the best validated weights of a run writing ``out`` go (``OUT.best.pt``)."""
+    out = Path(out)
+    return out.with_name(out.stem + ".best.pt")
+
+
 def _initial_net(out: Path, backbone: str, init: str | Path | None, resume: bool):
     if resume and out.exists():
         net, ckpt = GraspNet.load_checkpoint(out)  # InputError for a corrupt checkpoint
@@ -190,7 +196,7 @@ def train(data: str | Sequence[str], out: Path | str, split_mode: str = "image",
     opt = torch.optim.AdamW(net.model.parameters(), lr=lr, weight_decay=1e-4)
     if ckpt.get("optimizer"):
         opt.load_state_dict(ckpt["optimizer"])
-    best_path = out.with_name(out.stem + ".best.pt")
+    best_file = best_path(out)
     best = {"top1": float(ckpt.get("best_top1", -1.0)), "step": ckpt.get("best_step")}
     val_sources = [open_source(v) for v in val]
 
@@ -206,7 +212,7 @@ def train(data: str | Sequence[str], out: Path | str, split_mode: str = "image",
             net.meta["val"] = {"specs": list(val), "step": step, "score": score,
                                "per_spec": dict(zip(val, per, strict=True)),
                                **(per[0] if len(per) == 1 else {})}
-            net.save(best_path)
+            net.save(best_file)
         each = " [" + " ".join(f"{r['top1']:.3f}" for r in per) + "]" if len(per) > 1 else ""
         print(f"step {step}: val top1 {score:.3f}{each} (best {best['top1']:.3f} "
               f"at {best['step']})", flush=True)

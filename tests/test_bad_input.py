@@ -51,6 +51,7 @@ DETECT = "detect --library {ws}/lib --target jello_box --scene {in}/scene.png"
 SYNTH = "dataset synth --images 1 --no-progress"
 EVAL = f"evaluate --episodes 1 --methods ours --no-progress --episode-fn {FN}"
 EVAL_CORNELL = "eval-cornell --all --data {in}/nodepth"
+DETECT_WS = "detect --library {ws}/lib --target jello_box --scene {ws}/scene.png"
 
 CASES = [
     # data loss (issue items 1-3): the workspace must stay byte-identical
@@ -118,6 +119,26 @@ CASES = [
     Case("evaluate-config-list", EVAL + " --out {ws}/eval_list", 2, "eval_list/config.json"),
     Case("evaluate-workers-text", EVAL + " --out {ws}/eval_workers", 2, "eval_workers"),
     Case("library-missing", DETECT.replace("{ws}/lib", "{out}/nolib"), 2, "nolib"),
+    # round two (issue 34): an output that resolves to an input, or into an input's folder
+    Case("out-is-scene", DETECT_WS + " --out {ws}/scene.png", 2, "is the --scene input"),
+    Case("out-links-to-scene", DETECT_WS + " --out {ws}/link.png", 2, "is the --scene input"),
+    Case("json-in-library", DETECT_WS + " --json {ws}/lib/soda_can/template.json", 2,
+         "inside the --library"),
+    Case("json-is-weights", "eval-cornell --all --rgb-only --data {ws}/data --weights {ws}/w.pt "
+         "--json {ws}/w.pt", 2, "is the --weights input"),
+    Case("evaluate-into-combined", EVAL + " --out {ws}/combined", 2, "holds a combined report"),
+    Case("report-into-input", "report {ws}/eval_workers {ws}/eval_list --out {ws}/eval_list/m",
+         2, "inside the DIR", "{ws}/eval_list/m"),
+    Case("train-out-is-init", "train --all --data {ws}/data --init {ws}/w.pt --out {ws}/w.pt", 2,
+         "is the --init input"),
+    Case("train-out-in-data", "train --all --data {ws}/data --out {ws}/data/w.pt", 2,
+         "inside the --data input"),
+    Case("add-into-dataset", ADD_G.replace("{ws}/lib", "{ws}/data"), 2, "holds a Cornell dataset"),
+    Case("synth-into-library", SYNTH + " --out {ws}/lib --overwrite", 2,
+         "holds a template library"),
+    Case("bench-into-batch", "bench occlusion --scenes 1 --out {ws}/eval_list", 2,
+         "holds an evaluation batch"),
+    Case("demo-into-dataset", "demo --headless --out {ws}/data", 2, "holds a Cornell dataset"),
     Case("huge-scene", DETECT.replace("scene.png", "huge.png") + " --json {out}/d.json", 1,
          "shrunk to"),
 ]
@@ -200,6 +221,12 @@ def workspace(tmp_path, inputs) -> dict[str, str]:
         (ws / name).mkdir()
         shutil.copy(EPISODES, ws / name / "episodes.jsonl")
         (ws / name / "config.json").write_text(json.dumps(config))
+    shutil.copy(inputs / "scene.png", ws / "scene.png")
+    (ws / "link.png").symlink_to(ws / "scene.png")
+    shutil.copy(WEIGHTS, ws / "w.pt")
+    (ws / "combined").mkdir()
+    (ws / "combined" / "combined_from.json").write_text('{"sources": []}')
+    (ws / "combined" / "summary.json").write_text('{"methods": {}}')
     (tmp_path / "out").mkdir()
     return {"in": str(inputs), "ws": str(ws), "out": str(tmp_path / "out")}
 

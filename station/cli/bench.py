@@ -53,9 +53,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def occlusion(args: argparse.Namespace) -> int:
     """Run the occlusion benchmark; returns the exit code."""
+    from perception.atomic_io import refuse_other_kind, refuse_overwriting_inputs
     from perception.errors import InputError
     from station.evaluation.occlusion_bench import METHODS, format_table, run_occlusion_bench
 
+    refuse_other_kind(args.out, "--out", "an occlusion benchmark")
+    refuse_overwriting_inputs([("--out", args.out), ("--cache", args.cache)],
+                              [("--weights", args.weights)], [("--library", args.library)])
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:

@@ -39,10 +39,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _synth(args: argparse.Namespace) -> int:
+    from perception.atomic_io import refuse_other_kind
     from station.datagen.synthetic_dataset import generate_dataset, prepare_output
     from station.datagen.template_builder import object_names
     from station.sim.scenario import load_scenario
 
+    refuse_other_kind(args.out, "--out", "a Cornell dataset")
     objects = object_names(args.objects)
     mode = "overwrite" if args.overwrite else "append" if args.append else "new"
     prepare_output(args.out, mode)  # refuse a bad --out before the renderer starts

@@ -26,12 +26,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _demo(args: argparse.Namespace) -> int:
     import logging
 
-    from perception.atomic_io import atomic_write_json, output_folder
+    from perception.atomic_io import (
+        atomic_write_json,
+        output_folder,
+        refuse_other_kind,
+        refuse_overwriting_inputs,
+    )
     from station.sim.recording import make_meshcat
     from station.sim.scenario import load_scenario
     from station.tasks.single import EpisodeConfig, run_episode, visible_range
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    refuse_other_kind(args.out, "--out", "a demo folder")
+    refuse_overwriting_inputs([("--out", args.out)], [("--scenario", args.scenario)],
+                              [("--library", args.library)])
     out = output_folder(args.out, "--out", create=False)  # made when the first file is written
     config = EpisodeConfig(method=args.method, visible_fraction=args.visible,
                            scenario=args.scenario, target=args.target, library=args.library)

@@ -28,7 +28,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run detection; returns the exit code."""
-    from perception.atomic_io import atomic_write_json, check_output_file
+    from perception.atomic_io import (
+        atomic_write_json,
+        check_output_file,
+        refuse_overwriting_inputs,
+    )
     from perception.errors import InputError
     from perception.figures import (
         detection_figure,
@@ -39,6 +43,9 @@ def run(args: argparse.Namespace) -> int:
     from perception.templates import TemplateLibrary, read_depth, read_image
     from perception.transfer import detect
 
+    refuse_overwriting_inputs([("--out", args.out), ("--json", args.json)],
+                              [("--scene", args.scene), ("--depth", args.depth)],
+                              [("--library", args.library)])
     for path, image in ((args.out, True), (args.json, False)):
         if path:
             check_output_file(path, image)

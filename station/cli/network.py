@@ -84,15 +84,31 @@ def _source_weights(text: str | None, n: int) -> list[float] | None:
     return values
 
 
+def data_dirs(specs: list[str], flag: str = "--data") -> list[tuple[str, str]]:
+    """``(flag, folder)`` of each ``DIR[@IDS]`` spec ('real': the real validation set's
+    folders), for ``refuse_overwriting_inputs``."""
+    from perception.network.sources import REAL_VALIDATION
+
+    out = []
+    for spec in specs:
+        for s in REAL_VALIDATION if spec == "real" else [spec]:
+            out.append((flag, str(s).split("@")[0]))
+    return out
+
+
 def run_train(args: argparse.Namespace) -> int:
     """Train; exit 0 when weights were written."""
     import torch
 
-    from perception.atomic_io import check_output_file
+    from perception.atomic_io import check_output_file, refuse_overwriting_inputs
     from perception.errors import InputError
     from perception.network.sources import REAL_VALIDATION
-    from perception.training import train
+    from perception.training import best_path, train
 
+    out = Path(args.out)
+    refuse_overwriting_inputs([("--out", out), ("--out's best weights", best_path(out))],
+                              [("--init", args.init)],
+                              data_dirs(args.data) + data_dirs(args.val, "--val"))
     check_output_file(args.out)  # before training, not at the first checkpoint
     torch.set_num_threads(max(1, args.threads))
     if args.epochs <= 0 or args.batch_size <= 0:
@@ -112,16 +128,23 @@ def run_eval(args: argparse.Namespace) -> int:
     """Evaluate; exit 0 after printing/writing the result."""
     import torch
 
-    from perception.atomic_io import atomic_write_json, check_output_file
+    from perception.atomic_io import (
+        atomic_write_json,
+        check_output_file,
+        refuse_overwriting_inputs,
+    )
     from perception.evaluation import evaluate_dataset, format_table
     from perception.network.grasp_net import GraspNet
     from perception.network.sources import REAL_VALIDATION
 
+    show_dir = args.show_dir or (Path(args.json).parent / "show" if args.json else Path("show"))
+    refuse_overwriting_inputs([("--json", args.json),
+                               ("--show-dir", show_dir if args.show else None)],
+                              [("--weights", args.weights)], data_dirs(args.data))
     if args.json:
         check_output_file(args.json)
     torch.set_num_threads(max(1, args.threads))
     net = GraspNet.load_weights(args.weights)
-    show_dir = args.show_dir or (Path(args.json).parent / "show" if args.json else Path("show"))
     seed = args.seed if args.seed is not None else int(net.meta.get("seed", 0))
     data = [d for spec in args.data for d in (REAL_VALIDATION if spec == "real" else [spec])]
     result = evaluate_dataset(net, data, args.split, args.fold, args.folds, seed,

@@ -58,10 +58,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def build(args: argparse.Namespace) -> int:
     """Build station templates; returns the exit code."""
+    from perception.atomic_io import refuse_other_kind
     from perception.errors import InputError
     from station.datagen.template_builder import CYLINDER_ROLLS, build_library, object_names
     from station.sim.paths import DEFAULT_WEIGHTS
 
+    refuse_other_kind(args.out, "--out", "a template library")
     names = object_names(args.objects)
     rolls = CYLINDER_ROLLS if args.rolls is None else args.rolls
     if rolls < 1:
@@ -79,6 +81,7 @@ def add(args: argparse.Namespace) -> int:
     """Add one template; returns the exit code."""
     import numpy as np
 
+    from perception.atomic_io import refuse_other_kind
     from perception.errors import InputError
     from perception.templates import (
         TemplateLibrary,
@@ -90,6 +93,7 @@ def add(args: argparse.Namespace) -> int:
     )
 
     check_name(args.name)
+    refuse_other_kind(args.library, "--library", "a template library")
     lib = TemplateLibrary(args.library, create=True)
     if args.name in lib and not args.overwrite:
         raise InputError(f"template {args.name!r} already exists in {lib.root} "

@@ -24,12 +24,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from perception.atomic_io import atomic_write_json
+from perception.atomic_io import atomic_write_json, refuse_other_kind
 from perception.errors import InputError
 
 KNOWN_METHODS = ("oracle", "sift", "paper", "ours")
 DEFAULT_EPISODE_FN = "station.tasks.single:run_episode"
 CONFIG_NAME = "config.json"
+BATCH_KIND = "an evaluation batch"  # perception.atomic_io.folder_kind of a batch folder
 EPISODES_NAME = "episodes.jsonl"
 # Settings that must match when resuming (they change what an episode produces).
 IDENTITY_FIELDS = ("seed", "visible", "timeout_s", "episode_fn", "scenario_sha256", "split",
@@ -240,6 +241,7 @@ def check_directory(config: EvaluationConfig, out_dir: str | os.PathLike) -> dic
     """Check that ``config`` may run into ``out_dir`` (writes nothing); returns the stored
     ``config.json`` content, or ``None`` for a new directory. Raises ``InputError``."""
     out = Path(out_dir)
+    refuse_other_kind(out, "--out", BATCH_KIND)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} exists and is not a directory")
     path = out / CONFIG_NAME

@@ -19,7 +19,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from perception.atomic_io import atomic_write_json
+from perception.atomic_io import atomic_write_json, refuse_other_kind, refuse_overwriting_inputs
 from perception.errors import InputError
 from station.evaluation.config import CONFIG_NAME, EPISODES_NAME, load_config
 from station.evaluation.records import STAGES, STATUSES, UNSCORED, latest_by_key, read_records
@@ -234,12 +234,14 @@ def write_combined_report(dirs: Sequence[str | os.PathLike], out_dir: str | os.P
     from station.evaluation import clear_summary
 
     out = Path(out_dir)
+    refuse_overwriting_inputs([("--out", out)], [], [("DIR", d) for d in dirs])
     if (out / EPISODES_NAME).exists():
         raise InputError(f"{out} holds {EPISODES_NAME}: combine into a folder of its own "
                          "(--out), not into an evaluation directory")
     if out.is_dir() and any(out.iterdir()) and not (out / COMBINED_NAME).is_file():
         raise InputError(f"{out} holds other files: combine into a new folder or one a "
                          "combined report wrote")
+    refuse_other_kind(out, "--out", "a combined report")
     records: list[Mapping[str, Any]] = []
     methods: list[str] = []
     kinds, first, offset = set(), None, 0
