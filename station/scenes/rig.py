@@ -26,19 +26,17 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.math import RigidTransform
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from station.sim.camera_io import render_label
 from station.sim.catalog import get_object, load_catalog
+from station.sim.plant_camera import add_plant_with_camera, add_table
 from station.sim.scenario import Scenario
 from station.sim.scene_spec import PlacedObject
 from station.truth.occlusion import visible_counts
 
 OBJECT_BODY = "base_link"
-TABLE_URL = "package://occgrasp/table/table.urdf"
 PARK_Z = -50.0  # m: parked objects start here, 1 m apart in x
 MIN_SETTLE, SETTLE_CHECK = 0.3, 0.1  # s: settling stops early once everything is still
 SETTLE_TIME_STEP = 0.01  # s: the rig's plant steps at least this long (settling only)
@@ -196,9 +194,6 @@ def scene_rig(scenario: Scenario, station_step: bool = False) -> SceneRig:
     """The process's rig for ``scenario``'s camera and plant configuration (built once per
     step): stepped at ``SETTLE_TIME_STEP`` at least, or with ``station_step`` at the
     station's own plant step (what a pile needs to come to rest)."""
-    from station.sim.builder import _add_camera
-    from station.sim.paths import register_packages
-
     step = scenario.plant_config.time_step
     step = step if station_step else max(step, SETTLE_TIME_STEP)
     key = _rig_key(scenario, step)
@@ -207,18 +202,15 @@ def scene_rig(scenario: Scenario, station_step: bool = False) -> SceneRig:
     builder = DiagramBuilder()
     config = copy.deepcopy(scenario.plant_config)
     config.time_step = step
-    plant, scene_graph = AddMultibodyPlant(config, builder)
-    parser = Parser(plant)
-    register_packages(parser.package_map())
-    (table,) = parser.AddModels(url=TABLE_URL)
-    plant.WeldFrames(plant.world_frame(), plant.GetBodyByName("table_link", table).body_frame())
     names = sorted(load_catalog())
-    for name in names:
-        parser.AddModels(url=load_catalog()[name].model_url)
-    plant.Finalize()
-    camera = _add_camera(builder, scene_graph, scenario)
-    builder.ExportOutput(camera.label_image_output_port(), "camera.label_image")
-    builder.ExportOutput(camera.depth_image_32F_output_port(), "camera.depth_image")
+
+    def populate(parser, plant) -> None:
+        add_table(parser, plant)
+        for name in names:
+            parser.AddModels(url=load_catalog()[name].model_url)
+
+    added = add_plant_with_camera(builder, scenario, populate, config)
+    plant, camera = added.plant, added.camera
     diagram = builder.Build()
     _RIGS[key] = SceneRig(diagram, plant, camera, scenario, names)
     return _RIGS[key]

@@ -13,10 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.geometry import (
-    MakeRenderEngineVtk,
     MeshcatVisualizer,
     MeshcatVisualizerParams,
-    RenderEngineVtkParams,
     Role,
 )
 from pydrake.manipulation import (
@@ -32,7 +30,7 @@ from pydrake.multibody.parsing import (
     Parser,
     ProcessModelDirectives,
 )
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
@@ -41,6 +39,7 @@ from pydrake.systems.sensors import RgbdSensor
 from perception.errors import InputError
 from perception.gripper_model import default_gripper
 from station.sim.paths import register_packages, resolve_package_url
+from station.sim.plant_camera import add_plant_with_camera
 from station.sim.scenario import Scenario
 from station.sim.scene_spec import SceneSpec
 
@@ -137,26 +136,6 @@ def _make_controller_plant(sim_plant: MultibodyPlant, arm_url: str, time_step: f
     return controller
 
 
-def _add_camera(builder: DiagramBuilder, scene_graph, scenario: Scenario) -> RgbdSensor:
-    """An RgbdSensor built from the scenario's CameraConfig.
-
-    ``ApplyCameraConfig`` would also add an LCM image publisher that renders at ``fps``
-    throughout the simulation; the station only renders when a camera port is evaluated,
-    so the sensor is made directly from ``CameraConfig.MakeCameras()``.
-    """
-    cfg = scenario.camera
-    if not scene_graph.HasRenderer(cfg.renderer_name):
-        scene_graph.AddRenderer(cfg.renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
-    color_camera, depth_camera = cfg.MakeCameras()
-    sensor = RgbdSensor(parent_id=scene_graph.world_frame_id(),
-                        X_PB=cfg.X_PB.GetDeterministicValue(),
-                        color_camera=color_camera, depth_camera=depth_camera)
-    sensor.set_name(f"rgbd_sensor_{cfg.name}")
-    builder.AddSystem(sensor)
-    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
-    return sensor
-
-
 def build_station(scenario: Scenario, scene: SceneSpec | None = None, meshcat=None,
                   arm_position_source: bool = False) -> Station:
     """Build the station diagram for ``scenario`` with the objects of ``scene`` (may be None).
@@ -171,13 +150,15 @@ def build_station(scenario: Scenario, scene: SceneSpec | None = None, meshcat=No
     ``body_poses``, ``plant_state``, ``query_object``, ``contact_results``.
     """
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
-    parser = Parser(plant)
-    register_packages(parser.package_map())
     directives = _directives(scenario)
-    ProcessModelDirectives(directives, plant, parser)
-    objects = _add_scene_objects(parser, plant, scene)
-    plant.Finalize()
+
+    def populate(parser: Parser, plant: MultibodyPlant) -> dict:
+        ProcessModelDirectives(directives, plant, parser)
+        return _add_scene_objects(parser, plant, scene)
+
+    added = add_plant_with_camera(builder, scenario, populate)
+    plant, scene_graph, camera, objects = (added.plant, added.scene_graph, added.camera,
+                                           added.models)
     arm = plant.GetModelInstanceByName(ARM)
     gripper = plant.GetModelInstanceByName(GRIPPER)
 
@@ -211,11 +192,6 @@ def build_station(scenario: Scenario, scene: SceneSpec | None = None, meshcat=No
         builder.ExportOutput(driver.GetOutputPort(name), f"iiwa.{name}")
     builder.ExportOutput(wsg_state.get_output_port(), "wsg.state_measured")
 
-    camera = _add_camera(builder, scene_graph, scenario)
-    builder.ExportOutput(camera.color_image_output_port(), "camera.color_image")
-    builder.ExportOutput(camera.depth_image_32F_output_port(), "camera.depth_image")
-    builder.ExportOutput(camera.label_image_output_port(), "camera.label_image")
-    builder.ExportOutput(camera.body_pose_in_world_output_port(), "camera.X_WC")
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")

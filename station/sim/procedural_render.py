@@ -2,11 +2,11 @@
 
 The catalog path (``station.sim.single_object``) builds a full station per object; a procedural
 object is new for (almost) every image, so it gets a light diagram instead: MultibodyPlant +
-SceneGraph from the scenario's plant configuration, the table welded as in
-``station.scenes.rig``, the object parsed from its URDF text and the station camera
-(``station.sim.builder._add_camera``). Building one takes ~15 ms against ~90 ms for its first
-render (measured on this machine), so diagrams are built per object and the last few are
-kept for redraws of the same object (a pose without a positive grasp).
+SceneGraph from the scenario's plant configuration, the table, the object parsed from its
+URDF text and the station camera (``station.sim.plant_camera.add_plant_with_camera``).
+Building one takes ~15 ms against ~90 ms for its first render (measured on this machine),
+so diagrams are built per object and the last few are kept for redraws of the same object
+(a pose without a positive grasp).
 """
 
 from __future__ import annotations
@@ -16,14 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.math import RigidTransform
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.framework import DiagramBuilder
 
-from station.scenes.rig import TABLE_URL
-from station.sim.builder import OBJECT_BODY, _add_camera
+from station.sim.builder import OBJECT_BODY
 from station.sim.camera_io import CameraFrame, capture
-from station.sim.paths import register_packages
+from station.sim.plant_camera import add_plant_with_camera, add_table
 from station.sim.procedural_objects import ProceduralObject
 from station.sim.scenario import Scenario, load_scenario
 
@@ -56,18 +53,14 @@ class ProceduralScene:
 def build_scene(obj: ProceduralObject, scenario: Scenario) -> ProceduralScene:
     """The light diagram of ``obj`` on the table (see the module docstring)."""
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
-    parser = Parser(plant)
-    register_packages(parser.package_map())
-    (table,) = parser.AddModels(url=TABLE_URL)
-    plant.WeldFrames(plant.world_frame(), plant.GetBodyByName("table_link", table).body_frame())
-    (instance,) = parser.AddModelsFromString(obj.urdf(), "urdf")
-    plant.Finalize()
-    camera = _add_camera(builder, scene_graph, scenario)
-    builder.ExportOutput(camera.color_image_output_port(), "camera.color_image")
-    builder.ExportOutput(camera.depth_image_32F_output_port(), "camera.depth_image")
-    builder.ExportOutput(camera.label_image_output_port(), "camera.label_image")
-    builder.ExportOutput(camera.body_pose_in_world_output_port(), "camera.X_WC")
+
+    def populate(parser, plant):
+        add_table(parser, plant)
+        (instance,) = parser.AddModelsFromString(obj.urdf(), "urdf")
+        return instance
+
+    added = add_plant_with_camera(builder, scenario, populate)
+    plant, camera, instance = added.plant, added.camera, added.models
     diagram = builder.Build()
     return ProceduralScene(diagram, plant, camera, plant.GetBodyByName(OBJECT_BODY, instance),
                            diagram.CreateDefaultContext())
