@@ -14,11 +14,11 @@ import cv2
 import numpy as np
 
 from perception.grasp import Grasp, GraspCandidate
-from perception.labeler import AntipodalLabeler, Primitive, diverse_subset, project
+from perception.labeler import AntipodalLabeler, Gripper, Primitive, diverse_subset, project
 from station.sim.catalog import ObjectInfo
 
-FINGER_WIDTH = 0.025  # m, the rectangle's h (the pad width, as the labeler)
-PAD_CLEARANCE = 0.008  # m per side, as the labeler's rectangles
+FINGER_WIDTH = Gripper.finger_width  # m, the rectangle's h: the gripper's pad width
+PAD_CLEARANCE = Gripper.clearance  # m per side, as the labeler's rectangles
 
 
 def _pixels_in(label: np.ndarray, corners: np.ndarray) -> np.ndarray:
@@ -72,7 +72,7 @@ def visible_ground_truth(info: ObjectInfo, X_WO: np.ndarray, label: np.ndarray,
 
 
 def candidate_image_grasp(candidate: GraspCandidate, K: np.ndarray, X_WC: np.ndarray,
-                          max_opening: float = 0.110) -> Grasp:
+                          max_opening: float = Gripper.max_opening) -> Grasp:
     """The image rectangle of a 3D candidate (its own ``image_grasp`` when it has one)."""
     if candidate.image_grasp is not None:
         return candidate.image_grasp

@@ -26,6 +26,7 @@ from perception.scene_cloud import world_image
 from station.sim.catalog import ObjectInfo
 
 MAX_OPENING = default_gripper().max_opening
+FINGER_WIDTH = default_gripper().finger_width
 FIT_MARGIN = 0.015  # the object must be this much narrower than the full opening
 APPROACH_CLEARANCE = 0.03  # pregrasp opening = object width + this (capped at MAX_OPENING)
 FINGER_THICKNESS = default_gripper().finger_thickness  # finger + pad, along the closing axis
@@ -82,7 +83,7 @@ def _closing_options(info: ObjectInfo, X_WO: RigidTransform) -> list[tuple[np.nd
 def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
                       target_label: int, obstacle_labels: list[int], K: np.ndarray,
                       X_WC: np.ndarray,
-                      fingertip_below: float, finger_width: float = 0.025,
+                      fingertip_below: float, finger_width: float = FINGER_WIDTH,
                       samples_along: int = 9,
                       heights: np.ndarray | None = None) -> list[GraspCandidate]:
     """Ranked top-down grasps on the target (best first).
