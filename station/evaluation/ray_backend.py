@@ -22,6 +22,7 @@ import logging
 import os
 import socket
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Iterator, Sequence
@@ -62,17 +63,91 @@ def import_ray() -> Any:
 
 
 def parse_runtime_env(value: str | dict | None) -> dict | None:
-    """A runtime_env from a dict, JSON text or a ``.json`` file path (``None`` stays ``None``)."""
-    if value is None or isinstance(value, dict):
-        return value
-    text = Path(value).read_text() if value.endswith(".json") else value
+    """A runtime_env from a dict, JSON text or a file holding JSON (``None`` stays ``None``),
+    checked by ``check_runtime_env``; InputError naming the file or the text."""
+    if value is None:
+        return None
+    if isinstance(value, dict):
+        return check_runtime_env(value, "--runtime-env")
+    text, where = value, "--runtime-env"
+    if not value.lstrip().startswith("{") and (value.endswith(".json") or Path(value).is_file()):
+        where = f"--runtime-env file {value}"
+        try:
+            text = Path(value).read_text()
+        except (OSError, UnicodeDecodeError) as err:
+            raise InputError(f"{where}: cannot read it ({err})") from None
     try:
         env = json.loads(text)
     except json.JSONDecodeError as err:
-        raise InputError(f"--runtime-env must be JSON or a .json file: {err}") from None
+        raise InputError(f"{where} must be a JSON object (text or a file): {err}") from None
     if not isinstance(env, dict):
-        raise InputError(f"--runtime-env must be a JSON object, got {type(env).__name__}")
+        raise InputError(f"{where} must be a JSON object, got {type(env).__name__}")
+    return check_runtime_env(env, where)
+
+
+# the runtime_env fields Ray 2.x knows (ray.runtime_env.RuntimeEnv.known_fields, public ones)
+RUNTIME_ENV_FIELDS = ("working_dir", "py_modules", "py_executable", "excludes", "pip", "uv",
+                      "conda", "env_vars", "container", "image_uri", "config", "java_jars",
+                      "worker_process_setup_hook")
+
+
+def check_runtime_env(env: dict, where: str) -> dict:
+    """``env`` when every field is one Ray knows and local paths exist (InputError naming
+    ``where`` and the field otherwise): a misspelt field would silently do nothing."""
+    unknown = sorted(set(env) - set(RUNTIME_ENV_FIELDS))
+    if unknown:
+        raise InputError(f"{where}: unknown field(s) {', '.join(map(repr, unknown))}; Ray "
+                         f"knows {', '.join(RUNTIME_ENV_FIELDS)}")
+    paths = [("working_dir", env.get("working_dir"))]
+    modules = env.get("py_modules")
+    if modules is not None and not isinstance(modules, list):
+        raise InputError(f"{where}: py_modules must be a list, got {modules!r}")
+    paths += [("py_modules", m) for m in modules or ()]
+    for name, value in paths:
+        if value is None:
+            continue
+        if not isinstance(value, str):
+            raise InputError(f"{where}: {name} must be a path or URI, got {value!r}")
+        if "://" not in value and not Path(value).exists():
+            raise InputError(f"{where}: {name} {value} does not exist")
+    env_vars = env.get("env_vars")
+    if env_vars is not None and not (isinstance(env_vars, dict) and all(
+            isinstance(k, str) and isinstance(v, str) for k, v in env_vars.items())):
+        raise InputError(f"{where}: env_vars must map names to strings, got {env_vars!r}")
     return env
+
+
+CONNECT_TIMEOUT_S = 60.0  # joining a cluster; past it the driver exits 2 naming the address
+PROBE_TIMEOUT_S = 5.0  # the TCP probe of HOST:PORT before Ray is asked to join it
+
+
+def check_address(address: str | None) -> tuple[str, int] | None:
+    """(host, port) of ``HOST:PORT`` / ``ray://HOST:PORT`` (None for ``auto`` or no address);
+    InputError for anything else."""
+    if address is None or address == "auto":
+        return None
+    rest = address[len("ray://"):] if address.startswith("ray://") else address
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise InputError(f"--address {address!r}: expected auto, HOST:PORT or "
+                         "ray://HOST:PORT (e.g. 10.0.0.5:6379 or ray://10.0.0.5:10001)")
+    return host.strip("[]"), int(port)
+
+
+def probe_address(address: str | None, timeout_s: float = PROBE_TIMEOUT_S) -> None:
+    """InputError naming ``address`` when nothing listens at its HOST:PORT (a bounded TCP
+    connect: Ray's own join retries for minutes and ignores Ctrl-C)."""
+    target = check_address(address)
+    if target is None:
+        return
+    try:
+        with socket.create_connection(target, timeout=timeout_s):
+            pass
+    except OSError as err:
+        reason = (f"no answer within {timeout_s:g} s" if isinstance(err, TimeoutError)
+                  else err.strerror or str(err))
+        raise InputError(f"--address {address}: no Ray cluster reachable there ({reason}); "
+                         "start one with `ray start --head` or check the address") from None
 
 
 @functools.lru_cache(maxsize=8)
@@ -128,6 +203,7 @@ class RayPool:
 
     def __init__(self, config: EvaluationConfig, address: str | None = None,
                  runtime_env: str | dict | None = None) -> None:
+        check_address(address)
         self.ray = import_ray()
         self.config, self.address = config, address
         self.runtime_env = parse_runtime_env(runtime_env)
@@ -138,12 +214,28 @@ class RayPool:
         self._tokens = count()
         self._capacity, self._capacity_at, self._no_cpu_since = 0, -1e9, None
 
-    def _connect(self) -> None:
+    def connect(self) -> None:
+        """Join the cluster (or start the local instance) and start the tracker actor: an
+        unreachable address is InputError within ``PROBE_TIMEOUT_S``; a join that does not
+        finish within ``CONNECT_TIMEOUT_S`` ends the process with exit 2 naming the address
+        (Ray's join cannot be interrupted)."""
+        if self.tracker is not None:
+            return
         ray = self.ray
         if not ray.is_initialized():  # else: reuse this process's session (tests, notebooks)
+            probe_address(self.address)
             local = {"num_cpus": self.config.workers, "include_dashboard": False}
-            ray.init(address=self.address or "local", runtime_env=self.runtime_env,
-                     logging_level=logging.WARNING, **({} if self.address else local))
+            watchdog = threading.Timer(CONNECT_TIMEOUT_S, _give_up, (self.address,))
+            watchdog.daemon = True
+            watchdog.start()
+            try:
+                ray.init(address=self.address or "local", runtime_env=self.runtime_env,
+                         logging_level=logging.WARNING, **({} if self.address else local))
+            except (ConnectionError, ValueError, RuntimeError, TimeoutError) as err:
+                raise InputError(f"--address {self.address or 'local'}: Ray could not start or "
+                                 f"join a cluster: {_summary(err)}") from None
+            finally:
+                watchdog.cancel()
             self._owns_session = True
         self._remote = ray.remote(num_cpus=1, max_retries=0)(episode_task)
         self._crash_types = tuple(getattr(ray.exceptions, name) for name in _CRASH_ERRORS)
@@ -165,8 +257,7 @@ class RayPool:
         """Yield one record per job as its task finishes (or times out, or dies twice)."""
         if not jobs:
             return  # nothing to do: no Ray session needed
-        if self.tracker is None:
-            self._connect()
+        self.connect()
         pending = deque((job.as_dict(), 1, None) for job in jobs)
         while pending or self.tasks:
             while pending and len(self.tasks) < self._slots():
@@ -280,18 +371,25 @@ class RayPool:
 
     def close(self) -> None:
         """Cancel the tasks in flight and leave the Ray session this pool opened."""
-        if self.tracker is None:
-            return
         for ref in self.tasks:
             self._cancel(ref)
         self.tasks.clear()
-        try:
-            self.ray.kill(self.tracker)
-        except Exception:  # the session may already be gone
-            pass
-        self.tracker = None
+        if self.tracker is not None:
+            try:
+                self.ray.kill(self.tracker)
+            except Exception:  # the session may already be gone
+                pass
+            self.tracker = None
         if self._owns_session:
+            self._owns_session = False
             self.ray.shutdown()
+
+
+def _give_up(address: str | None) -> None:
+    """The connect watchdog: Ray's join is stuck in native code; say so and exit 2."""
+    print(f"occgrasp evaluate: error: --address {address or 'local'}: no Ray cluster answered "
+          f"within {CONNECT_TIMEOUT_S:g} s", file=sys.stderr, flush=True)
+    os._exit(2)
 
 
 def _summary(err: BaseException) -> str:

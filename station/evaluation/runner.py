@@ -13,6 +13,7 @@ batch goes on. Only the driver writes the file, one fsync'd line per finished ep
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import multiprocessing as mp
 import os
@@ -28,6 +29,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from perception.errors import InputError
+from station.evaluation.batch_lock import batch_lock
 from station.evaluation.config import (
     EPISODES_NAME,
     EvaluationConfig,
@@ -61,6 +63,10 @@ BACKENDS = ("local", "ray")
 
 class Backend(Protocol):
     """Runs jobs somewhere and yields one record per job (in any order); the driver writes them."""
+
+    def connect(self) -> None:
+        """Reach whatever runs the jobs (InputError, in bounded time, when it cannot be)."""
+        ...
 
     def run(self, jobs: Sequence[Job]) -> Iterator[dict[str, Any]]:
         """Yield the record of every job in ``jobs``."""
@@ -261,6 +267,9 @@ class _Pool:
             raise RuntimeError(f"{self.startup_failures} workers in a row failed to start "
                                f"({reason})")
 
+    def connect(self) -> None:
+        """Nothing to reach: workers start with the first jobs."""
+
     def close(self) -> None:
         """Stop every worker (idle ones cleanly, busy ones by kill)."""
         for worker in self.workers:
@@ -295,15 +304,36 @@ def run_batch(config: EvaluationConfig, out_dir: str | os.PathLike, *,
     different batch, a bad backend or an episode function that cannot be loaded.
     """
     out = Path(out_dir)
+    check_directory(config, out)  # (also refuses a symlink loop and a folder of another kind)
     jobs = [dataclasses.replace(j, scene_cache=str((out / SCENE_CACHE).resolve()))
             for j in job_list(config.seed, config.episodes, config.methods, config.visible,
                               config.split, config.scenes)]
     log_path = out / EPISODES_NAME
-    check_directory(config, out)
     _check_seeds(read_records(log_path), config.seed, log_path, config.split)
     pool = open_backend(backend, config, address, runtime_env)
     if backend == "local":  # a typo is refused before config.json is written
         check_episode_fn(config.episode_fn)
+    with contextlib.ExitStack() as stack:
+        stack.callback(pool.close)
+        if _todo(jobs, read_records(log_path)):
+            pool.connect()  # a Ray address that cannot be reached is refused before any write
+        out.mkdir(parents=True, exist_ok=True)
+        stack.enter_context(batch_lock(out))  # BatchLocked: another process writes there
+        return _run_locked(config, out, jobs, pool, command, progress)
+
+
+def _todo(jobs: Sequence[Job], records: Sequence[dict[str, Any]]) -> list[Job]:
+    finished = latest_by_key(records)
+    return [j for j in jobs if (j.method, j.index) not in finished]
+
+
+def _run_locked(config: EvaluationConfig, out: Path, jobs: list[Job], pool: Backend,
+                command: Sequence[str] | None, progress: bool) -> BatchResult:
+    """``run_batch`` once the folder's lock is held: the checks again (another writer may
+    have finished in between), ``config.json``, then the episodes not yet in the log."""
+    log_path = out / EPISODES_NAME
+    check_directory(config, out)
+    _check_seeds(read_records(log_path), config.seed, log_path, config.split)
     prepare_directory(config, out, seed_table(config.seed, config.episodes, config.visible,
                                              config.split),
                       command)

@@ -1,0 +1,107 @@
+"""Batch folders under misuse (issue 34): two writers, a dead writer's lock, an unreachable Ray
+cluster, bad Ray options. Real ``occgrasp evaluate`` processes where processes matter."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from station.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+FN = "episode_fixtures:deterministic"
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "tests")])}
+
+
+def _evaluate(out: Path, *extra: str, fn: str = FN, episodes: int = 2) -> list[str]:
+    return [sys.executable, "-c", "from station.cli import main; main()", "evaluate",
+            "--episodes", str(episodes), "--methods", "ours", "--no-progress", "--no-plots",
+            "--episode-fn", fn, "--out", str(out), *extra]
+
+
+def _keys(out: Path) -> list[tuple[str, int]]:
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    return [(r["method"], r["index"]) for r in map(json.loads, lines)]
+
+
+def test_two_writers_race_for_one_folder(tmp_path):
+    """Two real `occgrasp evaluate` processes on one --out, 0.5 s apart: one runs the batch,
+    the other is refused with exit 2 naming the PID that holds the folder; no episode runs
+    twice."""
+    out = tmp_path / "batch"
+    argv = _evaluate(out, fn="episode_fixtures:slow", episodes=8)
+    first = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             cwd=ROOT, env=_env())
+    time.sleep(0.5)
+    second = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              cwd=ROOT, env=_env())
+    results = {}
+    for proc in (first, second):
+        stdout, stderr = proc.communicate(timeout=120)
+        results[proc.pid] = (proc.returncode, stdout + stderr)
+    refused = [pid for pid, (code, _) in results.items() if code == 2]
+    assert len(refused) == 1, results
+    (winner,) = set(results) - set(refused)
+    code, text = results[refused[0]]
+    assert f"PID {winner}" in text and "Traceback" not in text, text
+    assert results[winner][0] in (0, 1), results[winner][1]
+    keys = _keys(out)
+    assert len(keys) == len(set(keys)) == 8
+
+
+def test_a_dead_writers_lock_is_taken_over(tmp_path, capsys):
+    out = tmp_path / "batch"
+    out.mkdir()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (out / ".lock").write_text(f"{dead.pid} somehost\n")
+    argv = ["evaluate", "--episodes", "2", "--methods", "ours", "--no-progress", "--no-plots",
+            "--episode-fn", FN, "--out", str(out)]
+    assert main(argv) in (0, 1)
+    assert f"PID {dead.pid} on somehost" in capsys.readouterr().err
+    assert len(_keys(out)) == 2
+    assert (out / ".lock").read_text() == ""  # released: no PID left behind
+
+
+@pytest.mark.parametrize("address", ["127.0.0.1:1", "ray://127.0.0.1:1", "nonsense"])
+def test_unreachable_ray_address_ends_fast_and_writes_nothing(tmp_path, address):
+    pytest.importorskip("ray")
+    out = tmp_path / "batch"
+    start = time.monotonic()
+    proc = subprocess.run(_evaluate(out, "--backend", "ray", "--address", address),
+                          capture_output=True, text=True, timeout=90, cwd=ROOT, env=_env())
+    assert time.monotonic() - start < 60
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 2, text
+    assert address in text and "Traceback" not in text
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("env, match", [
+    ('{"working_dir": "/nonexistent"}', "working_dir /nonexistent does not exist"),
+    ('{"workdir": "."}', "unknown field.*workdir"),
+    ("{nope", "must be a JSON object"),
+    ("@FILE", "env.txt"),
+])
+def test_bad_runtime_env_is_refused_before_any_write(tmp_path, capsys, env, match):
+    pytest.importorskip("ray")
+    import re
+
+    bad = tmp_path / "env.txt"
+    bad.write_text("{not json")
+    out = tmp_path / "batch"
+    argv = ["evaluate", "--episodes", "1", "--methods", "ours", "--no-progress",
+            "--episode-fn", FN, "--out", str(out), "--backend", "ray",
+            "--runtime-env", str(bad) if env == "@FILE" else env]
+    assert main(argv) == 2
+    assert re.search(match, capsys.readouterr().err)
+    assert not out.exists()
