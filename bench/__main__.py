@@ -18,6 +18,7 @@ BENCHMARKS = [
     ("episode_bench", "bench_episode_throughput"),
     ("planning_bench", "bench_planning_scenes"),
     ("perception_bench", "bench_matching"),
+    ("matcher_bench", "bench_matchers"),
     ("network_bench", "bench_network_inference"),
     ("ray_bench", "bench_ray_backend"),
 ]
