@@ -76,10 +76,10 @@ def centredness_scores(grasps: Sequence[Grasp], mask: np.ndarray) -> list[Grasp]
 def analytic_grasps(name: str, X_WO: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
                     image_size: tuple[int, int], seed: int = 0, n: int = 24) -> list[Grasp]:
     """The antipodal labeler's positives for object ``name`` (full-image pixels)."""
-    from perception.labeler import AntipodalLabeler, Primitive
+    from perception.labeler import AntipodalLabeler
 
     info = get_object(name)
-    positives, _ = AntipodalLabeler().label(Primitive(info.shape, info.size), X_WO, K, X_WC,
+    positives, _ = AntipodalLabeler().label(info.labeler_shape(), X_WO, K, X_WC,
                                             image_size=image_size, n_samples=800,
                                             n_positive=n, n_negative=0, seed=seed)
     return positives

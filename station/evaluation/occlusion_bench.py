@@ -181,6 +181,7 @@ def run_occlusion_bench(out_dir: str | Path, scenes: int = 30,
     from station.evaluation.seeds import check_split, split_seed
     from station.scenes import get_family
     from station.sim.catalog import base_objects
+    from station.sim.object_sets import scenario_objects
     from station.sim.paths import DEFAULT_LIBRARY, DEFAULT_WEIGHTS
     from station.sim.scenario import load_scenario
 
@@ -190,7 +191,8 @@ def run_occlusion_bench(out_dir: str | Path, scenes: int = 30,
     lib = TemplateLibrary.load(library or DEFAULT_LIBRARY)
     check_split(split)
     get_family(family)
-    names = [n for n in lib.names() if n in base_objects()] or lib.names()
+    pool = base_objects(list(scenario_objects(scenario).names))
+    names = [n for n in lib.names() if n in pool] or lib.names()
     notes = [f"{n_templates} template(s) matched per scene; library {lib.root}; "
              f"split {split}, family {family}"]
     net = None

@@ -26,6 +26,7 @@ from station.scenes.geometry import (
     yawed,
 )
 from station.sim.catalog import ObjectInfo, base_objects, get_object
+from station.sim.object_sets import scenario_objects
 from station.sim.scenario import Scenario
 from station.sim.scene_spec import PlacedObject
 
@@ -59,7 +60,7 @@ class Lean:
                 target: str | None) -> LeanComposition:
         cfg = scenario.scene
         rng = np.random.default_rng([seed, subseed])
-        names = sorted(cfg.objects or base_objects())
+        names = sorted(cfg.objects or base_objects(list(scenario_objects(scenario).names)))
         for name in names:
             get_object(name)
         target_name = target or cfg.target or str(rng.choice(names))

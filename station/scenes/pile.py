@@ -25,7 +25,8 @@ from station.scenes.geometry import (
     resting,
     yawed,
 )
-from station.sim.catalog import ObjectInfo, get_object, load_catalog, lookalikes
+from station.sim.catalog import ObjectInfo, get_object, lookalikes
+from station.sim.object_sets import scenario_objects
 from station.sim.scenario import Scenario
 from station.sim.scene_spec import PlacedObject
 
@@ -86,7 +87,7 @@ def _draw_target(rng: np.random.Generator, scenario: Scenario, target: str | Non
 
 
 def _names(scenario: Scenario) -> list[str]:
-    names = sorted(scenario.scene.objects or load_catalog())
+    names = sorted(scenario.scene.objects or scenario_objects(scenario).names)
     for name in names:
         get_object(name)
     return names

@@ -30,13 +30,13 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
 from station.sim.camera_io import render_label
-from station.sim.catalog import get_object, load_catalog
+from station.sim.catalog import get_object
+from station.sim.object_sets import scenario_objects
 from station.sim.plant_camera import add_plant_with_camera, add_table
 from station.sim.scenario import Scenario
 from station.sim.scene_spec import PlacedObject
 from station.truth.occlusion import visible_counts
 
-OBJECT_BODY = "base_link"
 PARK_Z = -50.0  # m: parked objects start here, 1 m apart in x
 MIN_SETTLE, SETTLE_CHECK = 0.3, 0.1  # s: settling stops early once everything is still
 SETTLE_TIME_STEP = 0.01  # s: the rig's plant steps at least this long (settling only)
@@ -81,7 +81,8 @@ def _still(V, speed: float = 0.005, rate: float = 0.05) -> bool:
 
 @dataclass
 class SceneRig:
-    """Handles of the rig diagram; ``objects`` are all catalog names (one body each). It
+    """Handles of the rig diagram; ``objects`` are the names of the scenario's object set
+    (one body each; poses given and returned are object poses X_WO). It
     answers like a ``Station`` where the camera helpers need one (``camera.label_image``,
     ``camera.depth_image`` ports, ``object_body`` / ``object_label``)."""
 
@@ -93,7 +94,13 @@ class SceneRig:
     _alone: object = None  # the context of the "alone" renders (see visible_fraction)
 
     def object_body(self, name: str):
-        return self.plant.GetBodyByName(OBJECT_BODY, self.plant.GetModelInstanceByName(name))
+        return self.plant.GetBodyByName(get_object(name).body,
+                                        self.plant.GetModelInstanceByName(name))
+
+    def object_pose(self, context, name: str) -> RigidTransform:
+        """X_WO of object ``name`` in the root ``context``."""
+        return get_object(name).object_pose(self.plant.EvalBodyPoseInWorld(
+            self.plant.GetMyContextFromRoot(context), self.object_body(name)))
 
     def object_label(self, name: str) -> int:
         return int(self.object_body(name).index())
@@ -115,8 +122,9 @@ class SceneRig:
         """Objects named in ``poses`` at those poses, every other one parked, in ``context``."""
         plant_ctx = self.plant.GetMyMutableContextFromRoot(context)
         for k, name in enumerate(self.objects):
-            self.plant.SetFreeBodyPose(plant_ctx, self.object_body(name), poses.get(
-                name, RigidTransform([float(k), 0.0, PARK_Z])))
+            X_WO = poses.get(name)
+            self.plant.SetFreeBodyPose(plant_ctx, self.object_body(name), RigidTransform(
+                [float(k), 0.0, PARK_Z]) if X_WO is None else get_object(name).body_pose(X_WO))
 
     def settle(self, placed: list[PlacedObject], seconds: float, to_rest: bool = False,
                watch=None):
@@ -140,7 +148,7 @@ class SceneRig:
             t = min(seconds, t + SETTLE_CHECK)
             simulator.AdvanceTo(t)
             if to_rest:
-                history.append([self.plant.EvalBodyPoseInWorld(plant_ctx, b) for b in bodies])
+                history.append([self.object_pose(context, n) for n in names])
             if watch is not None and abs(t - WATCH_AT) < 1e-9 and watch(context):
                 moving = list(names)
                 break
@@ -154,8 +162,8 @@ class SceneRig:
                 moving = _moving(history, names, rollers)
                 if not moving:
                     break
-        settled = [PlacedObject.from_pose(o.name, self.plant.EvalBodyPoseInWorld(plant_ctx, b))
-                   for o, b in zip(placed, bodies, strict=True)]
+        settled = [PlacedObject.from_pose(o.name, self.object_pose(context, o.name))
+                   for o in placed]
         return context, settled, moving
 
     def label(self, context) -> np.ndarray:
@@ -173,9 +181,7 @@ class SceneRig:
         label = self.label(context)
         if self._alone is None:
             self._alone = self.diagram.CreateDefaultContext()
-        X_WT = self.plant.EvalBodyPoseInWorld(self.plant.GetMyContextFromRoot(context),
-                                              self.object_body(target))
-        self._set_poses(self._alone, {target: X_WT})
+        self._set_poses(self._alone, {target: self.object_pose(context, target)})
         return (*visible_counts(label, self.label(self._alone), self.object_label(target)),
                 label)
 
@@ -187,7 +193,7 @@ def _rig_key(scenario: Scenario, time_step: float) -> str:
     from pydrake.common.yaml import yaml_dump_typed
 
     return (yaml_dump_typed(scenario.camera) + yaml_dump_typed(scenario.plant_config)
-            + repr(time_step))
+            + repr(time_step) + repr(scenario_objects(scenario)))
 
 
 def scene_rig(scenario: Scenario, station_step: bool = False) -> SceneRig:
@@ -202,12 +208,14 @@ def scene_rig(scenario: Scenario, station_step: bool = False) -> SceneRig:
     builder = DiagramBuilder()
     config = copy.deepcopy(scenario.plant_config)
     config.time_step = step
-    names = sorted(load_catalog())
+    names = list(scenario_objects(scenario).names)
 
     def populate(parser, plant) -> None:
+        from station.sim.model_reader import add_object
+
         add_table(parser, plant)
         for name in names:
-            parser.AddModels(url=load_catalog()[name].model_url)
+            add_object(parser, get_object(name))
 
     added = add_plant_with_camera(builder, scenario, populate, config)
     plant, camera = added.plant, added.camera

@@ -45,7 +45,7 @@ from station.sim.scene_spec import SceneSpec
 
 ARM = "iiwa"
 GRIPPER = "wsg"
-OBJECT_BODY = "base_link"
+OBJECT_BODY = "base_link"  # the bundled objects' body (a model file names its own)
 FLANGE_BODY = "iiwa_link_7"
 
 
@@ -67,7 +67,17 @@ class Station:
         """The rigid body of a scene object (InputError when it is not in this scene)."""
         if name not in self.objects:
             raise InputError(f"object {name!r} is not in this scene ({', '.join(self.objects)})")
-        return self.plant.GetBodyByName(OBJECT_BODY, self.plant.GetModelInstanceByName(name))
+        from station.sim.catalog import get_object
+
+        return self.plant.GetBodyByName(get_object(name).body,
+                                        self.plant.GetModelInstanceByName(name))
+
+    def object_pose(self, plant_context, name: str) -> RigidTransform:
+        """X_WO (the catalog entry's object frame) of object ``name``."""
+        from station.sim.catalog import get_object
+
+        return get_object(name).object_pose(
+            self.plant.EvalBodyPoseInWorld(plant_context, self.object_body(name)))
 
     def object_label(self, name: str) -> int:
         """The render label of an object's body in the label image."""
@@ -108,22 +118,23 @@ def _add_scene_objects(parser: Parser, plant: MultibodyPlant, scene: SceneSpec |
     names = []
     for placed in scene.objects:
         from station.sim.catalog import get_object
+        from station.sim.model_reader import add_object
 
         info = get_object(placed.name)
-        (instance,) = parser.AddModels(url=info.model_url)
-        body = plant.GetBodyByName(OBJECT_BODY, instance)
-        plant.SetDefaultFloatingBaseBodyPose(body, placed.pose())
+        body = add_object(parser, info)
+        plant.SetDefaultFloatingBaseBodyPose(body, info.body_pose(placed.pose()))
         names.append(placed.name)
     return names
 
 
-def _make_controller_plant(sim_plant: MultibodyPlant, arm_url: str, time_step: float):
+def _make_controller_plant(sim_plant: MultibodyPlant, arm_url: str, time_step: float,
+                           packages: tuple = ()):
     """The arm alone with the gripper lumped as one rigid body on the flange (for ID control)."""
     from pydrake.multibody.tree import SpatialInertia  # noqa: F401  (documented type)
 
     controller = MultibodyPlant(time_step)
     parser = Parser(controller)
-    register_packages(parser.package_map())
+    register_packages(parser.package_map(), packages)
     (arm,) = parser.AddModels(url=arm_url)
     controller.WeldFrames(controller.world_frame(), controller.GetFrameByName("iiwa_link_0", arm))
     ctx = sim_plant.CreateDefaultContext()
@@ -162,8 +173,11 @@ def build_station(scenario: Scenario, scene: SceneSpec | None = None, meshcat=No
     arm = plant.GetModelInstanceByName(ARM)
     gripper = plant.GetModelInstanceByName(GRIPPER)
 
+    from station.sim.object_sets import scenario_packages
+
     controller_plant = _make_controller_plant(plant, _arm_url(directives),
-                                              scenario.plant_config.time_step)
+                                              scenario.plant_config.time_step,
+                                              scenario_packages(scenario))
     driver = SimIiwaDriver.AddToBuilder(
         builder=builder, plant=plant, iiwa_instance=arm,
         driver_config=IiwaDriver(control_mode="position_only", hand_model_name=GRIPPER,

@@ -1,9 +1,19 @@
-"""The object catalog (models/objects/catalog.yaml): shape, size, mass, category and texture
-family of each object (a look-alike names the object whose artwork it shares)."""
+"""The object catalog: shape, size, mass, category and texture family of each object.
+
+The bundled objects are listed in models/objects/catalog.yaml (a look-alike names the object
+whose artwork it shares). Objects of other sets are read from their model files
+(``station.sim.model_reader``) and registered here by ``station.sim.object_sets``; every
+consumer asks ``get_object`` and reads geometry from the entry, never from a name.
+
+Frames: an entry's geometry lives in its *object frame* O, the centre and axes of its
+collision primitive (the bounding box of a compound's parts). A bundled object's body frame
+is O; a model file's body frame B may differ: ``X_BO`` converts (``object_pose`` /
+``body_pose``). Poses in a ``SceneSpec`` are X_WO.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -13,23 +23,69 @@ from perception.errors import InputError
 from station.sim.paths import MODELS_DIR
 
 CATALOG_FILE = MODELS_DIR / "objects" / "catalog.yaml"
+BUNDLED_BODY = "base_link"
+Matrix = tuple[tuple[float, ...], ...]  # a 4x4 transform as nested tuples (hashable)
+
+
+@dataclass(frozen=True)
+class Part:
+    """One collision primitive of a compound: shape, size (as ``ObjectInfo``), X_OP (4x4)."""
+
+    shape: str
+    size: tuple[float, ...]
+    X_OP: Matrix
 
 
 @dataclass(frozen=True)
 class ObjectInfo:
-    """Geometry of one catalog object; the body frame is the centre of its primitive."""
+    """Geometry of one catalog object in its object frame (the centre of its primitive)."""
 
     name: str
-    shape: str  # "box" | "cylinder"
+    shape: str  # "box" | "cylinder" (a compound: its bounding box, the parts in ``parts``)
     size: tuple[float, ...]  # box: (x, y, z) extents; cylinder: (radius, length)
     mass: float
     category: str = ""
     family: str = ""  # texture family: a look-alike names the object whose artwork it shares
+    model: str = ""  # model file (URL or path); "" = the bundled URDF
+    body: str = BUNDLED_BODY  # the model's one body
+    X_BO: Matrix | None = None  # object frame in the body frame; None = identity
+    parts: tuple[Part, ...] = ()  # a compound's primitives (empty: the one primitive)
+    packages: tuple[tuple[str, str], ...] = ()  # (name, folder) the model file needs
+    inertia: tuple[float, ...] = ()  # (Ixx, Iyy, Izz, Ixy, Ixz, Iyz) about Bcm, body frame
+    visual: str = ""  # the visual mesh file ("" = a primitive or the bundled OBJ)
+    texture: str = ""  # its texture image ("" = none: flat colour)
+    contact_defaults: bool = False  # the station's default contact properties were applied
+    notes: tuple[str, ...] = field(default=(), compare=False)  # what the reader ignored
 
     @property
     def model_url(self) -> str:
-        """The object's model file (URDF: Drake parses it ~50x faster than SDFormat)."""
-        return f"package://occgrasp/objects/{self.name}/{self.name}.urdf"
+        """The object's model file (bundled: URDF, which Drake parses ~50x faster than SDF)."""
+        return self.model or f"package://occgrasp/objects/{self.name}/{self.name}.urdf"
+
+    def _X_BO(self):
+        from pydrake.math import RigidTransform
+
+        return RigidTransform(np.asarray(self.X_BO, dtype=float))
+
+    def object_pose(self, X_WB):
+        """X_WO from the body's pose X_WB (a RigidTransform)."""
+        return X_WB if self.X_BO is None else X_WB @ self._X_BO()
+
+    def body_pose(self, X_WO):
+        """X_WB for the object pose X_WO (a RigidTransform)."""
+        return X_WO if self.X_BO is None else X_WO @ self._X_BO().inverse()
+
+    def labeler_shape(self):
+        """The labeler's shape in the object frame: a ``Primitive`` or, for a compound, a
+        ``CompoundPrimitive``."""
+        from perception.labeler import Primitive
+
+        if not self.parts:
+            return Primitive(self.shape, self.size)
+        from perception.compound_primitive import CompoundPrimitive
+
+        return CompoundPrimitive([(Primitive(p.shape, p.size), np.asarray(p.X_OP, float))
+                                  for p in self.parts])
 
     def extents(self) -> np.ndarray:
         """Full extents of the primitive along its body x, y, z axes."""
@@ -82,21 +138,42 @@ def load_catalog() -> dict[str, ObjectInfo]:
     return objects
 
 
-def base_objects() -> list[str]:
-    """Names of the catalog objects that are not look-alikes of another (sorted)."""
-    return sorted(n for n, info in load_catalog().items() if info.family == n)
+_REGISTERED: dict[str, ObjectInfo] = {}  # objects read from model files, by name
+
+
+def register_objects(infos: list[ObjectInfo], source: str) -> None:
+    """Make model-file objects known to ``get_object``; InputError (naming ``source``) when
+    a name is already another object's."""
+    for info in infos:
+        known = load_catalog().get(info.name) or _REGISTERED.get(info.name)
+        if known is not None and known != info:
+            raise InputError(f"{source}: duplicate object name {info.name!r} "
+                             f"({info.model_url} and {known.model_url})")
+        _REGISTERED[info.name] = info
+
+
+def all_objects() -> dict[str, ObjectInfo]:
+    """Every object known to this process: the bundled catalog and registered ones."""
+    return {**load_catalog(), **_REGISTERED}
+
+
+def base_objects(names: list[str] | None = None) -> list[str]:
+    """Those of ``names`` (default: the bundled catalog) that are not look-alikes of
+    another (sorted)."""
+    return sorted(n for n in (load_catalog() if names is None else names)
+                  if get_object(n).family == n)
 
 
 def lookalikes(name: str, names: list[str] | None = None) -> list[str]:
     """Other objects (of ``names``, default all) sharing ``name``'s texture family (sorted)."""
     family = get_object(name).family
-    pool = load_catalog() if names is None else names
+    pool = all_objects() if names is None else names
     return sorted(n for n in pool if n != name and get_object(n).family == family)
 
 
 def get_object(name: str) -> ObjectInfo:
     """One catalog object; InputError listing the known names when it does not exist."""
-    catalog = load_catalog()
-    if name not in catalog:
-        raise InputError(f"unknown object {name!r}; known: {', '.join(sorted(catalog))}")
-    return catalog[name]
+    info = load_catalog().get(name) or _REGISTERED.get(name)
+    if info is None:
+        raise InputError(f"unknown object {name!r}; known: {', '.join(sorted(all_objects()))}")
+    return info

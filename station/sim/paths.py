@@ -14,12 +14,18 @@ SCENARIOS_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 DEFAULT_SCENARIO = SCENARIOS_DIR / "default.yaml"
 
 
-def register_packages(package_map) -> None:
-    """Register ``package://occgrasp`` (models/package.xml) with a Drake ``PackageMap``."""
+def register_packages(package_map, packages: tuple[tuple[str, str], ...] = ()) -> None:
+    """Register ``package://occgrasp`` (models/package.xml) with a Drake ``PackageMap``, and
+    each (name, folder) of ``packages`` (replacing Drake's own entry of that name, e.g. the
+    downloaded ``drake_models``: ``station.sim.object_sets.scenario_packages``)."""
     if not PACKAGE_XML.exists():
         raise InputError(f"bundled models not found: {PACKAGE_XML} is missing")
     if not package_map.Contains(PACKAGE_NAME):
         package_map.AddPackageXml(str(PACKAGE_XML))
+    for name, folder in packages:
+        if package_map.Contains(name):
+            package_map.Remove(name)  # (never GetPath: a remote package would download)
+        package_map.Add(name, str(folder))
 
 
 def resolve_package_url(url: str) -> Path:

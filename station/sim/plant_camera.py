@@ -72,7 +72,9 @@ def add_plant_with_camera(builder: DiagramBuilder, scenario: Scenario,
     plant)`` add its models, finalize it, then add the camera and export its ports."""
     plant, scene_graph = AddMultibodyPlant(plant_config or scenario.plant_config, builder)
     parser = Parser(plant)
-    register_packages(parser.package_map())
+    from station.sim.object_sets import scenario_packages
+
+    register_packages(parser.package_map(), scenario_packages(scenario))
     models = populate(parser, plant)
     plant.Finalize()
     camera = add_camera(builder, scene_graph, scenario)

@@ -83,6 +83,10 @@ class Scenario:
     gripper_force_limit: float = 80.0
     visualization_publish_period: float = 1.0 / 32.0
     templates: str = ""  # template library folder for the perception methods ("": shipped)
+    # the objects of its scenes: bundled | ycb | an object set file (station.sim.object_sets);
+    # a relative file or package folder is relative to the scenario file
+    object_set: str = "bundled"
+    package_paths: dict[str, str] = field(default_factory=dict)  # package name -> folder
 
 
 def load_scenario(path: str | Path | None = None, overrides: str | None = None) -> Scenario:
@@ -110,6 +114,28 @@ def load_scenario(path: str | Path | None = None, overrides: str | None = None) 
     lo, hi = scenario.scene.visible_fraction
     if not 0.0 < lo <= hi <= 1.0:
         raise InputError(f"{path}: scene.visible_fraction must satisfy 0 < lo <= hi <= 1")
+    return with_object_set(scenario, base=path.parent)
+
+
+def with_object_set(scenario: Scenario, object_set: str | None = None,
+                    package_paths: dict[str, str] | None = None,
+                    base: Path | None = None) -> Scenario:
+    """``scenario`` with ``object_set`` / more ``package_paths`` (relative ones resolved
+    against ``base``, default the working folder), its set loaded and checked (InputError
+    naming the file when a model is bad)."""
+    from station.sim.object_sets import BUNDLED, YCB, load_object_set
+
+    base = base or Path.cwd()
+    spec = object_set or scenario.object_set or BUNDLED
+    if spec not in (BUNDLED, YCB):
+        spec = str((base / spec).resolve())
+    paths = {**{k: str((base / v).resolve()) for k, v in scenario.package_paths.items()},
+             **(package_paths or {})}
+    for name, folder in paths.items():
+        if not Path(folder).is_dir():
+            raise InputError(f"package_paths: {name}: folder not found: {folder}")
+    scenario = dataclasses.replace(scenario, object_set=spec, package_paths=paths)
+    load_object_set(scenario.object_set, scenario.package_paths)
     return scenario
 
 

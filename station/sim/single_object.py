@@ -46,7 +46,8 @@ class SingleObjectRenderer:
         station, context = self.station(name)
         X_WO = X_WO if X_WO is not None else self.canonical_pose(name)
         plant_ctx = station.plant.GetMyMutableContextFromRoot(context)
-        station.plant.SetFreeBodyPose(plant_ctx, station.object_body(name), X_WO)
+        station.plant.SetFreeBodyPose(plant_ctx, station.object_body(name),
+                                      get_object(name).body_pose(X_WO))
         camera_ctx = station.camera.GetMyMutableContextFromRoot(context)
         station.camera.SetX_PB(camera_ctx, X_WC if X_WC is not None else station.camera_pose())
         return capture(station, context), station.object_label(name)

@@ -61,8 +61,8 @@ def placed_objects(station, plant_context) -> list:
     (the scene the next attempt's station is built from)."""
     from station.sim.scene_spec import PlacedObject
 
-    return [PlacedObject.from_pose(n, station.plant.EvalBodyPoseInWorld(
-        plant_context, station.object_body(n))) for n in station.objects]
+    return [PlacedObject.from_pose(n, station.object_pose(plant_context, n))
+            for n in station.objects]
 
 
 def advance_attempt(simulator: Simulator, cycle, until: float):

@@ -149,9 +149,9 @@ def clear_scenario(scenario: Scenario, objects: int, seed: int) -> Scenario:
     least 4 others, clipped to what the pool holds)."""
     if check_objects(objects) >= PILE_MIN:
         return replace_scene(scenario, min_objects=objects, max_objects=objects)
-    from station.sim.catalog import load_catalog
+    from station.sim.object_sets import scenario_objects
 
-    pool = sorted(scenario.scene.objects or load_catalog())
+    pool = sorted(scenario.scene.objects or scenario_objects(scenario).names)
     if len(pool) < objects:
         raise InputError(f"the scenario allows {len(pool)} objects, the round needs {objects}")
     rng = np.random.default_rng([int(seed), 13])
@@ -295,7 +295,7 @@ def oracle_choice(station: Station, context, failures: dict[str, int],
         mine = station.object_label(name)
         if not np.any(label == mine):
             continue
-        X_WO = plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(name))
+        X_WO = station.object_pose(plant_ctx, name)
         grasps = oracle_candidates(get_object(name), X_WO, label, mine,
                                    station.obstacle_labels(name), K, X_WC,
                                    fingertip_below=FINGERTIP_BELOW, heights=heights)

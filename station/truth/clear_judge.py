@@ -24,9 +24,8 @@ PILED_ABOVE_RIM = 0.15  # m: an object this far above the bin's rim, within its 
 
 def object_positions(station, plant_context) -> dict[str, np.ndarray]:
     """World positions of the station's scene objects in ``plant_context``."""
-    plant = station.plant
-    return {n: np.asarray(plant.EvalBodyPoseInWorld(plant_context, station.object_body(n))
-                          .translation()) for n in station.objects}
+    return {n: np.asarray(station.object_pose(plant_context, n).translation())
+            for n in station.objects}
 
 
 def in_bin(positions: Mapping[str, np.ndarray], box: BinBox) -> list[str]:

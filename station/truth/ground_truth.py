@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from perception.grasp import Grasp, GraspCandidate
-from perception.labeler import AntipodalLabeler, Gripper, Primitive, diverse_subset, project
+from perception.labeler import AntipodalLabeler, Gripper, diverse_subset, project
 from station.sim.catalog import ObjectInfo
 
 FINGER_WIDTH = Gripper.finger_width  # m, the rectangle's h: the gripper's pad width
@@ -64,7 +64,7 @@ def visible_ground_truth(info: ObjectInfo, X_WO: np.ndarray, label: np.ndarray,
     and unblocked in this scene, near-duplicates thinned out after the check."""
     # Filter every sampled positive first, then thin out near-duplicates: thinning first
     # would drop a usable rectangle whenever its near-duplicate kept in its place is blocked.
-    positives, _ = AntipodalLabeler().sample(Primitive(info.shape, info.size), X_WO, K, X_WC,
+    positives, _ = AntipodalLabeler().sample(info.labeler_shape(), X_WO, K, X_WC,
                                              image_size=(label.shape[1], label.shape[0]),
                                              n_samples=n_samples, seed=seed)
     usable = [g for g in positives if grasp_is_usable(g, label, target_label, obstacle_labels)]

@@ -45,7 +45,8 @@ class OracleGraspSource(LeafSystem):
     def _calc_candidates(self, context, output) -> None:
         start = time.perf_counter()
         label = np.array(self.get_input_port(0).Eval(context).data[:, :, 0], dtype=np.int32)
-        X_WO = self.get_input_port(1).Eval(context)[int(self._target_index)]
+        X_WB = self.get_input_port(1).Eval(context)[int(self._target_index)]
+        X_WO = self._info.object_pose(X_WB)
         if not np.any(label == self._target_label):
             output.set_value(GraspDetections([], "target_absent"))
             return

@@ -22,8 +22,7 @@ def pick_outcome(station, station_system, context, scene: SceneSpec) -> dict:
     plant_ctx = plant.GetMyContextFromRoot(context)
     box = bin_box(plant, station.scene_graph, plant_ctx)
     start = {o.name: np.asarray(o.position) for o in scene.objects}
-    final = {n: plant.EvalBodyPoseInWorld(plant_ctx, station.object_body(n)).translation()
-             for n in station.objects}
+    final = {n: station.object_pose(plant_ctx, n).translation() for n in station.objects}
     others = [n for n in station.objects if n != scene.target]
     moved = {n: float(np.linalg.norm(final[n] - start[n])) for n in others}
     in_bin = [n for n in others if box.contains(final[n])]

@@ -42,17 +42,18 @@ def out_of_view(rig: SceneRig, settled: list[PlacedObject],
 
 def touching(rig: SceneRig, context, target: str, names: list[str]) -> list[str]:
     """Those of ``names`` whose collision geometry lies within ``TOUCH_DISTANCE`` of the
-    target's (in contact, or resting against it), sorted."""
+    target's (in contact, or resting against it), sorted. An object may have several
+    collision geometries (a compound, point-contact spheres): the closest pair counts."""
     plant = rig.plant
     query = plant.get_geometry_query_input_port().Eval(plant.GetMyContextFromRoot(context))
-    (target_id,) = plant.GetCollisionGeometriesForBody(rig.object_body(target))
+    target_ids = plant.GetCollisionGeometriesForBody(rig.object_body(target))
     out = []
     for name in names:
         if name == target:
             continue
-        (other_id,) = plant.GetCollisionGeometriesForBody(rig.object_body(name))
-        if query.ComputeSignedDistancePairClosestPoints(target_id, other_id).distance \
-                < TOUCH_DISTANCE:
+        other_ids = plant.GetCollisionGeometriesForBody(rig.object_body(name))
+        if min(query.ComputeSignedDistancePairClosestPoints(a, b).distance
+               for a in target_ids for b in other_ids) < TOUCH_DISTANCE:
             out.append(name)
     return sorted(out)
 
