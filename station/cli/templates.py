@@ -19,7 +19,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "store image, mask, depth, SIFT features, grasps and K. The shipped "
                     "libraries: occgrasp templates build --objects all --out models/templates "
                     "(network) and --grasps analytic --out models/templates_analytic")
-    b.add_argument("--objects", default="all", help="'all' or comma-separated names")
+    b.add_argument("--objects", default="all",
+                   help="'all' (the object set's objects) or comma-separated names")
+    from station.cli.objects import add_arguments
+
+    add_arguments(b)
     b.add_argument("--out", required=True, help="library folder (created if missing)")
     b.add_argument("--grasps", choices=("network", "analytic"), default="network",
                    help="grasp source: the grasp network (default) or the analytic "
@@ -60,20 +64,35 @@ def build(args: argparse.Namespace) -> int:
     """Build station templates; returns the exit code."""
     from perception.atomic_io import refuse_other_kind
     from perception.errors import InputError
-    from station.datagen.template_builder import CYLINDER_ROLLS, build_library, object_names
+    from station.cli.objects import scenario_from
+    from station.datagen.template_builder import (
+        CYLINDER_ROLLS,
+        build_library,
+        feature_warnings,
+        object_names,
+    )
     from station.sim.paths import DEFAULT_WEIGHTS
 
     refuse_other_kind(args.out, "--out", "a template library")
-    names = object_names(args.objects)
+    scenario = scenario_from(args)
+    names = object_names(args.objects, scenario)
     rolls = CYLINDER_ROLLS if args.rolls is None else args.rolls
     if rolls < 1:
         raise InputError(f"--rolls must be >= 1 (got {rolls})")
     weights = args.weights or (DEFAULT_WEIGHTS if args.grasps == "network" else None)
-    lib = build_library(args.out, names, args.grasps, weights, seed=args.seed, rolls=rolls)
+    refused: list[str] = []
+    lib = build_library(args.out, names, args.grasps, weights, scenario=scenario,
+                        seed=args.seed, rolls=rolls, refused=refused)
+    built = [n for n in names if n in lib]
+    for line in refused + feature_warnings(lib, built):
+        print(f"warning: {line}")
     total = sum(f.stat().st_size for f in lib.root.rglob("*") if f.is_file())
-    views = sum(len(lib.get(n).all_views) for n in names)
-    print(f"built {len(names)} templates, {views} views ({args.grasps} grasps) in "
+    views = sum(len(lib.get(n).all_views) for n in built)
+    print(f"built {len(built)} templates, {views} views ({args.grasps} grasps) in "
           f"{lib.root}: {len(lib)} in the library, {total / 1e6:.2f} MB")
+    if len(built) < len(names):
+        print(f"no template for {', '.join(n for n in names if n not in lib)} (see above)")
+        return 1
     return 0
 
 

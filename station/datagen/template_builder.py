@@ -38,18 +38,39 @@ CYLINDER_ROLLS = 8
 # A box at least this tall (m) also gets the views of it lying on either long side: a pile
 # knocks such boxes over, and their side faces share no features with the top.
 SIDE_MIN_HEIGHT = 0.035
+FEW_FEATURES = 100  # a template view with fewer SIFT features is warned about (YCB: 70-90)
 
 
-def object_names(spec: str) -> list[str]:
-    """``"all"`` or a comma-separated list of catalog names (validated)."""
+def object_names(spec: str, scenario=None) -> list[str]:
+    """``"all"`` (the objects of ``scenario``'s object set, default the bundled ones) or a
+    comma-separated list of catalog names (validated)."""
     if spec.strip() == "all":
-        return sorted(load_catalog())
+        if scenario is None:
+            return sorted(load_catalog())
+        from station.sim.object_sets import scenario_objects
+
+        return list(scenario_objects(scenario).names)
     names = [n.strip() for n in spec.split(",") if n.strip()]
     if not names:
         raise InputError("--objects: give 'all' or a comma-separated list of object names")
     for n in names:
         get_object(n)
     return names
+
+
+def feature_warnings(lib: TemplateLibrary, names: Sequence[str],
+                     few: int = FEW_FEATURES) -> list[str]:
+    """One line per template of ``names`` whose primary view has fewer than ``few`` SIFT
+    features, with the counts of all its views (the matchers then often find too few
+    matches on a partly hidden object)."""
+    out = []
+    for name in names:
+        counts = [len(view.features) for view in lib.get(name).all_views]
+        if counts[0] < few:
+            out.append(f"template {name!r} has only {counts[0]} SIFT features (views: "
+                       f"{', '.join(map(str, counts))}; fewer than {few}: a partly hidden "
+                       f"{name} may give too few matches)")
+    return out
 
 
 def crop_box(mask: np.ndarray, margin: int = CROP_MARGIN) -> tuple[int, int, int, int]:
@@ -222,27 +243,49 @@ def render_view(renderer, name: str, X_WO, grasps: str = "network",
 
 def build_template(renderer, lib: TemplateLibrary, name: str, grasps: str = "network",
                    network: Callable | None = None, seed: int = 0,
-                   rolls: int = CYLINDER_ROLLS) -> Template:
+                   rolls: int = CYLINDER_ROLLS, dropped: list[str] | None = None) -> Template:
     """Render ``name`` with ``renderer`` (a ``SingleObjectRenderer``), label and store it:
     the canonical resting pose as the primary view, the ``extra_views`` (rolled ``roll<deg>``
     or turned over ``flip``) beside it; the old template is replaced only once every view is
-    written."""
+    written. An extra view without grasps or features is left out, and why is appended to
+    ``dropped``; the primary view's InputError is raised."""
     X_WO = renderer.canonical_pose(name)
     primary = render_view(renderer, name, X_WO, grasps, network, seed)
+    check_view(name, primary)
     views = {}
     for view_name, X_OV, meta in extra_views(name, rolls):
-        view = render_view(renderer, name, X_WO @ X_OV, grasps, network, seed)
+        try:
+            view = render_view(renderer, name, X_WO @ X_OV, grasps, network, seed)
+            check_view(f"{name} view {view_name}", view)
+        except InputError as err:
+            if dropped is not None:
+                dropped.append(f"{name} view {view_name} left out: {err}")
+            continue
         view["meta"].update(meta)
         views[view_name] = view
     # one atomic replacement of the template with all its views
     return lib.add_template(name, **primary, overwrite=True, views=views)
 
 
+def check_view(what: str, view: dict) -> None:
+    """InputError (with the count) when a rendered view has too few SIFT features for a
+    template (``perception.templates.MIN_FEATURES``)."""
+    from perception.features import extract
+    from perception.templates import MIN_FEATURES
+
+    n = len(extract(view["image"], view["mask"]))
+    if n < MIN_FEATURES:
+        raise InputError(f"template {what}: {n} SIFT features (need >= {MIN_FEATURES})")
+
+
 def build_library(out: str | Path, names: Sequence[str], grasps: str = "network",
                   weights: str | Path | None = None, scenario=None, seed: int = 0,
-                  progress: bool = True, rolls: int = CYLINDER_ROLLS) -> TemplateLibrary:
+                  progress: bool = True, rolls: int = CYLINDER_ROLLS,
+                  refused: list[str] | None = None) -> TemplateLibrary:
     """Build (or refresh) the templates of ``names`` in the library folder ``out``; network
-    grasps come from ``weights`` (default: the shipped weights)."""
+    grasps come from ``weights`` (default: the shipped weights). With ``refused`` (a list)
+    an object or view that cannot be a template is skipped and why is appended there;
+    without it the first such object raises its InputError."""
     from tqdm import tqdm
 
     from station.sim.paths import DEFAULT_WEIGHTS
@@ -259,5 +302,10 @@ def build_library(out: str | Path, names: Sequence[str], grasps: str = "network"
     lib = TemplateLibrary(out, create=True)
     renderer = SingleObjectRenderer(scenario)
     for name in tqdm(names, desc="templates", unit="obj", disable=not progress):
-        build_template(renderer, lib, name, grasps, network, seed, rolls)
+        try:
+            build_template(renderer, lib, name, grasps, network, seed, rolls, refused)
+        except InputError as err:
+            if refused is None:
+                raise
+            refused.append(f"{name} refused: {err}")
     return lib

@@ -72,6 +72,15 @@ def compute_ground_truth(spec: SceneSpec, label: np.ndarray, target_label: int,
                                 K, X_WC, seed=spec.seed)
 
 
+def set_root(root: Path, scenario) -> Path:
+    """The cache root of ``scenario``'s object set: ``root`` for the bundled set, else its
+    ``objects-<fingerprint>`` subfolder (sets never share cached scenes)."""
+    from station.sim.object_sets import scenario_objects
+
+    key = scenario_objects(scenario).key
+    return Path(root) / f"objects-{key}" if key else Path(root)
+
+
 def scene_dir(root: Path, level: float, seed: int, family: str = "lean") -> Path:
     """The cache folder of one scene (``lean`` scenes keep the original layout)."""
     base = Path(root) if family == "lean" else Path(root) / family
@@ -154,7 +163,7 @@ def get_scene(scenario, root: Path, level: float, seed: int, target: str | None,
     only reads the cache."""
     from station.scenes import generate_scene
 
-    folder = scene_dir(root, level, seed, family)
+    folder = scene_dir(set_root(root, scenario), level, seed, family)
     cached = load_scene(folder)
     if cached is not None or (folder / FAILED).is_file() or not generate:
         return cached

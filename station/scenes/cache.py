@@ -38,9 +38,14 @@ def scene_key(scenario, seed: int, visible: tuple[float, float], target: str | N
     """The cache key of one ``generate_scene`` call."""
     from pydrake.common.yaml import yaml_dump_typed
 
+    from station.sim.object_sets import scenario_objects
+
     parts = [yaml_dump_typed(scenario.scene), yaml_dump_typed(scenario.camera),
              yaml_dump_typed(scenario.plant_config), int(seed), [float(v) for v in visible],
              target, family, _code_hash()]
+    objects_key = scenario_objects(scenario).key
+    if objects_key:  # (the bundled set keeps its keys)
+        parts.append(objects_key)
     return hashlib.sha256(json.dumps(parts).encode()).hexdigest()[:24]
 
 

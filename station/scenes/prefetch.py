@@ -54,7 +54,9 @@ def prefetch_scenes(scenario, cache: str | Path, jobs: Sequence[Job], family: st
     from pydrake.common.yaml import yaml_dump_typed
     from tqdm import tqdm
 
-    todo = missing_jobs(Path(cache), jobs, family)
+    from station.scenes.bench_scenes import set_root
+
+    todo = missing_jobs(set_root(Path(cache), scenario), jobs, family)
     if workers < 2 or not todo:
         return 0
     text = yaml_dump_typed(scenario)
