@@ -139,6 +139,32 @@ CASES = [
     Case("bench-into-batch", "bench occlusion --scenes 1 --out {ws}/eval_list", 2,
          "holds an evaluation batch"),
     Case("demo-into-dataset", "demo --headless --out {ws}/data", 2, "holds a Cornell dataset"),
+    # reports that double-count or mix batches (issue 34): exit 2, the --out never made
+    Case("report-same-twice", "report {ws}/good {ws}/good --out {out}/m", 2, "given twice",
+         "{out}/m"),
+    Case("report-symlink-twice", "report {ws}/good {ws}/good_link --out {out}/m", 2,
+         "through a symlink", "{out}/m"),
+    Case("report-dup-keys", "report {ws}/dups --no-plots", 2, r"twice.*\(ours, 3\)"),
+    Case("report-tasks-mixed", "report {ws}/good {ws}/retrieve --out {out}/m", 2,
+         "different tasks.*retrieve", "{out}/m"),
+    Case("report-splits-mixed", "report {ws}/good {ws}/dev --out {out}/m", 2, "--mixed-splits",
+         "{out}/m"),
+    Case("report-config-other-task", "report {ws}/clear_config --no-plots", 2,
+         "runs clear.*single records"),
+    Case("report-fn-number", "report {ws}/fn_number --no-plots", 2, "settings.episode_fn"),
+    Case("evaluate-fn-number", EVAL + " --out {ws}/fn_number", 2, "fn_number"),
+    Case("report-visible-text", "report {ws}/visible_text --no-plots", 2,
+         "episodes.jsonl:1:.*visible_fraction"),
+    Case("report-wall-text", "report {ws}/wall_text --no-plots", 2, "wall_seconds"),
+    Case("report-no-status", "report {ws}/no_status --no-plots", 2, "'status'"),
+    Case("report-attempts-text", "report {ws}/attempts_text --no-plots", 2, "'attempts'"),
+    Case("report-objects-text", "report {ws}/objects_text --no-plots", 2, "'n_objects'"),
+    Case("report-bad-no-half-out", "report {ws}/good {ws}/wall_text --out {out}/m", 2,
+         "wall_seconds", "{out}/m"),
+    Case("evaluate-out-loop", EVAL + " --out {out}/loop", 2, "symlink loop"),
+    Case("evaluate-out-under-loop", EVAL + " --out {out}/loop/e", 2, "symlink loop"),
+    Case("report-out-loop", "report {ws}/good {ws}/dev --mixed-splits --out {out}/loop", 2,
+         "symlink loop"),
     Case("huge-scene", DETECT.replace("scene.png", "huge.png") + " --json {out}/d.json", 1,
          "shrunk to"),
 ]
@@ -227,8 +253,51 @@ def workspace(tmp_path, inputs) -> dict[str, str]:
     (ws / "combined").mkdir()
     (ws / "combined" / "combined_from.json").write_text('{"sources": []}')
     (ws / "combined" / "summary.json").write_text('{"methods": {}}')
+    _batches(ws)
     (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "loop").symlink_to(tmp_path / "out" / "loop")
     return {"in": str(inputs), "ws": str(ws), "out": str(tmp_path / "out")}
+
+
+def _batch(folder: Path, edit=None, **settings) -> None:
+    """An evaluation folder: the fixture's records (``edit(records)`` changes them) and a
+    config.json of ``settings`` over the fixture's own."""
+    records = [json.loads(line) for line in EPISODES.read_text().splitlines()]
+    if edit is not None:
+        edit(records)
+    folder.mkdir()
+    (folder / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+    base = {"episodes": 10, "methods": ["ours", "sift"], "workers": 1, "split": "test",
+            "episode_fn": FN}
+    (folder / "config.json").write_text(json.dumps({"settings": {**base, **settings},
+                                                    "identity": {}}))
+
+
+def _set(field, value, clear=False):
+    def edit(records):
+        records[0][field] = value
+        if clear:
+            for r in records:
+                r["task"] = "clear"
+    return edit
+
+
+def _batches(ws: Path) -> None:
+    _batch(ws / "good")
+    (ws / "good_link").symlink_to(ws / "good")
+    _batch(ws / "dev", split="dev")
+    _batch(ws / "dups", lambda rs: rs.append(dict(rs[3])))
+    _batch(ws / "retrieve", lambda rs: [r.update(task="retrieve") for r in rs],
+           episode_fn="station.tasks.retrieve:retrieve_4")
+    _batch(ws / "clear_config", episode_fn="station.tasks.clear:round_5")
+    _batch(ws / "fn_number", episode_fn=5)
+    _batch(ws / "visible_text", _set("visible_fraction", "0.5"))
+    _batch(ws / "wall_text", _set("wall_seconds", "2.0"))
+    _batch(ws / "no_status", lambda rs: rs[0].pop("status"))
+    _batch(ws / "attempts_text", _set("attempts", "two", clear=True),
+           episode_fn="station.tasks.clear:round_5")
+    _batch(ws / "objects_text", _set("n_objects", "five", clear=True),
+           episode_fn="station.tasks.clear:round_5")
 
 
 def tree_digest(root: Path) -> dict[str, str]:
@@ -313,3 +382,48 @@ def test_evaluate_with_fewer_episodes_summarises_the_batch(tmp_path, capsys):
     config = json.loads((tmp_path / "config.json").read_text())
     assert summary["methods"]["ours"]["episodes"] == config["settings"]["episodes"] == 1
     assert "not summarised" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("field, value", [("status", None), ("visible_fraction", "0.5"),
+                                          ("wall_seconds", "1 s"), ("index", "0")])
+def test_evaluate_refuses_a_hand_edited_log_before_running(tmp_path, capsys, field, value):
+    """A resumed batch whose episodes.jsonl was edited by hand: exit 2 naming the line and
+    the field, before any episode runs (nothing appended)."""
+    argv = ["evaluate", "--methods", "ours", "--no-progress", "--no-plots", "--out",
+            str(tmp_path), "--episode-fn", FN, "--episodes"]
+    assert main([*argv, "2"]) in (0, 1)
+    log = tmp_path / "episodes.jsonl"
+    records = [json.loads(line) for line in log.read_text().splitlines()]
+    if value is None:
+        records[0].pop(field)
+    else:
+        records[0][field] = value
+    log.write_text("".join(json.dumps(r) + "\n" for r in records))
+    before = log.read_bytes()
+    capsys.readouterr()
+    assert main([*argv, "3"]) == 2
+    err = capsys.readouterr().err
+    assert "episodes.jsonl:1:" in err and f"'{field}'" in err and "Traceback" not in err
+    assert log.read_bytes() == before
+
+
+def test_errored_episodes_are_errors_not_failed_picks(tmp_path, capsys):
+    """A batch whose only episode raised: no pick rate and no episode rate of 0.000 / 15000
+    from a record that is no pick; the table says it raised."""
+    argv = ["evaluate", "--episodes", "1", "--methods", "ours", "--no-progress", "--no-plots",
+            "--out", str(tmp_path), "--episode-fn", "episode_fixtures:raising"]
+    assert main(argv) == 1
+    ours = json.loads((tmp_path / "summary.json").read_text())["methods"]["ours"]
+    assert (ours["errors"], ours["episodes"], ours["pick_success"]) == (1, 0, None)
+    assert ours["episodes_per_min"] is None
+    out = capsys.readouterr().out
+    assert "1 episodes raised an error" in out and "0.000" not in out
+
+
+def test_report_mixed_splits_when_asked(tmp_path, workspace, capsys):
+    ws = Path(workspace["ws"])
+    out = tmp_path / "m"
+    assert main(["report", str(ws / "good"), str(ws / "dev"), "--mixed-splits", "--no-plots",
+                 "--out", str(out)]) == 0
+    assert json.loads((out / "combined_from.json").read_text())["splits"] == ["dev", "test"]
+    assert json.loads((out / "summary.json").read_text())["methods"]["ours"]["episodes"] == 20

@@ -219,11 +219,13 @@ def test_report_numbers_from_fixture(tmp_path, capsys):
     assert ours["mean_stage_wall_s"] == {"perceive": 0.2333, "plan": 0.4, "execute": 1.0}
     assert (ours["occluder_disturbed"], ours["mean_retries"]) == (0.1111, 0.2222)
     assert ours["status"] == {"ok": 9, "error": 0, "timeout": 1, "crashed": 0, "no_scene": 0}
-    assert (sift["episodes"], sift["pick_success"], sift["detection_success"]) == (6, 0.5, 0.6)
-    assert sift["by_visible"]["0.3-0.5"] == {"n": 4, "pick_success": 0.25,
-                                             "ci95": [0.0456, 0.6994]}
+    # sift's sixth episode raised (status error): shown as an error, outside the pick rate
+    assert (sift["episodes"], sift["pick_success"], sift["detection_success"]) == (5, 0.6, 0.6)
+    assert sift["errors"] == sift["status"]["error"] == 1
+    assert sift["by_visible"]["0.3-0.5"] == {"n": 3, "pick_success": 0.3333,
+                                             "ci95": [0.0615, 0.7923]}
     assert list(sift["by_visible"]) == ["0.3-0.5", "0.9-1.0"]
-    assert sift["episodes_per_min"] == pytest.approx(90.0)
+    assert sift["episodes_per_min"] == pytest.approx(80.0)  # the error's 0.5 s not counted
     shutil.copy(FIXTURE, tmp_path / "episodes.jsonl")
     written = write_report(tmp_path)
     assert json.loads((tmp_path / "summary.json").read_text()) == written

@@ -66,6 +66,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="with several DIRs: the folder for the combined summary and plots "
                         "(not an evaluation directory; the DIRs are left as they are)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    r.add_argument("--mixed-splits", action="store_true",
+                   help="combine batches of the test and the dev seeds (refused otherwise: "
+                        "tuning seeds would pass for held-out ones)")
     r.add_argument("--markdown", default=None, metavar="FILE",
                    help="instead: write FILE (docs/results.md) from result folders DIR "
                         "(an evaluate batch's summary.json + config.json, or a bench "
@@ -164,7 +167,8 @@ def _report(args: argparse.Namespace) -> int:
     if args.out is None:
         write_report(args.dir[0], plots=not args.no_plots)
     else:
-        write_combined_report(args.dir, args.out, plots=not args.no_plots)
+        write_combined_report(args.dir, args.out, plots=not args.no_plots,
+                              mixed_splits=args.mixed_splits)
     return 0
 
 

@@ -56,7 +56,7 @@ def plot_success_vs_visible(summary: Mapping[str, Any], path: str | os.PathLike)
     axes.set_ylabel("pick success (95% Wilson CI)")
     axes.set_title("Pick success vs occlusion")
     axes.grid(True, alpha=0.3)
-    if methods:
+    if axes.get_legend_handles_labels()[0]:  # a method with no scored episode draws nothing
         axes.legend(loc="lower right")
     figure.tight_layout()
     return save_plot(figure, path)

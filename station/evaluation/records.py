@@ -120,11 +120,86 @@ def read_records(path: str | os.PathLike, *, repair: bool = False) -> list[dict[
             continue
         try:
             record = json.loads(line)
-            record_key(record)
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+        except json.JSONDecodeError as err:
             raise InputError(f"{path}:{number}: not an episode record ({err})") from err
+        problem = record_problem(record)
+        if problem:
+            raise InputError(f"{path}:{number}: not an episode record: {problem}")
         records.append(record)
     return records
+
+
+# The fields the summaries compute with, by the type they must have (None allowed: unknown).
+NUMBER_FIELDS = ("visible_target", "visible_fraction", "wall_seconds", "sim_seconds",
+                 "cpu_seconds", "retries", "removal_grasps")
+FLAG_FIELDS = ("pick_success", "detection_success", "occluder_disturbed", "occluder_lifted",
+               "graspable", "table_clear")
+COUNT_FIELDS = ("n_objects",)
+
+
+def _is_number(value: Any) -> bool:
+    return not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(
+        value)
+
+
+def _is_count(value: Any) -> bool:
+    return _is_number(value) and float(value).is_integer() and value >= 0
+
+
+def record_problem(record: Any) -> str | None:
+    """What is wrong with a record read back from a file (a hand edit, another program's
+    line), or None: the key, ``status`` and every field a summary computes with must have
+    their types, so a bad line is refused naming the field instead of breaking a summary."""
+    if not isinstance(record, dict):
+        return f"expected a JSON object, got {type(record).__name__}"
+    if not isinstance(record.get("method"), str) or not record["method"]:
+        return f"'method' must be a name, got {record.get('method')!r}"
+    if not _is_count(record.get("index")):
+        return f"'index' must be an integer >= 0, got {record.get('index')!r}"
+    if record.get("status") not in STATUSES:
+        return (f"'status' must be one of {', '.join(STATUSES)}, got "
+                f"{record.get('status', '(missing)')!r}")
+    for name in NUMBER_FIELDS:
+        if record.get(name) is not None and not _is_number(record[name]):
+            return f"'{name}' must be a number, got {record[name]!r}"
+    for name in FLAG_FIELDS:
+        if record.get(name) is not None and not isinstance(record[name], bool):
+            return f"'{name}' must be true or false, got {record[name]!r}"
+    for name in COUNT_FIELDS:
+        if record.get(name) is not None and not _is_count(record[name]):
+            return f"'{name}' must be an integer >= 0, got {record[name]!r}"
+    stages = record.get("stages")
+    if stages is not None:
+        if not isinstance(stages, dict) or not all(isinstance(s, dict | None)
+                                                   for s in stages.values()):
+            return f"'stages' must map stage names to objects, got {stages!r}"
+        for name, stage in stages.items():
+            wall = (stage or {}).get("wall_s")
+            if wall is not None and not _is_number(wall):
+                return f"'stages.{name}.wall_s' must be a number, got {wall!r}"
+    for name in ("attempts", "in_bin"):
+        if record.get(name) is not None and not isinstance(record[name], list):
+            return f"'{name}' must be a list, got {record[name]!r}"
+    for k, attempt in enumerate(record.get("attempts") or []):
+        if not isinstance(attempt, dict):
+            return f"'attempts[{k}]' must be an object, got {attempt!r}"
+        if attempt.get("grasps") is not None and not _is_count(attempt["grasps"]):
+            return f"'attempts[{k}].grasps' must be an integer >= 0, got {attempt['grasps']!r}"
+        if attempt.get("pushes") is not None and not isinstance(attempt["pushes"], list):
+            return f"'attempts[{k}].pushes' must be a list, got {attempt['pushes']!r}"
+    return None
+
+
+def duplicate_keys(records: Iterable[Mapping[str, Any]]) -> list[tuple[str, int]]:
+    """The (method, index) keys that more than one record has (each once, in file order)."""
+    seen: set[tuple[str, int]] = set()
+    dups: dict[tuple[str, int], None] = {}
+    for record in records:
+        key = record_key(record)
+        if key in seen:
+            dups[key] = None
+        seen.add(key)
+    return list(dups)
 
 
 class EpisodeLog:

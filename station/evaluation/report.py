@@ -19,10 +19,23 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from perception.atomic_io import atomic_write_json, refuse_other_kind, refuse_overwriting_inputs
+from perception.atomic_io import (
+    atomic_folder,
+    atomic_write_json,
+    refuse_other_kind,
+    refuse_overwriting_inputs,
+    resolved,
+)
 from perception.errors import InputError
 from station.evaluation.config import CONFIG_NAME, EPISODES_NAME, load_config
-from station.evaluation.records import STAGES, STATUSES, UNSCORED, latest_by_key, read_records
+from station.evaluation.records import (
+    STAGES,
+    STATUSES,
+    UNSCORED,
+    duplicate_keys,
+    latest_by_key,
+    read_records,
+)
 from station.evaluation.stats import (
     DEFAULT_BIN_EDGES,
     bin_index,
@@ -33,6 +46,7 @@ from station.evaluation.stats import (
 )
 
 SUMMARY_NAME = "summary.json"
+UNPICKED = ("error",)  # statuses shown as errors, outside the pick rate (see summarize_method)
 COMBINED_NAME = "combined_from.json"  # a combined report: the directories it summarises
 _DIGITS = 4
 
@@ -56,7 +70,9 @@ def summarize_method(records: Sequence[Mapping[str, Any]], *, workers: int = 1,
                      edges: Sequence[float] = DEFAULT_BIN_EDGES) -> dict[str, Any]:
     """The summary of one method's records (see the module docstring)."""
     every = records
-    records = [r for r in records if r.get("status") not in UNSCORED]
+    # an episode that raised (status error) is a fault of the run, not a failed pick: shown
+    # as an error, kept out of the pick rate and of the timings (its wall time is no episode's)
+    records = [r for r in records if r.get("status") not in (*UNSCORED, *UNPICKED)]
     picked, n = rate(r.get("pick_success") is True for r in records)
     detected, n_detect = rate(r.get("detection_success") for r in records)
     labels = bin_labels(edges)
@@ -97,6 +113,7 @@ def summarize_method(records: Sequence[Mapping[str, Any]], *, workers: int = 1,
         "mean_removal_grasps": _round(mean(r.get("removal_grasps") for r in records)),
         "mean_wall_s": _round(wall),
         "mean_sim_s": _round(mean(r.get("sim_seconds") for r in records)),
+        "errors": sum(r.get("status") in UNPICKED for r in every),
         "status": {s: sum(r.get("status") == s for r in every) for s in STATUSES},
     }
 
@@ -131,7 +148,7 @@ def format_table(summary: Mapping[str, Any]) -> str:
     for name, m in methods.items():
         ci = m["pick_success_ci95"]
         ci_text = f"[{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "-"
-        failed = m["episodes"] - m["status"]["ok"]
+        failed = m["episodes"] - m["status"]["ok"]  # timed out or crashed: failed picks
         lines.append(f"{name:<10}{m['episodes']:>9}{_fmt(m['pick_success']):>7}  {ci_text:<16}"
                      f"{_fmt(m['detection_success']):>7}{failed:>7}"
                      f"{_fmt(m['episodes_per_min'], '.1f'):>8}"
@@ -145,6 +162,10 @@ def format_table(summary: Mapping[str, Any]) -> str:
         if m.get("mean_removal_grasps") is not None:
             lines.append(f"{name}: {m['mean_removal_grasps']:.2f} removal grasps per episode "
                          f"before the target (retrieval)")
+    for name, m in methods.items():
+        if m.get("errors"):
+            lines.append(f"{name}: {m['errors']} episodes raised an error (status error; "
+                         "their reason is in episodes.jsonl): kept out of the pick rate")
     unscored = {name: sum(m["status"].get(s, 0) for s in UNSCORED) for name, m in methods.items()}
     if any(unscored.values()):
         lines.append(f"seeds without a scene (no_scene, scored for no method): "
@@ -179,7 +200,36 @@ def stored_settings(out_dir: str | os.PathLike) -> dict[str, Any]:
     methods = settings.get("methods", [])
     if not isinstance(methods, list) or not all(isinstance(m, str) for m in methods):
         raise InputError(f"{path}: settings.methods must be a list of names, got {methods!r}")
+    for key in ("episode_fn", "split", "scenes"):
+        value = settings.get(key)
+        if value is not None and not isinstance(value, str):
+            raise InputError(f"{path}: settings.{key} must be a string, got {value!r}")
     return settings
+
+
+TASKS = (("clear", "station.tasks.clear:"), ("retrieve", "station.tasks.retrieve:"),
+         ("single", "station.tasks.single:"))
+
+
+TASK_NAMES = {"single": "single-target episodes", "retrieve": "retrieve episodes",
+              "clear": "clear-the-table rounds"}
+
+
+def batch_task(records: Sequence[Mapping[str, Any]], settings: Mapping[str, Any],
+               where: Path) -> str:
+    """The task of a batch (``single``, ``retrieve``, ``clear``): what its ``episode_fn``
+    runs, and what its finished records say (``task``; a record without one is ``single``).
+    InputError naming ``where`` when the records mix tasks or contradict ``config.json``."""
+    fn = settings.get("episode_fn") or ""
+    by_config = next((task for task, prefix in TASKS if fn.startswith(prefix)), None)
+    by_records = sorted({str(r.get("task") or "single") for r in records
+                         if r.get("status") == "ok"})
+    if len(by_records) > 1:
+        raise InputError(f"{where / EPISODES_NAME} mixes tasks ({', '.join(by_records)})")
+    if by_config and by_records and by_records != [by_config]:
+        raise InputError(f"{where / CONFIG_NAME} runs {by_config} ({fn}) but "
+                         f"{where / EPISODES_NAME} holds {by_records[0]} records: not one batch")
+    return by_config or (by_records[0] if by_records else "single")
 
 
 def in_batch(records: Iterable[Mapping[str, Any]],
@@ -202,9 +252,17 @@ def _batch(out: Path) -> tuple[list[Mapping[str, Any]], int, dict[str, Any]]:
     if not path.is_file():
         raise InputError(f"{path} not found: not an evaluation directory")
     settings = stored_settings(out)
-    records, left_out = in_batch(read_records(path), settings)
+    every = read_records(path)
+    dups = duplicate_keys(every)
+    if dups:
+        keys = ", ".join(f"({m}, {i})" for m, i in dups[:5])
+        raise InputError(f"{path} holds {len(dups)} episode(s) twice: (method, index) {keys}"
+                         f"{' ...' if len(dups) > 5 else ''}; two runs wrote into one folder "
+                         "(keep one line per episode, or rerun into a new --out)")
+    records, left_out = in_batch(every, settings)
     if not records:
         raise InputError(f"{path} holds no finished episodes")
+    batch_task(records, settings, out)
     return records, left_out, settings
 
 
@@ -222,7 +280,8 @@ def write_report(out_dir: str | os.PathLike, *, plots: bool = True,
 
 
 def write_combined_report(dirs: Sequence[str | os.PathLike], out_dir: str | os.PathLike, *,
-                          plots: bool = True, echo: bool = True) -> dict[str, Any]:
+                          plots: bool = True, echo: bool = True,
+                          mixed_splits: bool = False) -> dict[str, Any]:
     """One summary of several evaluation directories' batches (the same methods on ``pile``
     and ``packed`` scenes, an ``oracle`` run apart, ...) in ``out_dir``: ``summary.json``, the
     plots and ``COMBINED_NAME`` (the directories, in order). Each directory's episodes are
@@ -230,10 +289,18 @@ def write_combined_report(dirs: Sequence[str | os.PathLike], out_dir: str | os.P
     ``episodes_per_min`` uses the first directory's worker count. ``out_dir`` is new, empty
     or an earlier combined report's (never an evaluation directory: its summary would be
     overwritten). InputError when a directory is none, or clear-the-table rounds are mixed
-    with single-target episodes."""
-    from station.evaluation import clear_summary
-
+    with single-target episodes. A directory given twice (or through a symlink) is refused,
+    so are batches of different tasks (single, retrieve, clear), and batches of the test and
+    the dev split unless ``mixed_splits``. Everything is read and checked before anything is
+    written; the files are made in a staging folder swapped in at the end."""
     out = Path(out_dir)
+    seen: dict[Path, str] = {}
+    for d in dirs:
+        real = resolved(d, "DIR")
+        if real in seen:
+            how = f" (as {seen[real]}, through a symlink)" if str(d) != seen[real] else ""
+            raise InputError(f"DIR {d} is given twice{how}: each batch counts once")
+        seen[real] = str(d)
     refuse_overwriting_inputs([("--out", out)], [], [("DIR", d) for d in dirs])
     if (out / EPISODES_NAME).exists():
         raise InputError(f"{out} holds {EPISODES_NAME}: combine into a folder of its own "
@@ -244,21 +311,35 @@ def write_combined_report(dirs: Sequence[str | os.PathLike], out_dir: str | os.P
     refuse_other_kind(out, "--out", "a combined report")
     records: list[Mapping[str, Any]] = []
     methods: list[str] = []
-    kinds, first, offset = set(), None, 0
+    tasks: dict[str, list[str]] = {}
+    splits: dict[str, list[str]] = {}
+    first, offset = None, 0
     for d in dirs:
         batch, _, settings = _batch(Path(d))
-        kinds.add(clear_summary.is_clear(batch, settings.get("episode_fn")))
+        tasks.setdefault(batch_task(batch, settings, Path(d)), []).append(str(d))
+        splits.setdefault(str(settings.get("split") or "unknown"), []).append(str(d))
         first = settings if first is None else first
         methods += [m for m in settings.get("methods", ()) if m not in methods]
         records += [{**r, "index": offset + int(r["index"])} for r in batch]
         offset += 1 + max(int(r["index"]) for r in batch)
-    if len(kinds) > 1:
-        raise InputError("cannot combine clear-the-table rounds with single-target episodes: "
-                         f"{', '.join(str(d) for d in dirs)}")
+    if len(tasks) > 1:
+        raise InputError("cannot combine batches of different tasks: " + "; ".join(
+            f"{TASK_NAMES[task]}: {', '.join(ds)}" for task, ds in tasks.items()))
+    if len(splits) > 1 and not mixed_splits:
+        raise InputError("cannot combine batches of different seed splits (tuning seeds "
+                         "would pass for held-out ones): " + "; ".join(
+                             f"{split}: {', '.join(ds)}" for split, ds in splits.items())
+                         + "; pass --mixed-splits to combine them anyway")
     settings = {**first, "methods": methods}
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / COMBINED_NAME, {"sources": [str(d) for d in dirs]}, indent=2)
-    return _write(out, records, settings, plots, echo, "")
+    if len(splits) > 1:
+        settings["split"] = "mixed"
+    with atomic_folder(out) as staging:
+        summary = _write(staging, records, settings, plots, False, "")
+        atomic_write_json(staging / COMBINED_NAME, {"sources": [str(d) for d in dirs],
+                                                    "splits": sorted(splits)}, indent=2)
+    if echo:
+        _echo(summary, records, settings, "")
+    return summary
 
 
 def _write(out: Path, records: list[Mapping[str, Any]], settings: Mapping[str, Any],
@@ -280,8 +361,16 @@ def _write(out: Path, records: list[Mapping[str, Any]], settings: Mapping[str, A
 
         write_plots(summary, out)
     if echo:
-        table = clear_summary.format_clear_table if clear else format_table
-        print(table(summary), file=sys.stdout)
-        if note:
-            print(note)
+        _echo(summary, records, settings, note)
     return summary
+
+
+def _echo(summary: Mapping[str, Any], records: Sequence[Mapping[str, Any]],
+          settings: Mapping[str, Any], note: str) -> None:
+    from station.evaluation import clear_summary
+
+    clear = clear_summary.is_clear(records, settings.get("episode_fn"))
+    table = clear_summary.format_clear_table if clear else format_table
+    print(table(summary), file=sys.stdout)
+    if note:
+        print(note)
