@@ -35,6 +35,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     o.add_argument("--templates", type=int, choices=(1, 10), default=1,
                    help="templates matched per scene (the target's first; default 1)")
     o.add_argument("--library", default=None, help="template library (default: shipped)")
+    from station.cli.objects import add_arguments
+
+    add_arguments(o)
     o.add_argument("--weights", default=None, help="grasp network weights (default: shipped)")
     o.add_argument("--out", default="out/bench/occlusion", help="output folder")
     o.add_argument("--cache", default=None, help="scene cache folder (default OUT/scenes)")
@@ -55,7 +58,10 @@ def occlusion(args: argparse.Namespace) -> int:
     """Run the occlusion benchmark; returns the exit code."""
     from perception.atomic_io import refuse_other_kind, refuse_overwriting_inputs
     from perception.errors import InputError
+    from station.cli.objects import check_library, scenario_from
     from station.evaluation.occlusion_bench import METHODS, format_table, run_occlusion_bench
+    from station.sim.catalog import base_objects
+    from station.sim.object_sets import BUNDLED, scenario_objects
 
     refuse_other_kind(args.out, "--out", "an occlusion benchmark")
     refuse_overwriting_inputs([("--out", args.out), ("--cache", args.cache)],
@@ -68,8 +74,11 @@ def occlusion(args: argparse.Namespace) -> int:
         raise InputError("--scenes must be >= 1")
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
+    scenario = scenario_from(args)
+    if scenario.object_set != BUNDLED:  # every object of the set is a target: templates first
+        check_library(args, scenario, base_objects(list(scenario_objects(scenario).names)))
     report = run_occlusion_bench(args.out, args.scenes, _floats(args.levels), methods,
-                                 args.templates, args.library, args.weights,
+                                 args.templates, args.library, args.weights, scenario=scenario,
                                  progress=not args.no_progress, cache=args.cache,
                                  split=args.split, family=args.family,
                                  cached_only=args.cached_only, workers=args.workers)

@@ -18,6 +18,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     synth.add_argument("--seed", type=seed_int, default=0)
     synth.add_argument("--objects", default="all", help="comma-separated catalog names or 'all'")
     synth.add_argument("--scenario", default=None, help="scenario YAML (default: shipped)")
+    from station.cli.objects import add_arguments
+
+    add_arguments(synth)
     synth.add_argument("--no-progress", action="store_true")
     synth.add_argument("--randomize", action="store_true",
                        help="domain randomization towards real photos: oblique cameras, "
@@ -40,16 +43,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _synth(args: argparse.Namespace) -> int:
     from perception.atomic_io import refuse_other_kind
+    from station.cli.objects import scenario_from
     from station.datagen.synthetic_dataset import generate_dataset, prepare_output
     from station.datagen.template_builder import object_names
-    from station.sim.scenario import load_scenario
 
     refuse_other_kind(args.out, "--out", "a Cornell dataset")
-    objects = object_names(args.objects)
+    scenario = scenario_from(args)
+    objects = object_names(args.objects, scenario)
     mode = "overwrite" if args.overwrite else "append" if args.append else "new"
     prepare_output(args.out, mode)  # refuse a bad --out before the renderer starts
     mapping = generate_dataset(args.out, args.images, args.seed, objects,
-                               load_scenario(args.scenario), progress=not args.no_progress,
+                               scenario, progress=not args.no_progress,
                                mode=mode, randomize=args.randomize,
                                procedural=args.procedural)
     print(f"{args.out} holds {len(mapping)} images of {len(set(mapping.values()))} objects "

@@ -17,6 +17,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--target", default=None, help="catalog name of the target (default: seeded)")
     p.add_argument("--scenario", default=None, help="scenario YAML (default: shipped)")
     p.add_argument("--library", default=None, help="template library (default: shipped)")
+    from station.cli.objects import add_arguments
+
+    add_arguments(p)
     p.add_argument("--out", default="out/demo", help="folder for recording, images, result.json")
     p.add_argument("--headless", action="store_true",
                    help="no live viewer: the Meshcat URL is not announced; files are written")
@@ -32,6 +35,7 @@ def _demo(args: argparse.Namespace) -> int:
         refuse_other_kind,
         refuse_overwriting_inputs,
     )
+    from station.cli.objects import check_library, scenario_path
     from station.sim.recording import make_meshcat
     from station.sim.scenario import load_scenario
     from station.tasks.single import EpisodeConfig, run_episode, visible_range
@@ -42,8 +46,11 @@ def _demo(args: argparse.Namespace) -> int:
                               [("--library", args.library)])
     out = output_folder(args.out, "--out", create=False)  # made when the first file is written
     config = EpisodeConfig(method=args.method, visible_fraction=args.visible,
-                           scenario=args.scenario, target=args.target, library=args.library)
-    visible_range(config, load_scenario(args.scenario))  # bad input fails before any output
+                           scenario=scenario_path(args), target=args.target,
+                           library=args.library)
+    scenario = load_scenario(config.scenario)
+    visible_range(config, scenario)  # bad input fails before any output
+    check_library(args, scenario, [args.target] if args.target else None, args.method)
     meshcat = make_meshcat(headless=args.headless)
     if not args.headless:
         print(f"Meshcat (live): {meshcat.web_url()}", flush=True)

@@ -42,6 +42,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--episode-fn", default=DEFAULT_EPISODE_FN,
                    help=f"episode function module:function (default {DEFAULT_EPISODE_FN})")
     p.add_argument("--scenario", default=None, help="scenario YAML passed to every episode")
+    p.add_argument("--library", default=None,
+                   help="template library of the perception methods (default: the scenario's "
+                        "templates, else the shipped one)")
+    p.add_argument("--targets", default=None, metavar="A,B",
+                   help="single / retrieve: draw targets only from these objects of the set")
+    from station.cli.objects import add_arguments
+
+    add_arguments(p)
     p.add_argument("--split", choices=("dev", "test"), default="test",
                    help="episode seeds: test (from 1000000, held out; default) or dev (0..9999, "
                         "for tuning)")
@@ -133,9 +141,11 @@ def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    from station.cli.objects import check_library, scenario_path
     from station.evaluation.config import EvaluationConfig
     from station.evaluation.report import write_report
     from station.evaluation.runner import run_batch
+    from station.sim.scenario import load_scenario
 
     episodes, episode_fn, scenes, timeout = _task_settings(args)
     config = EvaluationConfig(
@@ -143,8 +153,11 @@ def _evaluate(args: argparse.Namespace) -> int:
         visible=parse_visible(args.visible), workers=_number(args.workers, "workers"),
         seed=_number(args.seed, "seed"), timeout_s=_number(timeout, "timeout", float),
         episode_fn=episode_fn,
-        scenario=args.scenario, split=args.split, scenes=scenes,
+        scenario=scenario_path(args), split=args.split, scenes=scenes,
         known_methods=KNOWN_METHODS)
+    scenario = load_scenario(config.scenario)
+    for method in config.methods:  # a target without a template: exit 2 before any episode
+        check_library(args, scenario, scenario.scene.targets or None, method)
     result = run_batch(config, args.out, progress=not args.no_progress, backend=args.backend,
                        address=args.address, runtime_env=args.runtime_env)
     counts = result.status_counts

@@ -33,15 +33,54 @@ def scenario_from(args: argparse.Namespace):
     library = getattr(args, "library", None)
     if library:
         scenario = dataclasses.replace(scenario, templates=str(Path(library).resolve()))
+    targets = parse_targets(getattr(args, "targets", None), scenario)
+    if targets:
+        from station.sim.scenario import replace_scene
+
+        scenario = replace_scene(scenario, targets=targets)
     return scenario
 
 
+def parse_targets(text: str | None, scenario) -> list[str]:
+    """``--targets A,B`` -> names of the scenario's object set (InputError for others)."""
+    if not text:
+        return []
+    from perception.errors import InputError
+    from station.sim.object_sets import scenario_objects
+
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    known = scenario_objects(scenario).names
+    bad = [n for n in names if n not in known]
+    if bad or not names:
+        raise InputError(f"--targets: {', '.join(bad) or repr(text)} not in the object set "
+                         f"{scenario.object_set} ({', '.join(known)})")
+    return sorted(set(names))
+
+
 def scenario_path(args: argparse.Namespace) -> str | None:
-    """``--scenario`` as given when no object set flag (nor ``--library``) is, else the path
+    """``--scenario`` as given when no object set flag (nor ``--library``, ``--targets``) is,
+    else the path
     of a scenario file holding them (``station.sim.object_sets.scenario_file``: what batch
     workers load)."""
-    if args.object_set is None and not args.package_path and not getattr(args, "library", None):
+    if not any(getattr(args, k, None) for k in ("object_set", "package_path", "library",
+                                                 "targets")):
         return getattr(args, "scenario", None)
     from station.sim.object_sets import scenario_file
 
     return str(scenario_file(scenario_from(args)))
+
+
+def check_library(args: argparse.Namespace, scenario, targets: list[str] | None = None,
+                  method: str = "ours") -> None:
+    """Exit 2 (InputError naming the object and the ``templates build`` command) when a
+    perception method's library lacks a template of ``targets`` (default: every object the
+    scenario's scenes may draw)."""
+    if method == "oracle" or ":" in method:  # ground truth, or a user's grasp source
+        return
+    from station.sim.object_sets import check_templates, scenario_objects
+    from station.sim.paths import DEFAULT_LIBRARY
+    from station.tasks.single import worker_library
+
+    names = targets or list(scenario.scene.objects or scenario_objects(scenario).names)
+    library = getattr(args, "library", None) or scenario.templates or DEFAULT_LIBRARY
+    check_templates(names, worker_library(library), scenario)

@@ -129,7 +129,7 @@ class _Subjects:
             return self._procedural(rng)
         info = self.infos[self.n_catalog % len(self.infos)]
         X_WO = _random_pose(info, rng, self.center)
-        return _Draw(info.name, info.name, Primitive(info.shape, info.size), X_WO,
+        return _Draw(info.name, info.name, info.labeler_shape(), X_WO,
                      X_WO.translation(), lambda X_WC: self.renderer.render(info.name, X_WO, X_WC))
 
     def _procedural(self, rng: np.random.Generator) -> _Draw:

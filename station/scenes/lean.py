@@ -63,9 +63,11 @@ class Lean:
         names = sorted(cfg.objects or base_objects(list(scenario_objects(scenario).names)))
         for name in names:
             get_object(name)
-        target_name = target or cfg.target or str(rng.choice(names))
-        if not (target or cfg.target) and not has_free_end(get_object(target_name)):
-            target_name = str(rng.choice([n for n in names if has_free_end(get_object(n))]))
+        pool = sorted(cfg.targets) or names
+        target_name = target or cfg.target or str(rng.choice(pool))
+        free = [n for n in pool if has_free_end(get_object(n))]
+        if not (target or cfg.target) and not has_free_end(get_object(target_name)) and free:
+            target_name = str(rng.choice(free))
         if target_name not in names:
             names.append(target_name)
         others = [n for n in names if n != target_name]

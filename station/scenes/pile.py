@@ -81,7 +81,7 @@ def choose_distractors(rng: np.random.Generator, names: list[str], target: str,
 def _draw_target(rng: np.random.Generator, scenario: Scenario, target: str | None,
                  names: list[str]) -> tuple[ObjectInfo, np.ndarray, float]:
     cfg = scenario.scene
-    info = get_object(target or cfg.target or str(rng.choice(names)))
+    info = get_object(target or cfg.target or str(rng.choice(sorted(cfg.targets) or names)))
     xy = np.asarray(cfg.workspace_center, float) + rng.uniform(-TARGET_SPREAD, TARGET_SPREAD, 2)
     return info, xy, float(rng.uniform(-math.pi, math.pi))
 

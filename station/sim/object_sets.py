@@ -188,3 +188,34 @@ def scenario_packages(scenario) -> Packages:
     """Package folders a scenario's parsers need (its set's, the defaults, its own)."""
     return _packages(default_packages(), dict(scenario_objects(scenario).packages),
                      scenario.package_paths)
+
+
+def scenario_file(scenario) -> Path:
+    """A scenario file holding ``scenario`` (its object set and package folders included),
+    for processes that load a scenario by path (batch workers): content-addressed under
+    ``$XDG_CACHE_HOME/occgrasp/scenarios`` (default ``~/.cache``), written atomically."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    from perception.atomic_io import atomic_write_text
+
+    text = yaml_dump_typed(scenario)
+    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    path = root / "occgrasp" / "scenarios" / f"{digest}.yaml"
+    if not path.is_file() or path.read_text() != text:
+        atomic_write_text(path, text)
+    return path
+
+
+def check_templates(names, library, scenario) -> None:
+    """InputError naming the first of ``names`` without a template in ``library`` (a
+    ``TemplateLibrary``) and the command that builds it."""
+    missing = [n for n in names if n not in library]
+    if not missing:
+        return
+    spec = scenario.object_set
+    flags = "".join(f" --package-path {k}={v}" for k, v in sorted(scenario.package_paths.items()))
+    raise InputError(f"no template for {', '.join(missing)} in {library.root}; build "
+                     f"{'it' if len(missing) == 1 else 'them'} with: occgrasp templates build "
+                     f"--object-set {spec}{flags} --objects {','.join(missing)} "
+                     f"--out {library.root}")

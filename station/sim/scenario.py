@@ -57,6 +57,7 @@ class SceneConfig:
     min_objects: int = 3
     max_objects: int = 8
     target: str = ""  # empty = drawn with the seed
+    targets: list[str] = field(default_factory=list)  # targets drawn from these; empty = any
     visible_fraction: list[float] = field(default_factory=lambda: [0.4, 0.6])
     tolerance: float = 0.05
     workspace_center: list[float] = field(default_factory=lambda: [0.6, 0.0])
