@@ -154,12 +154,20 @@ def _visual(plant, inspector, body, where: str) -> tuple[str, str]:
     from pydrake.geometry import Mesh, Role
 
     frame = plant.GetBodyFrameIdOrThrow(body.index())
-    for gid in inspector.GetGeometries(frame, Role.kPerception):
+    seen = inspector.GetGeometries(frame, Role.kPerception)
+    if not seen:
+        raise InputError(f"{where}: no visual geometry on body {body.name()!r}: the camera "
+                         "would not see it")
+    for gid in seen:
         shape = inspector.GetShape(gid)
         if isinstance(shape, Mesh):
             mesh = Path(shape.source().path())
             if not mesh.is_file():
                 raise InputError(f"{where}: visual mesh not found: {mesh}")
+            if mesh.suffix.lower() == ".obj" and not re.search(
+                    r"^vn\s", mesh.read_text(errors="replace"), re.MULTILINE):
+                raise InputError(f"{where}: visual mesh {mesh} has no normals (vn lines); "
+                                 "Drake's renderer needs them")
             texture = _texture_of(mesh)
             if texture:
                 _check_texture(texture, where)

@@ -1,0 +1,227 @@
+"""Objects from model files (issue 32): object sets, catalog entries read by Drake's parser,
+templates of any set, refusals that name the file, and a pick of a user's own object."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from perception.errors import InputError
+from station.cli import main
+from station.sim.model_reader import read_model
+from station.sim.object_sets import LOCAL_DRAKE_MODELS, load_object_set
+
+SIMPLE_CUBOID = (Path(__import__("pydrake").__file__).parent / "share/drake/examples/"
+                 "kuka_iiwa_arm/models/objects/simple_cuboid.urdf")
+BOOK = "package://occgrasp/objects/book/book.urdf"
+needs_ycb = pytest.mark.skipif(not (LOCAL_DRAKE_MODELS / "ycb").is_dir(),
+                               reason="no local drake_models copy")
+SIZE = (0.09, 0.06, 0.04)  # the written box (m): fits the gripper's 110 mm stroke
+
+
+def _texture(path: Path, seed: int = 3) -> None:
+    """A feature-rich label: coloured blocks and words on a light ground."""
+    rng = np.random.default_rng(seed)
+    img = np.full((256, 256, 3), 235, np.uint8)
+    for _ in range(40):
+        x, y = rng.integers(0, 230, 2)
+        w, h = rng.integers(8, 40, 2)
+        cv2.rectangle(img, (int(x), int(y)), (int(x + w), int(y + h)),
+                      tuple(int(c) for c in rng.integers(0, 200, 3)), -1)
+    for k in range(8):
+        cv2.putText(img, f"OCC{k}G", (int(rng.integers(0, 150)), 30 + 28 * k),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.8, (20, 20, 120), 2)
+    cv2.imwrite(str(path), img)
+
+
+def _box_obj(path: Path, size: tuple[float, float, float], texture: str) -> None:
+    """A UV-mapped box OBJ (each face shows the whole texture) with its MTL."""
+    h = np.asarray(size) / 2
+    lines = [f"mtllib {path.stem}.mtl", "usemtl label"]
+    lines += ["vt 0 0", "vt 1 0", "vt 1 1", "vt 0 1"]
+    faces = []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            u, v = [a for a in range(3) if a != axis]
+            if sign < 0:
+                u, v = v, u
+            corners = []
+            for su, sv in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                p = np.zeros(3)
+                p[axis], p[u], p[v] = sign * h[axis], su * h[u], sv * h[v]
+                corners.append(p)
+            faces.append(corners)
+    for k, corners in enumerate(faces):
+        n = np.cross(corners[1] - corners[0], corners[2] - corners[1])
+        n /= np.linalg.norm(n)
+        if n @ corners[0] < 0:  # wind every face outwards
+            corners.reverse()
+            n = -n
+        lines += [f"v {p[0]:.5f} {p[1]:.5f} {p[2]:.5f}" for p in corners]
+        lines.append(f"vn {n[0]:.1f} {n[1]:.1f} {n[2]:.1f}")
+        lines.append(" ".join(["f"] + [f"{4 * k + i + 1}/{i + 1}/{k + 1}" for i in range(4)]))
+    path.write_text("\n".join(lines) + "\n")
+    path.with_suffix(".mtl").write_text(f"newmtl label\nKd 1 1 1\nmap_Kd {texture}\n")
+
+
+def write_sdf_object(folder: Path, name: str = "my_box", size=SIZE,
+                     collision: str | None = None, texture: bool = True) -> Path:
+    """An SDFormat object: a textured box mesh visual and a box collision (or ``collision``,
+    the inner XML of a <geometry>)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    if texture:
+        _texture(folder / f"{name}.png")
+    _box_obj(folder / f"{name}.obj", size, f"{name}.png")
+    x, y, z = size
+    mass = 0.15
+    geometry = collision or f"<box><size>{x} {y} {z}</size></box>"
+    path = folder / f"{name}.sdf"
+    path.write_text(f"""<?xml version="1.0"?>
+<sdf version="1.7">
+  <model name="{name}">
+    <link name="body_{name}">
+      <inertial><mass>{mass}</mass><inertia>
+        <ixx>{mass * (y * y + z * z) / 12}</ixx><iyy>{mass * (x * x + z * z) / 12}</iyy>
+        <izz>{mass * (x * x + y * y) / 12}</izz><ixy>0</ixy><ixz>0</ixz><iyz>0</iyz>
+      </inertia></inertial>
+      <visual name="visual"><geometry><mesh><uri>{name}.obj</uri></mesh></geometry></visual>
+      <collision name="collision"><geometry>{geometry}</geometry></collision>
+    </link>
+  </model>
+</sdf>
+""")
+    return path
+
+
+def write_set(path: Path, objects: list[str], packages: dict[str, str] | None = None) -> Path:
+    lines = []
+    if packages:
+        lines.append("package_paths:")
+        lines += [f"  {k}: {v}" for k, v in packages.items()]
+    lines.append("objects:")
+    lines += [f"  - {o}" for o in objects]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_written_sdf_object_is_catalog_entry_template_and_picked(tmp_path):
+    from station.datagen.template_builder import build_library
+    from station.sim.catalog import get_object, load_catalog
+    from station.sim.object_sets import scenario_file
+    from station.sim.scenario import load_scenario, with_object_set
+    from station.tasks.single import EpisodeConfig, run_episode
+
+    write_sdf_object(tmp_path / "models")
+    object_set = write_set(tmp_path / "set.yaml", ["models/my_box.sdf", BOOK])
+    scenario = with_object_set(load_scenario(), str(object_set))
+    assert load_object_set(str(object_set)).names == ("book", "my_box")
+    info = get_object("my_box")
+    assert (info.shape, info.size, info.mass, info.body) == ("box", SIZE, 0.15, "body_my_box")
+    assert info.texture.endswith("my_box.png") and info.contact_defaults
+    assert get_object("book") == load_catalog()["book"]  # a bundled model: its entry
+    lib = build_library(tmp_path / "lib", ["my_box"], "analytic", scenario=scenario,
+                        progress=False, rolls=1)
+    template = lib.get("my_box")
+    assert len(template.features) >= 40 and template.grasps
+    config = EpisodeConfig(method="oracle", visible_fraction=1.0,
+                           scenario=str(scenario_file(scenario)), target="my_box",
+                           library=str(tmp_path / "lib"))
+    record = run_episode(config, seed=1)
+    assert record["target"] == "my_box"
+    assert record["pick_success"], record["reason"]
+
+
+@needs_ycb
+def test_ycb_model_ignores_point_spheres_and_its_template_has_artwork(tmp_path):
+    from station.datagen.template_builder import build_library, feature_warnings
+    from station.sim.scenario import load_scenario, with_object_set
+
+    info = read_model("package://drake_models/ycb/004_sugar_box.sdf",
+                      (("drake_models", str(LOCAL_DRAKE_MODELS)),))
+    assert info.name == "004_sugar_box" and info.shape == "box" and not info.parts
+    assert np.allclose(info.size, (0.0867, 0.1703, 0.0391))
+    assert info.notes == ("8 point-contact spheres ignored",)
+    assert info.texture.endswith(".png") and info.visual.endswith(".gltf")
+    scenario = with_object_set(load_scenario(), "ycb")
+    lib = build_library(tmp_path / "lib", [info.name], "analytic", scenario=scenario,
+                        progress=False, rolls=1)
+    template = lib.get(info.name)
+    pixels = template.image[template.mask > 0].astype(float)
+    assert pixels.std(axis=0).mean() > 15.0  # printed artwork, not a flat colour
+    assert len(template.features) >= 60
+    assert feature_warnings(lib, [info.name], few=60) == []
+
+
+def _exit_2(capsys, object_set: Path, tmp_path: Path, *words: str) -> None:
+    code = main(["templates", "build", "--object-set", str(object_set), "--out",
+                 str(tmp_path / "out_lib"), "--grasps", "analytic"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    for word in (str(object_set), *words):
+        assert word in err, err
+
+
+def test_object_set_errors_exit_2_naming_the_file(tmp_path, capsys):
+    missing = write_set(tmp_path / "missing.yaml", ["nowhere/ghost.sdf"])
+    _exit_2(capsys, missing, tmp_path, "model file not found", "ghost.sdf")
+    unknown = write_set(tmp_path / "unknown.yaml", ["package://no_such_pkg/x.sdf"])
+    _exit_2(capsys, unknown, tmp_path, "unknown package 'no_such_pkg'")
+    write_sdf_object(tmp_path / "mesh", "mesh_box",
+                     collision="<mesh><uri>mesh_box.obj</uri></mesh>")
+    mesh = write_set(tmp_path / "mesh.yaml", ["mesh/mesh_box.sdf"])
+    _exit_2(capsys, mesh, tmp_path, "mesh_box.sdf", "non-convex collision mesh")
+    write_sdf_object(tmp_path / "a", "twin")
+    write_sdf_object(tmp_path / "b", "twin")
+    twins = write_set(tmp_path / "twins.yaml", ["a/twin.sdf", "b/twin.sdf"])
+    _exit_2(capsys, twins, tmp_path, "duplicate object name 'twin'")
+    write_sdf_object(tmp_path / "bad", "bad_tex", texture=False)
+    (tmp_path / "bad" / "bad_tex.png").write_bytes(b"not an image")
+    bad = write_set(tmp_path / "bad.yaml", ["bad/bad_tex.sdf"])
+    _exit_2(capsys, bad, tmp_path, "unreadable texture")
+    write_sdf_object(tmp_path / "none", "no_collision",
+                     collision="<sphere><radius>1e-7</radius></sphere>")
+    none = write_set(tmp_path / "none.yaml", ["none/no_collision.sdf"])
+    _exit_2(capsys, none, tmp_path, "no collision geometry")
+
+
+def test_simple_cuboid_and_multi_box_models_load_and_make_scenes(tmp_path):
+    from station.scenes import generate_scene
+    from station.sim.scenario import load_scenario, with_object_set
+
+    cuboid = read_model(str(SIMPLE_CUBOID))
+    assert (cuboid.shape, cuboid.size, cuboid.parts) == ("box", (0.059, 0.059, 0.056), ())
+    assert cuboid.contact_defaults  # Drake's model gives no contact properties
+    two = tmp_path / "tee.urdf"
+    two.write_text("""<?xml version="1.0"?>
+<robot name="tee"><link name="base_link">
+  <inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0"
+    iyz="0"/></inertial>
+  <visual><origin xyz="0 0 0.01"/><geometry><box size="0.12 0.03 0.02"/></geometry></visual>
+  <visual><origin xyz="0.07 0 0.01"/><geometry><box size="0.02 0.08 0.02"/></geometry></visual>
+  <collision><origin xyz="0 0 0.01"/><geometry><box size="0.12 0.03 0.02"/></geometry>
+  </collision>
+  <collision><origin xyz="0.07 0 0.01"/><geometry><box size="0.02 0.08 0.02"/></geometry>
+  </collision>
+</link></robot>
+""")
+    tee = read_model(str(two))
+    assert tee.shape == "box" and len(tee.parts) == 2 and tee.category == "compound"
+    assert np.allclose(tee.size, (0.14, 0.08, 0.02)) and tee.X_BO is not None
+    assert tee.labeler_shape().contains(np.zeros((1, 3)))[0]
+    object_set = write_set(tmp_path / "set.yaml", [str(SIMPLE_CUBOID), str(two), BOOK])
+    scenario = with_object_set(load_scenario(), str(object_set))
+    for target, family in (("simple_cuboid", "pile"), ("tee", "pile")):
+        scene = generate_scene(scenario, 2, (0.4, 0.6), target, family)
+        assert scene.target == target and 0.35 <= scene.visible_fraction <= 0.65
+
+
+def test_bundled_set_is_the_catalog_and_unknown_sets_are_refused(tmp_path):
+    from station.sim.catalog import load_catalog
+
+    assert load_object_set().names == tuple(sorted(load_catalog()))
+    assert load_object_set().key == ""
+    with pytest.raises(InputError, match="object set file not found"):
+        load_object_set(str(tmp_path / "nope.yaml"))
