@@ -55,6 +55,9 @@ def evaluate_sources(net: GraspNet, sources: Sequence[Source], rgb_only: bool = 
     from tqdm import tqdm
 
     jobs = [(src, i) for src in sources for i in src.ids]
+    if not jobs:
+        raise InputError(f"no image to evaluate in {', '.join(s.spec for s in sources)}: a "
+                         "score of 0 images would read as 0 %")
     if not rgb_only:
         check_depth_present(jobs)
     preds, truth = [], []
@@ -85,6 +88,10 @@ def evaluate_dataset(net: GraspNet, data: Path | str | Sequence[str], split_mode
     sources = [open_source(s) for s in specs]
     if not whole:
         sources[0].ids = split(sources[0].dataset, split_mode, fold, n_folds, seed)[1]
+        if not sources[0].ids:
+            raise InputError(f"fold {fold} of {n_folds} ({split_mode}-wise, seed {seed}) "
+                             f"holds no image of {specs[0]} ({len(sources[0].dataset.ids)} "
+                             "images): use fewer --folds or --all")
     result = evaluate_sources(net, sources, rgb_only, show, show_dir, progress)
     return {"split": "all" if whole else split_mode, "fold": None if whole else fold,
             "data": specs, **result}

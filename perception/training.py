@@ -149,20 +149,56 @@ def best_path(out: Path | str) -> Path:
     return out.with_name(out.stem + ".best.pt")
 
 
-def _initial_net(out: Path, backbone: str, init: str | Path | None, resume: bool):
+def _initial_net(out: Path, backbone: str | None, init: str | Path | None, resume: bool):
+    """(network, start step, checkpoint): ``backbone`` None takes the checkpoint's (``small``
+    for a new network); one that differs from the checkpoint's is refused."""
+    loaded = None
     if resume and out.exists():
         net, ckpt = GraspNet.load_checkpoint(out)  # InputError for a corrupt checkpoint
-        return net, int(ckpt.get("step", 0)), ckpt
-    if init:
-        return GraspNet.load_weights(init), 0, {}
+        loaded = (net, int(ckpt.get("step", 0)), ckpt, f"the --resume checkpoint {out}")
+    elif init:
+        loaded = (GraspNet.load_weights(init), 0, {}, f"the --init weights {init}")
+    if loaded is not None:
+        net, start, ckpt, what = loaded
+        if backbone is not None and net.config.backbone != backbone:
+            raise InputError(f"--backbone {backbone} but {what} is a {net.config.backbone} "
+                             f"network: drop --backbone or give {backbone} weights")
+        return net, start, ckpt
     try:
-        return GraspNet(config_for(backbone)), 0, {}
+        return GraspNet(config_for(backbone or "small")), 0, {}
     except ValueError as err:
         raise InputError(str(err)) from err
 
 
+def check_settings(epochs: float, batch_size: int, lr: float, checkpoint_every: int,
+                   val_every: int, minutes: float | None, n_folds: int, fold: int,
+                   use_all: bool) -> None:
+    """InputError naming the first flag whose value cannot train (nan, inf, <= 0, a fold
+    out of range): checked before any data is read."""
+    for flag, value in (("--epochs", epochs), ("--lr", lr)):
+        if not (math.isfinite(value) and value > 0):
+            raise InputError(f"{flag} must be a finite number > 0, got {value}")
+    for flag, value in (("--batch-size", batch_size), ("--checkpoint-every", checkpoint_every),
+                        ("--val-every", val_every)):
+        if value < 1:
+            raise InputError(f"{flag} must be >= 1 step, got {value}")
+    if minutes is not None and not (math.isfinite(minutes) and minutes > 0):
+        raise InputError(f"--minutes must be a finite number > 0, got {minutes}")
+    if not use_all:
+        check_fold(fold, n_folds)
+
+
+def check_fold(fold: int, n_folds: int) -> None:
+    """InputError unless ``--folds`` >= 2 and ``--fold`` in 0..folds-1."""
+    if n_folds < 2:
+        raise InputError(f"--folds must be >= 2 (one fold tests, the others train), got "
+                         f"{n_folds}; use --all for every image")
+    if not 0 <= fold < n_folds:
+        raise InputError(f"--fold must be in 0..{n_folds - 1} for --folds {n_folds}, got {fold}")
+
+
 def train(data: str | Sequence[str], out: Path | str, split_mode: str = "image",
-          fold: int = 0, backbone: str = "small", epochs: float = 30, batch_size: int = 8,
+          fold: int = 0, backbone: str | None = None, epochs: float = 30, batch_size: int = 8,
           lr: float = 1e-3, seed: int = 0, resume: bool = False, rgb_only: bool = False,
           n_folds: int = 5, use_all: bool = False, checkpoint_every: int = 200,
           progress: bool = True, init: str | Path | None = None,
@@ -177,17 +213,27 @@ def train(data: str | Sequence[str], out: Path | str, split_mode: str = "image",
     are scored every ``val_every`` steps and the best ones are written to ``out``'s
     ``.best.pt`` sibling. ``minutes`` time-boxes the training (counted over resumes).
     """
-    from perception.evaluation import evaluate_sources
+    from perception.evaluation import check_depth_present, evaluate_sources
 
     specs = [data] if isinstance(data, str | Path) else list(data)
     out = Path(out)
     net, start, ckpt = _initial_net(out, backbone, init, resume)
     t0 = time.time()
     sources = train_sources([str(s) for s in specs], split_mode, fold, n_folds, seed, use_all)
+    if not rgb_only:  # the RG-D network on a blank depth channel learns nothing of depth
+        check_depth_present([(s, i) for s in sources for i in s.ids])
     size = net.config.input_size
     pools = [[prepare_item(s.dataset.load(i), size, rgb_only) for i in s.ids] for s in sources]
     n_items = sum(map(len, pools))
     steps = int(math.ceil(epochs * n_items / batch_size))
+    if steps < 1 or not all(pools):
+        empty = [s.spec for s, pool in zip(sources, pools, strict=True) if not pool]
+        raise InputError(f"nothing to train on: {n_items} training images "
+                         f"({'none from ' + ', '.join(empty) if empty else f'{steps} steps'}); "
+                         "check --data, --fold/--folds or use --all")
+    if start >= steps:
+        raise InputError(f"{out} is already trained to step {start} of {steps}: nothing to "
+                         "resume (raise --epochs, or drop --resume to start over)")
     net.meta.update({"data": [s.spec for s in sources], "split": split_mode, "fold": fold,
                      "seed": seed, "n_folds": n_folds, "epochs": epochs,
                      "batch_size": batch_size, "lr": lr, "rgb_only": rgb_only,

@@ -51,6 +51,7 @@ DETECT = "detect --library {ws}/lib --target jello_box --scene {in}/scene.png"
 SYNTH = "dataset synth --images 1 --no-progress"
 EVAL = f"evaluate --episodes 1 --methods ours --no-progress --episode-fn {FN}"
 EVAL_CORNELL = "eval-cornell --all --data {in}/nodepth"
+TRAIN = "train --all --data {ws}/data --out {out}/x.pt"
 DETECT_WS = "detect --library {ws}/lib --target jello_box --scene {ws}/scene.png"
 
 CASES = [
@@ -165,6 +166,32 @@ CASES = [
     Case("evaluate-out-under-loop", EVAL + " --out {out}/loop/e", 2, "symlink loop"),
     Case("report-out-loop", "report {ws}/good {ws}/dev --mixed-splits --out {out}/loop", 2,
          "symlink loop"),
+    # training and evaluation flags that cannot work (issue 34)
+    Case("train-backbone-vs-init", TRAIN + " --backbone resnet18 --init {ws}/w.pt", 2,
+         "--backbone resnet18.*--init weights.*small", "{out}/x.pt"),
+    Case("train-backbone-vs-resume", "train --all --data {ws}/data --out {ws}/w.pt --resume "
+         "--backbone resnet50", 2, "--resume checkpoint.*small"),
+    Case("train-folds-1", "train --data {ws}/data --folds 1 --epochs 1 --out {out}/x.pt", 2,
+         "--folds must be >= 2", "{out}/x.pt"),
+    Case("train-no-depth", "train --all --epochs 1 --data {in}/nodepth --out {out}/x.pt", 2,
+         "no depth.*--rgb-only", "{out}/x.pt"),
+    Case("train-epochs-nan", TRAIN + " --epochs nan", 2, "--epochs must be a finite"),
+    Case("train-epochs-inf", TRAIN + " --epochs inf", 2, "--epochs must be a finite"),
+    Case("train-epochs-neg", TRAIN + " --epochs -1", 2, "--epochs must be a finite"),
+    Case("train-lr-nan", TRAIN + " --lr nan", 2, "--lr must be a finite"),
+    Case("train-lr-neg", TRAIN + " --lr -0.1", 2, "--lr must be a finite"),
+    Case("train-checkpoint-0", TRAIN + " --checkpoint-every 0", 2, "--checkpoint-every"),
+    Case("train-minutes-neg", TRAIN + " --minutes -1", 2, "--minutes must be"),
+    Case("train-val-every-0", TRAIN + " --val real --val-every 0", 2, "--val-every"),
+    Case("cornell-empty-fold", "eval-cornell --rgb-only --data {in}/nodepth --folds 5 --fold 4 "
+         f"--weights {WEIGHTS} --json {{out}}/r.json", 2, "fold 4 of 5.*holds no image",
+         "{out}/r.json"),
+    Case("cornell-folds-0", f"eval-cornell --data {{in}}/nodepth --folds 0 --weights {WEIGHTS}", 2,
+         "--folds must be >= 2"),
+    Case("weights-config-mismatch", EVAL_CORNELL + " --rgb-only --weights {in}/mismatch.pt", 2,
+         r"mismatch.pt: its config .*disagrees with its weights \(\d+ mismatched"),
+    Case("bench-cached-only-empty", "bench occlusion --scenes 1 --cached-only --out {out}/b "
+         "--no-progress", 2, "--cached-only: the scene cache .* missing or empty", "{out}/b"),
     Case("huge-scene", DETECT.replace("scene.png", "huge.png") + " --json {out}/d.json", 1,
          "shrunk to"),
 ]
@@ -222,6 +249,8 @@ def inputs(tmp_path_factory) -> Path:
 
     torch.save(torch.zeros(3), d / "tensor.pt")
     (d / "trunc.pt").write_bytes(WEIGHTS.read_bytes()[:5000])
+    ckpt = torch.load(WEIGHTS, weights_only=False)
+    torch.save({**ckpt, "config": {**ckpt["config"], "rpn_channels": 64}}, d / "mismatch.pt")
     cv2.imwrite(str(d / "huge.png"), np.full((1300, 1700, 3), 90, np.uint8))  # > 2 MP
     return d
 

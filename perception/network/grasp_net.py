@@ -72,7 +72,17 @@ class GraspNet:
                 raise TypeError(f"holds a {type(ckpt).__name__}, not an occgrasp checkpoint "
                                 "(a dict with 'config' and 'model', as `occgrasp train` writes)")
             model = FCGN(FCGNConfig.from_dict(ckpt["config"]))
-            model.load_state_dict(ckpt["model"])
+            try:
+                model.load_state_dict(ckpt["model"])
+            except RuntimeError as err:  # torch lists every key: say it in one line
+                lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+                detail = lines[1] if len(lines) > 1 else lines[0] if lines else ""
+                raise InputError(f"weights file {path}: its config (backbone "
+                                 f"{ckpt['config'].get('backbone')!r}) disagrees with its "
+                                 f"weights ({max(1, len(lines) - 1)} mismatched entries; "
+                                 f"first: {detail[:160]})") from None
+        except InputError:
+            raise
         except (pickle.UnpicklingError, KeyError, RuntimeError, TypeError, ValueError,
                 EOFError, AttributeError, OSError) as err:  # OSError: a truncated zip archive
             raise InputError(f"corrupt or incompatible weights file {path}: {err}") from err

@@ -74,6 +74,14 @@ def occlusion(args: argparse.Namespace) -> int:
         raise InputError("--scenes must be >= 1")
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
+    if args.cached_only:
+        from pathlib import Path
+
+        cache = Path(args.cache) if args.cache else Path(args.out) / "scenes"
+        if not cache.is_dir() or not any(cache.iterdir()):
+            raise InputError(f"--cached-only: the scene cache {cache} is missing or empty, so "
+                             "there is nothing to score; run without --cached-only to "
+                             "generate the scenes (or point --cache at a filled cache)")
     scenario = scenario_from(args)
     if scenario.object_set != BUNDLED:  # every object of the set is a target: templates first
         check_library(args, scenario, base_objects(list(scenario_objects(scenario).names)))

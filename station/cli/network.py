@@ -39,7 +39,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Train on the training part of a fold (seeded; tqdm progress with loss; "
                     "checkpoints every --checkpoint-every steps; --resume continues).")
     _data_args(p)
-    p.add_argument("--backbone", choices=_BACKBONES, default="small")
+    p.add_argument("--backbone", choices=_BACKBONES, default=None,
+                   help="network backbone (default: the --init/--resume weights' backbone, "
+                        "else small); one that differs from theirs is refused")
     p.add_argument("--epochs", type=float, default=30, help="passes over the training images")
     p.add_argument("--batch-size", type=int, default=8)
     p.add_argument("--lr", type=float, default=1e-3)
@@ -103,16 +105,18 @@ def run_train(args: argparse.Namespace) -> int:
     from perception.atomic_io import check_output_file, refuse_overwriting_inputs
     from perception.errors import InputError
     from perception.network.sources import REAL_VALIDATION
-    from perception.training import best_path, train
+    from perception.training import best_path, check_settings, train
 
     out = Path(args.out)
     refuse_overwriting_inputs([("--out", out), ("--out's best weights", best_path(out))],
                               [("--init", args.init)],
                               data_dirs(args.data) + data_dirs(args.val, "--val"))
     check_output_file(args.out)  # before training, not at the first checkpoint
-    torch.set_num_threads(max(1, args.threads))
-    if args.epochs <= 0 or args.batch_size <= 0:
-        raise InputError("--epochs and --batch-size must be positive")
+    check_settings(args.epochs, args.batch_size, args.lr, args.checkpoint_every,
+                   args.val_every, args.minutes, args.folds, args.fold, args.all)
+    if args.threads < 1:
+        raise InputError(f"--threads must be >= 1, got {args.threads}")
+    torch.set_num_threads(args.threads)
     weights = _source_weights(args.source_weights, len(args.data))
     val = [v for spec in args.val for v in (REAL_VALIDATION if spec == "real" else [spec])]
     summary = train(args.data, args.out, args.split, args.fold, args.backbone, args.epochs,
@@ -133,9 +137,11 @@ def run_eval(args: argparse.Namespace) -> int:
         check_output_file,
         refuse_overwriting_inputs,
     )
+    from perception.errors import InputError
     from perception.evaluation import evaluate_dataset, format_table
     from perception.network.grasp_net import GraspNet
     from perception.network.sources import REAL_VALIDATION
+    from perception.training import check_fold
 
     show_dir = args.show_dir or (Path(args.json).parent / "show" if args.json else Path("show"))
     refuse_overwriting_inputs([("--json", args.json),
@@ -143,6 +149,10 @@ def run_eval(args: argparse.Namespace) -> int:
                               [("--weights", args.weights)], data_dirs(args.data))
     if args.json:
         check_output_file(args.json)
+    if not args.all:
+        check_fold(args.fold, args.folds)
+    if args.show < 0:
+        raise InputError(f"--show must be >= 0, got {args.show}")
     torch.set_num_threads(max(1, args.threads))
     net = GraspNet.load_weights(args.weights)
     seed = args.seed if args.seed is not None else int(net.meta.get("seed", 0))
