@@ -1,8 +1,9 @@
-"""Detection with no named target: every template against one shared scene SIFT pass.
+"""Detection with no named target: every template against one shared scene feature pass.
 
-For clear-the-table picking nobody names the object: ``detect_any`` extracts the scene's SIFT
-features once, matches every template of the library against them (``transfer.detect`` with
-``scene_features``), scores each template's detection and lifts the best one to 3D grasps.
+For clear-the-table picking nobody names the object: ``detect_any`` extracts the scene's
+features once with the matcher (``matcher.extract``: SIFT, or XFeat for ``xfeat``), matches
+every template of the library against them (``transfer.detect`` with ``scene_features``),
+scores each template's detection and lifts the best one to 3D grasps.
 
 The score of a template's detection (0 when it failed or transferred no grasp)::
 
@@ -40,7 +41,6 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from perception.detection import DEPTH_INVALID, depth_is_valid, lift_detection
-from perception.features import extract
 from perception.grasp import GraspDetections
 from perception.matching import NO_FEATURES, make_matcher
 from perception.matching.base import Matcher
@@ -110,7 +110,7 @@ def detect_any(library: TemplateLibrary, color: np.ndarray, depth: np.ndarray | 
     base = {"target": "", "matcher": m.name, "templates": len(names)}
     if not depth_is_valid(depth):
         return GraspDetections([], DEPTH_INVALID, {**base, "wall_s": time.perf_counter() - t0})
-    scene = extract(color)
+    scene = m.extract(color)
     if len(scene) < 4:
         return GraspDetections([], NO_FEATURES, {**base, "wall_s": time.perf_counter() - t0})
     detections = {n: detect(library.get(n), color, depth, m, scene_features=scene)

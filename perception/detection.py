@@ -1,6 +1,7 @@
 """One template -> scene detection as 3D grasp candidates (the GraspDetector's core).
 
-``detect_candidates`` runs one SIFT pass on the scene (or takes shared ``scene_features``),
+``detect_candidates`` extracts the scene's features once with the matcher (``matcher.extract``:
+SIFT, or XFeat for ``xfeat``/``xfeat+lg``; or takes shared ``scene_features`` of that kind),
 matches the target's template, transfers its grasps and lifts them to top-down 3D grasps with
 the depth image. It never raises on bad data: failures come back as an empty
 ``GraspDetections`` with a reason (``no_features``, ``too_few_matches``, ``target_absent``,
@@ -14,7 +15,7 @@ import time
 import cv2
 import numpy as np
 
-from perception.features import SceneFeatures, extract
+from perception.features import SceneFeatures
 from perception.grasp import GraspDetections
 from perception.grasp3d import image_grasp_to_candidate
 from perception.matching import NO_FEATURES, make_matcher
@@ -80,7 +81,7 @@ def detect_candidates(template: Template, color: np.ndarray, depth: np.ndarray |
     m = make_matcher(matcher) if isinstance(matcher, str) else matcher
     if not depth_is_valid(depth):
         return GraspDetections([], DEPTH_INVALID, _diagnostics(None, template, m.name, t0))
-    fs = scene_features if scene_features is not None else extract(color)
+    fs = scene_features if scene_features is not None else m.extract(color)
     if len(fs) < 4:
         return GraspDetections([], NO_FEATURES, _diagnostics(None, template, m.name, t0))
     det = detect(template, color, depth, m, scene_features=fs)

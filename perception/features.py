@@ -5,11 +5,15 @@ descriptors) as numpy arrays, so a template's features can be saved to ``.npz`` 
 features can be shared by every template and every sliding window without re-extraction.
 ``kind`` names the extractor (``"sift"`` here; ``"xfeat"`` from ``perception.matching.xfeat``):
 features of different kinds are never matched against each other.
+``SceneFeatureCache`` extracts one image's features once per extractor (``FeatureSource``:
+every ``perception.matching`` matcher is one), so matchers that read the same kind share them.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -70,6 +74,40 @@ class Features:
 # Both sides use the same type; the aliases document which image a value came from.
 TemplateFeatures = Features
 SceneFeatures = Features
+
+
+class FeatureSource(Protocol):
+    """An extractor (every ``perception.matching`` matcher is one): the ``Features.kind`` it
+    makes, a versioned key of its settings (equal keys make equal features), and itself."""
+
+    feature_kind: str
+    feature_key: str
+
+    def extract(self, image: np.ndarray, mask: np.ndarray | None = None) -> Features: ...
+
+
+class SceneFeatureCache:
+    """One scene image's features, extracted once per ``feature_key`` (SIFT once for sift,
+    paper and ours; XFeat once for xfeat and xfeat+lg); ``seconds(source)`` is how long that
+    extraction took."""
+
+    def __init__(self, image: np.ndarray) -> None:
+        self.image = image
+        self._features: dict[str, tuple[Features, float]] = {}
+
+    def get(self, source: FeatureSource) -> Features:
+        """``source``'s features of the image (extracted on the first request for its key)."""
+        key = str(source.feature_key)
+        if key not in self._features:
+            t0 = time.perf_counter()
+            feats = source.extract(self.image)
+            self._features[key] = (feats, time.perf_counter() - t0)
+        return self._features[key][0]
+
+    def seconds(self, source: FeatureSource) -> float:
+        """Wall time of ``source``'s extraction (0 before :meth:`get`)."""
+        hit = self._features.get(str(source.feature_key))
+        return 0.0 if hit is None else hit[1]
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:

@@ -26,7 +26,6 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
 
 import cv2
 import numpy as np
@@ -39,7 +38,7 @@ from perception.atomic_io import (
     output_folder,
 )
 from perception.errors import InputError
-from perception.features import Features, extract
+from perception.features import Features, FeatureSource, extract
 from perception.grasp import Grasp
 from perception.readers import (  # noqa: F401  (re-exported: the template API reads these)
     ARCHIVE_ERRORS,
@@ -59,16 +58,6 @@ MIN_FEATURES = 20
 _NAME_RE = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
 VIEWS_DIR = "views"
 EXTRA_FEATURES = "features-{kind}.npz"  # cached features of a non-SIFT kind, in a view folder
-
-
-class FeatureSource(Protocol):
-    """What :meth:`Template.features_for` needs (every ``perception.matching`` matcher is one):
-    the ``Features.kind`` it reads, a versioned key of its settings, and its extractor."""
-
-    feature_kind: str
-    feature_key: str
-
-    def extract(self, image: np.ndarray, mask: np.ndarray | None = None) -> Features: ...
 
 
 @dataclass

@@ -12,7 +12,10 @@
   the object's centre, estimated from the template's whole outline, tip it in the hand).
 
 A template with several views (``Template.all_views``) is matched view by view against the
-same scene features (``match_views``); the transfer uses the view that matched best.
+same scene features (``match_views``); the transfer uses the view that matched best. Features
+are those of the matcher's kind: the scene's from ``matcher.extract`` (or shared by the
+caller), each view's from ``Template.features_for(matcher)`` (SIFT: the stored ones; XFeat:
+cached beside them), so every matcher of ``perception.matching.MATCHERS`` runs the same path.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from perception.features import SceneFeatures, TemplateFeatures, extract
+from perception.features import SceneFeatures, TemplateFeatures
 from perception.grasp import Grasp
 from perception.grasp_regions import flagged_fraction, region_points
 from perception.matching import make_matcher
@@ -244,6 +247,7 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
 NO_GRASP = "no_transferable_grasp"
 # The paper compares its matcher with "original SIFT" under the same eqs. (14)-(17) transfer;
 # ``plain`` (no occlusion reasoning at all) stays available as a weaker baseline.
+# Every other matcher (xfeat, xfeat+lg: the ``ours`` pipeline on other features) uses ``ours``.
 DEFAULT_TRANSFER = {"sift": "paper", "paper": "paper", "ours": "ours"}
 
 
@@ -259,6 +263,13 @@ def template_views(template) -> list:
     return getattr(template, "all_views", None) or [template]
 
 
+def view_features(view, matcher: Matcher) -> TemplateFeatures:
+    """``view``'s features of the kind ``matcher`` reads (``Template.features_for``); an
+    object without ``features_for`` offers its ``features``."""
+    features_for = getattr(view, "features_for", None)
+    return features_for(matcher) if features_for is not None else view.features
+
+
 def match_views(template, scene: SceneFeatures, matcher: Matcher,
                 n_estimate: int = VIEWS_ESTIMATED) -> tuple[int, MatchResult]:
     """(view index, result): the views of ``template`` (primary first; any object without
@@ -269,11 +280,12 @@ def match_views(template, scene: SceneFeatures, matcher: Matcher,
     wins (the best-ranked view's failure when none is). ``diagnostics`` gain ``view`` and
     ``views_tried`` (views matched in full)."""
     views = template_views(template)
+    feats = [view_features(v, matcher) for v in views]
     if len(views) == 1:
-        res = matcher.match(views[0].features, scene)
+        res = matcher.match(feats[0], scene)
         res.diagnostics.update(view=0, views_tried=1)
         return 0, res
-    initial = [matcher.initial_matches(v.features, scene) for v in views]
+    initial = [matcher.initial_matches(f, scene) for f in feats]
     order = sorted(range(len(views)), key=lambda i: (-len(initial[i]), i))
     results: dict[int, MatchResult] = {}
     for i in order:
@@ -281,7 +293,7 @@ def match_views(template, scene: SceneFeatures, matcher: Matcher,
         if results and (len(results) >= n_estimate and accepted
                         or not accepted and len(initial[i]) < matcher.min_inliers):
             break
-        results[i] = matcher.match(views[i].features, scene, initial[i])
+        results[i] = matcher.match(feats[i], scene, initial[i])
     accepted = [i for i in results if results[i].ok]
     best = max(accepted, key=lambda i: results[i].n_inliers) if accepted else order[0]
     results[best].diagnostics.update(view=best, views_tried=len(results))
@@ -312,15 +324,17 @@ def detect(template, scene_image: np.ndarray, scene_depth: np.ndarray | None = N
     """Find ``template`` (a ``templates.Template``, any of its views) in the scene and
     transfer the grasps of the view that matched best (``match_views``).
 
-    ``scene_features`` lets callers share one SIFT pass between templates. ``method`` is the
-    transfer (``"plain"``, ``"paper"`` or ``"ours"``), by default ``DEFAULT_TRANSFER``.
+    ``scene_features`` (of the matcher's kind) lets callers share one extraction between
+    templates; by default ``matcher.extract(scene_image)``. ``method`` is the transfer
+    (``"plain"``, ``"paper"`` or ``"ours"``), by default ``DEFAULT_TRANSFER``.
     """
     m = make_matcher(matcher) if isinstance(matcher, str) else matcher
-    fs = scene_features if scene_features is not None else extract(scene_image)
+    fs = scene_features if scene_features is not None else m.extract(scene_image)
     k, res = match_views(template, fs, m)
     template = template_views(template)[k]
+    tf = view_features(template, m)
     if not res.ok:
-        return Detection(res, [], template.features, fs, res.reason, k)
+        return Detection(res, [], tf, fs, res.reason, k)
     method = method or DEFAULT_TRANSFER.get(m.name, "ours")
     if method == "plain":
         grasps = transfer_plain(template.grasps, res)
@@ -328,7 +342,7 @@ def detect(template, scene_image: np.ndarray, scene_depth: np.ndarray | None = N
         grasps = transfer_ours(template.grasps, res, fs, template.image.shape[:2],
                                template.mask, scene_depth, **transfer_kw)
     elif method == "paper":
-        grasps = transfer_paper(template.grasps, res, template.features, fs, **transfer_kw)
+        grasps = transfer_paper(template.grasps, res, tf, fs, **transfer_kw)
     else:
         raise ValueError(f"unknown transfer method {method!r} (plain, paper or ours)")
-    return Detection(res, grasps, template.features, fs, None if grasps else NO_GRASP, k)
+    return Detection(res, grasps, tf, fs, None if grasps else NO_GRASP, k)

@@ -23,7 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``bench`` verb group."""
     _, verbs = verb_group(subparsers, "bench", "benchmarks")
     o = verbs.add_parser(
-        "occlusion", help="grasp success vs visible fraction for sift/paper/ours/network",
+        "occlusion", help="grasp success vs visible fraction per matcher and the network",
         description="Seeded station scenes at each visible fraction (cached under "
                     "OUT/scenes), scored against the visible analytic ground truth. Writes "
                     "OUT/occlusion.json, OUT/occlusion.png and OUT/occlusion_details.json.")
@@ -31,7 +31,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     o.add_argument("--levels", default="1.0,0.8,0.6,0.5,0.4,0.3",
                    help="visible fractions (default 1.0,0.8,0.6,0.5,0.4,0.3)")
     o.add_argument("--methods", default="sift,paper,ours,network",
-                   help="comma-separated subset of sift,paper,ours,network")
+                   help="comma-separated: network and matchers of "
+                        "perception.matching.MATCHERS (sift, paper, ours, xfeat, ...)")
     o.add_argument("--templates", type=int, choices=(1, 10), default=1,
                    help="templates matched per scene (the target's first; default 1)")
     o.add_argument("--library", default=None, help="template library (default: shipped)")

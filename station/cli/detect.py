@@ -4,15 +4,24 @@ from __future__ import annotations
 
 import argparse
 
-_MATCHERS = ("sift", "paper", "ours")
+
+def matcher_name(name: str) -> str:
+    """``name`` when it is a matcher of ``perception.matching.MATCHERS`` (argparse type)."""
+    from perception.matching import MATCHERS
+
+    if name not in MATCHERS:
+        raise argparse.ArgumentTypeError(f"unknown matcher {name!r}; choose from "
+                                         f"{', '.join(MATCHERS)}")
+    return name
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``detect`` verb."""
     p = subparsers.add_parser(
         "detect", help="detect a target's grasps in a scene image via its template",
-        description="Match the target's template to the scene (SIFT), transfer its grasps and "
-                    "write a Fig.-8-style figure and/or JSON. Exit 0 with grasps, 1 when none "
+        description="Match the target's template to the scene (SIFT or XFeat features, "
+                    "--matcher), transfer its grasps and write a Fig.-8-style figure and/or "
+                    "JSON. Exit 0 with grasps, 1 when none "
                     "was found (reason given), 2 on bad input.")
     p.add_argument("--library", required=True, help="template library folder")
     p.add_argument("--target", required=True, help="template (object) name")
@@ -20,7 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--depth", default=None, help="scene depth image (TIFF/PNG/NPY)")
     p.add_argument("--depth-scale", type=float, default=1.0,
                    help="metres per depth unit (default 1.0; 0.001 for millimetre PNGs)")
-    p.add_argument("--matcher", choices=_MATCHERS, default="ours", help="default: ours")
+    p.add_argument("--matcher", type=matcher_name, default="ours",
+                   help="a matcher of perception.matching.MATCHERS (sift, paper, ours, xfeat, "
+                        "...; xfeat needs the 'learned' extra); default: ours")
     p.add_argument("--out", default=None, help="figure PNG to write")
     p.add_argument("--json", default=None, help="JSON result file to write")
     p.set_defaults(func=run)
@@ -40,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
         downscale_scene,
         save_figure,
     )
+    from perception.matching import make_matcher
     from perception.templates import TemplateLibrary, read_depth, read_image
     from perception.transfer import detect
 
@@ -49,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     for path, image in ((args.out, True), (args.json, False)):
         if path:
             check_output_file(path, image)
+    matcher = make_matcher(args.matcher)  # exit 2 naming the extra when it is missing
     template = TemplateLibrary(args.library).get(args.target)
     scene = read_image(args.scene)
     depth = None
@@ -63,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"note: scene {args.scene} is {full[1]}x{full[0]} px; detecting on a copy "
               f"shrunk to {scene.shape[1]}x{scene.shape[0]} (scale {scale:.3f}); the JSON "
               "gives original pixels, the figure shows the shrunk scene")
-    det = detect(template, scene, depth, args.matcher)
+    det = detect(template, scene, depth, matcher)
     record = detection_record(args.target, args.matcher, det, scale)
     if args.out:
         view = template.all_views[det.view]  # the view that matched (a rolled can's side)

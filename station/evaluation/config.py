@@ -42,7 +42,7 @@ _VERSION_PACKAGES = {
     "opencv": ("opencv-python-headless", "opencv-python", "opencv-contrib-python"),
     "numpy": ("numpy",),
 }
-_METHOD_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+_METHOD_RE = re.compile(r"^[A-Za-z0-9_.+-]+$")  # a matcher name may hold "+" (xfeat+lg)
 _FN_RE = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
 
 

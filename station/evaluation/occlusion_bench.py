@@ -5,15 +5,17 @@ split (``test``: ``1_000_000, 1_000_001, ...``, held out; ``dev``: ``0, 1, ...``
 the parameters were tuned on; ``station.evaluation.seeds``) are cached
 (``station.scenes.bench_scenes``); the targets are the library's objects that are not look-alikes,
 in turn, and a seed whose scene cannot be generated is replaced by the next one after the
-range. Every method scores each scene: ``sift``, ``paper``, ``ours`` (template matching +
-transfer, ``perception.detection``) and ``network`` (the grasp network on the whole scene).
+range. Every method scores each scene: each matcher of ``perception.matching.MATCHERS``
+(``sift``, ``paper``, ``ours``, ``xfeat``, ...: template matching + transfer,
+``perception.detection``) and ``network`` (the grasp network on the whole scene).
 Per level and method: Cornell success of the best grasp and of the top 3 against the visible
 ground truth (scenes without any visible ground-truth grasp are not scored), median
 homography corner error of the template outline against the true homography (from the known
 template and scene poses), mean matched / inlier counts, the fraction of scenes with a
-homography, and the mean time per scene (scene SIFT included). Each level also reports how
-many scenes the oracle could not grasp collision-free (``ungraspable``, counted, still
-scored) and the mean scene generation time.
+homography, and the mean time per scene (the scene's feature extraction included: SIFT's
+for sift/paper/ours, XFeat's for xfeat; each kind is extracted once per scene). Each level
+also reports how many scenes the oracle could not grasp collision-free (``ungraspable``,
+counted, still scored) and the mean scene generation time.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ import numpy as np
 
 from perception.atomic_io import atomic_output, atomic_write_json, output_folder
 from perception.detection import detect_candidates
-from perception.features import extract
+from perception.features import SceneFeatureCache
+from perception.matching import MATCHERS as MATCHER_CLASSES
 from perception.matching import corner_error, make_matcher
 from perception.metric import is_correct, topk_correct
 from perception.templates import Template, TemplateLibrary
@@ -39,7 +42,7 @@ from station.scenes.bench_scenes import BenchScene, get_scene
 
 log = logging.getLogger(__name__)
 LEVELS = (1.0, 0.8, 0.6, 0.5, 0.4, 0.3)
-MATCHERS = ("sift", "paper", "ours")
+MATCHERS = tuple(MATCHER_CLASSES)  # every matcher is a method
 METHODS = (*MATCHERS, "network")
 MAX_EXTRA_SEEDS = 20  # seeds beyond N tried when some scenes cannot be generated
 
@@ -88,12 +91,13 @@ def bench_templates(lib: TemplateLibrary, target: str, n: int) -> list[Template]
 
 
 def score_matcher(scene: BenchScene, templates: Sequence[Template], matcher,
-                  sift_s: float, scene_features) -> dict:
-    """One scene, one matcher: success, top-3, corner error, counts, time (ms)."""
+                  extract_s: float, scene_features) -> dict:
+    """One scene, one matcher: success, top-3, corner error, counts, time (ms: its scene
+    feature extraction, ``extract_s``, included)."""
     t0 = time.perf_counter()
     dets = [detect_candidates(t, scene.color, scene.depth, scene.K, scene.X_WC, matcher,
                               scene_features) for t in templates]
-    elapsed = sift_s + time.perf_counter() - t0
+    elapsed = extract_s + time.perf_counter() - t0
     det, diag = dets[0], dets[0].diagnostics or {}
     grasps = [c.image_grasp for c in det.candidates]
     M = diag.get("homography")
@@ -120,14 +124,17 @@ def score_network(scene: BenchScene, net) -> dict:
 
 
 def score_scene(scene: BenchScene, lib: TemplateLibrary, methods: Sequence[str],
-                n_templates: int, net=None) -> dict[str, dict]:
-    """Every method on one scene (one shared scene SIFT pass for the matchers)."""
-    t0 = time.perf_counter()
-    fs = extract(scene.color)
-    sift_s = time.perf_counter() - t0
+                n_templates: int, net=None, matchers: dict | None = None) -> dict[str, dict]:
+    """Every method on one scene (one shared scene extraction per feature kind for the
+    matchers; ``matchers``: built ones by name, else each is made here)."""
+    scene_fs = SceneFeatureCache(scene.color)
     templates = bench_templates(lib, scene.target, n_templates)
-    out = {m: score_matcher(scene, templates, make_matcher(m), sift_s, fs)
-           for m in methods if m in MATCHERS}
+    out = {}
+    for name in methods:
+        if name in MATCHERS:
+            m = (matchers or {}).get(name) or make_matcher(name)
+            fs = scene_fs.get(m)
+            out[name] = score_matcher(scene, templates, m, scene_fs.seconds(m), fs)
     if "network" in methods and net is not None:
         out["network"] = score_network(scene, net)
     return out
@@ -152,6 +159,18 @@ def aggregate(rows: list[dict]) -> dict:
             "found": _mean(r["found"] for r in rows),
             "scored": len(scored), "scenes": len(rows),
             "ungraspable": sum(1 for r in rows if r.get("graspable") is False)}
+
+
+def warm_matchers(lib: TemplateLibrary, methods: Sequence[str]) -> dict:
+    """The matchers among ``methods``, built once, with every library view's features of
+    their kinds made (XFeat's are computed once and cached in the library, like the stored
+    SIFT), so a scene's time is its own work."""
+    matchers = {m: make_matcher(m) for m in methods if m in MATCHERS}
+    for m in matchers.values():
+        for name in lib.names():
+            for view in lib.get(name).all_views:
+                view.features_for(m)
+    return matchers
 
 
 def load_network(weights: str | Path | None):
@@ -195,6 +214,7 @@ def run_occlusion_bench(out_dir: str | Path, scenes: int = 30,
     names = [n for n in lib.names() if n in pool] or lib.names()
     notes = [f"{n_templates} template(s) matched per scene; library {lib.root}; "
              f"split {split}, family {family}"]
+    matchers = warm_matchers(lib, methods)  # MissingExtraError before any scene is made
     net = None
     if "network" in methods:
         net, note = load_network(weights or DEFAULT_WEIGHTS)
@@ -224,7 +244,7 @@ def run_occlusion_bench(out_dir: str | Path, scenes: int = 30,
                 continue
             done += 1
             bar.update(1)
-            result = score_scene(scene, lib, list(rows), n_templates, net)
+            result = score_scene(scene, lib, list(rows), n_templates, net, matchers)
             for m, r in result.items():
                 r["gt"] = bool(scene.ground_truth)
                 r["graspable"] = scene.spec.graspable
