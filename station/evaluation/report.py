@@ -104,6 +104,7 @@ def summarize_method(records: Sequence[Mapping[str, Any]], *, workers: int = 1,
         "pick_success_graspable": _round(picked_g / n_g) if n_g else None,
         "detection_success": _round(detected / n_detect) if n_detect else None,
         "by_visible": by_visible,
+        "by_object": by_object(records),
         "episodes_per_min": _round(60.0 * workers / wall) if wall else None,
         "mean_stage_wall_s": {s: v for s, v in stage_means.items() if v is not None},
         "occluder_disturbed": _mean_flag(records, "occluder_disturbed"),
@@ -116,6 +117,19 @@ def summarize_method(records: Sequence[Mapping[str, Any]], *, workers: int = 1,
         "errors": sum(r.get("status") in UNPICKED for r in every),
         "status": {s: sum(r.get("status") == s for r in every) for s in STATUSES},
     }
+
+
+def by_object(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Pick success per target object: ``{target: {n, pick_success, ci95, graspable}}``
+    (``graspable``: scenes where the oracle has a collision-free top-down grasp; an object
+    no top-down grasp can hold where it rests shows 0 there, never left out)."""
+    out = {}
+    for target in sorted({str(r["target"]) for r in records if r.get("target")}):
+        mine = [r for r in records if r.get("target") == target]
+        k, m = sum(r.get("pick_success") is True for r in mine), len(mine)
+        out[target] = {"n": m, "pick_success": _round(k / m), "ci95": _ci(k, m),
+                       "graspable": sum(r.get("graspable") is True for r in mine)}
+    return out
 
 
 def _mean_flag(records: Iterable[Mapping[str, Any]], name: str) -> float | None:
@@ -183,6 +197,16 @@ def format_table(summary: Mapping[str, Any]) -> str:
                          f"{cell['pick_success']:.2f} ({cell['n']}) "
                          f"[{cell['ci95'][0]:.2f}, {cell['ci95'][1]:.2f}]")
         lines.append(f"{name:<10}" + "".join(f"{c:<24}" for c in cells))
+    objects = sorted({t for m in methods.values() for t in m.get("by_object", {})})
+    if len(objects) > 1:
+        lines += ["", "pick success by target object: rate (n, graspable scenes)",
+                  f"{'object':<24}" + "".join(f"{name:<18}" for name in methods)]
+        for t in objects:
+            cells = [(m.get("by_object") or {}).get(t) for m in methods.values()]
+            lines.append(f"{t:<24}" + "".join(
+                "-".ljust(18) if c is None else
+                f"{c['pick_success']:.2f} ({c['n']}, {c['graspable']})".ljust(18)
+                for c in cells))
     return "\n".join(line.rstrip() for line in lines)
 
 
