@@ -213,9 +213,13 @@ def check_templates(names, library, scenario) -> None:
     missing = [n for n in names if n not in library]
     if not missing:
         return
+    from station.sim.paths import DEFAULT_LIBRARY
+
     spec = scenario.object_set
     flags = "".join(f" --package-path {k}={v}" for k, v in sorted(scenario.package_paths.items()))
+    shipped = Path(library.root).resolve() == DEFAULT_LIBRARY.resolve()
+    out = f"templates_{Path(spec).stem}" if shipped else str(library.root)
     raise InputError(f"no template for {', '.join(missing)} in {library.root}; build "
                      f"{'it' if len(missing) == 1 else 'them'} with: occgrasp templates build "
-                     f"--object-set {spec}{flags} --objects {','.join(missing)} "
-                     f"--out {library.root}")
+                     f"--object-set {spec}{flags} --objects {','.join(missing)} --out {out}"
+                     + (f" (then pass --library {out})" if shipped else ""))
