@@ -225,3 +225,26 @@ def test_bundled_set_is_the_catalog_and_unknown_sets_are_refused(tmp_path):
     assert load_object_set().key == ""
     with pytest.raises(InputError, match="object set file not found"):
         load_object_set(str(tmp_path / "nope.yaml"))
+
+
+@pytest.mark.slow
+@needs_ycb
+@pytest.mark.parametrize("method", ["oracle", "ours"])
+def test_real_iiwa_and_wsg_build_and_pick_offline(method):
+    """``robot: drake_models`` from the local package copy: the iiwa 14 with its primitive
+    collision geometry and the WSG 50 (grasp frame from the directives) pick once."""
+    from station.sim.builder import build_station
+    from station.sim.object_sets import scenario_file
+    from station.sim.scenario import load_scenario
+    from station.tasks.single import EpisodeConfig, run_episode
+
+    scenario = load_scenario(overrides="robot: drake_models")
+    station = build_station(scenario)
+    arm = station.plant.GetModelInstanceByName("iiwa")
+    collision = [g for b in station.plant.GetBodyIndices(arm)
+                 for g in station.plant.GetCollisionGeometriesForBody(station.plant.get_body(b))]
+    assert collision  # the planner checks the arm's own geometry
+    config = EpisodeConfig(method=method, visible_fraction=0.5,
+                           scenario=str(scenario_file(scenario)))
+    record = run_episode(config, seed=2)
+    assert record["pick_success"], record["reason"]

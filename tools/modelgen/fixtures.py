@@ -88,12 +88,25 @@ def _weld(parent: str, child: str, xyz: tuple[float, ...], rpy_deg: tuple[float,
     )
 
 
+# The real WSG 50 (with tips) has no grasp frame: its fingertips reach 0.118 m along body +y.
+_REAL_GRASP_FRAME = (
+    "- add_frame:\n"
+    "    name: wsg::grasp_frame\n"
+    "    X_PF:\n"
+    "      base_frame: wsg::body\n"
+    "      translation: [0, 0.1005, 0]\n"
+)
+
+
 def directives(home: tuple[float, ...], real: bool = False) -> str:
     """Station model directives; `real` uses drake_models' iiwa14 and WSG 50 instead."""
     if real:
-        arm = "package://drake_models/iiwa_description/sdf/iiwa14_no_collision.sdf"
+        arm = "package://drake_models/iiwa_description/urdf/iiwa14_primitive_collision.urdf"
         gripper = "package://drake_models/wsg_50_description/sdf/schunk_wsg_50_with_tip.sdf"
-        note = "# Real Drake models (needs internet to fetch drake_models).\n"
+        note = ("# Real Drake models: drake_models from a local copy (a package path, see\n"
+                "# station.sim.object_sets) or Drake's download. The arm with its primitive\n"
+                "# collision geometry (the planner checks it); grasp_frame 17.5 mm above the\n"
+                "# fingertips, as on the bundled gripper.\n")
     else:
         arm = "package://occgrasp/arm/iiwa14.sdf"
         gripper = "package://occgrasp/gripper/wsg50.sdf"
@@ -120,6 +133,7 @@ def directives(home: tuple[float, ...], real: bool = False) -> str:
         "        left_finger_sliding_joint: [-0.0535]\n"
         "        right_finger_sliding_joint: [0.0535]\n"
         + _weld("iiwa::iiwa_link_7", "wsg::body", (0, 0, 0.114), (90, 0, 90))
+        + (_REAL_GRASP_FRAME if real else "")
         + "- add_model:\n"
         "    name: bin\n"
         "    file: package://occgrasp/bin/bin.urdf\n"
