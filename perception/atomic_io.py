@@ -103,21 +103,37 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     block ends without error the temporary file is fsync'd and renamed to ``path``. On error
     it is removed and ``path`` is left as it was. The parent folder is created."""
     path = check_output_file(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f"{STAGING_PREFIX}{path.name}.tmp-",
-                                suffix=path.suffix, dir=path.parent)
+    with _naming(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f"{STAGING_PREFIX}{path.name}.tmp-",
+                                    suffix=path.suffix, dir=path.parent)
     os.close(fd)
     tmp = Path(name)
     try:
-        os.chmod(tmp, _mode(0o666))  # mkstemp makes 0600: give what open() would
-        yield tmp
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        with _naming(path, tmp):
+            os.chmod(tmp, _mode(0o666))  # mkstemp makes 0600: give what open() would
+            yield tmp
+            with open(tmp, "rb+") as f:
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     _fsync_dir(path.parent)
+
+
+@contextlib.contextmanager
+def _naming(path: Path, tmp: Path | None = None) -> Iterator[None]:
+    """Re-raise a file-system error (a full disk, a permission) of writing ``path`` through
+    its hidden temporary file as one naming ``path``: the user never heard of the other."""
+    try:
+        yield
+    except OSError as err:
+        named = {None, str(tmp) if tmp else None, str(path.parent), str(path)}
+        if err.filename is not None and str(err.filename) not in named and not str(
+                err.filename).startswith(str(path.parent / STAGING_PREFIX)):
+            raise  # another file's error: it names its own
+        raise type(err)(err.errno, err.strerror or str(err), str(path)) from err
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
@@ -159,9 +175,10 @@ def atomic_folder(dest: str | os.PathLike) -> Iterator[Path]:
     dest = Path(dest)
     if dest.exists() and not dest.is_dir():
         raise InputError(f"cannot write folder {dest}: a file of that name exists")
-    _prepare_parent(dest)
-    staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{dest.name}.staging-",
-                                    dir=dest.parent))
+    with _naming(dest):
+        _prepare_parent(dest)
+        staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{dest.name}.staging-",
+                                        dir=dest.parent))
     try:
         os.chmod(staging, _mode(0o777))  # mkdtemp makes 0700
         yield staging

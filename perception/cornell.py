@@ -196,7 +196,12 @@ class CornellDataset:
 
     def object_of(self, image_id: int) -> str:
         if image_id not in self.objects:
-            raise InputError(f"image {image_id} has no object id in {self.root / MAPPING_FILE}")
+            path = self.root / MAPPING_FILE
+            if not path.is_file():
+                raise InputError(f"{self.root} has no {MAPPING_FILE} (image -> object "
+                                 f"mapping): selecting by object (@objects=, @except=, "
+                                 f"--split object) needs one, e.g. {path}")
+            raise InputError(f"image {image_id} has no object id in {path}")
         return self.objects[image_id]
 
     def has_depth(self, image_id: int) -> bool:

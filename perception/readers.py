@@ -103,11 +103,24 @@ def validate_intrinsics(K: np.ndarray, where: str) -> np.ndarray:
     return K
 
 
-def read_intrinsics(path: str | Path) -> np.ndarray:
-    """3x3 K from JSON: ``{"K": [[..],[..],[..]]}`` or ``{"fx", "fy", "cx", "cy"}``."""
+def _has_bool(value: object) -> bool:
+    if isinstance(value, list):
+        return any(_has_bool(v) for v in value)
+    return isinstance(value, bool)
+
+
+def read_intrinsics(path: str | Path, image_shape: Sequence[int] | None = None) -> np.ndarray:
+    """3x3 K from JSON: ``{"K": [[..],[..],[..]]}`` or ``{"fx", "fy", "cx", "cy"}``; with
+    ``image_shape`` the principal point must lie in the image. ``true``/``false`` are not
+    numbers here (JSON's booleans would read as 1 and 0)."""
     p = Path(path)
     try:
         data = json.loads(p.read_text())
+        if isinstance(data, dict):
+            bad = [k for k in ("K", "fx", "fy", "cx", "cy") if _has_bool(data.get(k))]
+            if bad:
+                raise InputError(f"intrinsics file {p}: {', '.join(bad)} must be numbers, "
+                                 f"got {', '.join(repr(data[k]) for k in bad)}")
         if "K" in data:
             K = np.asarray(data["K"], dtype=float).reshape(3, 3)
         else:
@@ -115,9 +128,17 @@ def read_intrinsics(path: str | Path) -> np.ndarray:
                          dtype=float)
     except FileNotFoundError as err:
         raise InputError(f"intrinsics file not found: {p}") from err
+    except InputError:
+        raise
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise InputError(f"bad intrinsics file {p}: need K (3x3) or fx, fy, cx, cy") from err
-    return validate_intrinsics(K, f"intrinsics file {p}")
+    K = validate_intrinsics(K, f"intrinsics file {p}")
+    if image_shape is not None:
+        h, w = int(image_shape[0]), int(image_shape[1])
+        if not (0 <= K[0, 2] <= w and 0 <= K[1, 2] <= h):
+            raise InputError(f"intrinsics file {p}: principal point (cx={K[0, 2]:g}, "
+                             f"cy={K[1, 2]:g}) lies outside the {w}x{h} image")
+    return K
 
 
 def validate_grasps(grasps: Sequence[Grasp], image_shape: Sequence[int], where: str) -> None:

@@ -192,6 +192,20 @@ CASES = [
          r"mismatch.pt: its config .*disagrees with its weights \(\d+ mismatched"),
     Case("bench-cached-only-empty", "bench occlusion --scenes 1 --cached-only --out {out}/b "
          "--no-progress", 2, "--cached-only: the scene cache .* missing or empty", "{out}/b"),
+    # flags that would do nothing, values that cannot be (issue 34)
+    Case("objects-without-clear", EVAL + " --objects 5 --out {out}/e", 2,
+         "--objects needs --task clear", "{out}/e"),
+    Case("rounds-empty", "evaluate --task clear --methods ours --rounds  --out {out}/e", 2,
+         "--rounds must be", "{out}/e"),
+    Case("rounds-and-episodes", "evaluate --task clear --methods ours --rounds 1 --episodes 7 "
+         "--out {out}/e", 2, "--rounds or --episodes, not both", "{out}/e"),
+    Case("timeout-inf", EVAL + " --timeout inf --out {out}/e", 2, "timeout must be a finite",
+         "{out}/e"),
+    Case("cx-huge", ADD_G + " --intrinsics {in}/k_cx.json", 2, "k_cx.json.*principal point"),
+    Case("fx-true", ADD_G + " --intrinsics {in}/k_true.json", 2, "k_true.json.*fx must be"),
+    Case("mask-empty", ADD_G + " --mask {in}/zero_mask.png", 2, "empty mask"),
+    Case("objects-no-mapping", "eval-cornell --rgb-only --data {in}/nodepth@objects=mug "
+         f"--weights {WEIGHTS}", 2, "nodepth has no z.txt"),
     Case("huge-scene", DETECT.replace("scene.png", "huge.png") + " --json {out}/d.json", 1,
          "shrunk to"),
 ]
@@ -223,7 +237,7 @@ def inputs(tmp_path_factory) -> Path:
     h, w = t.shape[:2]
     cv2.imwrite(str(d / "t.png"), t)
     cv2.imwrite(str(d / "flat.png"), np.full_like(t, 128))
-    cv2.imwrite(str(d / "small.png"), np.zeros((h // 2, w // 2), np.uint8))
+    cv2.imwrite(str(d / "small.png"), np.full((h // 2, w // 2), 255, np.uint8))
     box = np.array([[30, 40], [70, 40], [70, 60], [30, 60]], float)
     _grasp_file(d / "g.txt", box)
     _grasp_file(d / "g_zero.txt", np.repeat(box[:1], 4, axis=0))
@@ -232,6 +246,9 @@ def inputs(tmp_path_factory) -> Path:
     for name, k in (("fx0", {"fx": 0, "fy": 500}), ("fyneg", {"fx": 500, "fy": -5}),
                     ("nan", {"fx": float("nan"), "fy": 500})):
         (d / f"k_{name}.json").write_text(json.dumps({**k, "cx": w / 2, "cy": h / 2}))
+    (d / "k_cx.json").write_text(json.dumps({"fx": 500, "fy": 500, "cx": 1e9, "cy": h / 2}))
+    (d / "k_true.json").write_text(json.dumps({"fx": True, "fy": 500, "cx": w / 2, "cy": h / 2}))
+    cv2.imwrite(str(d / "zero_mask.png"), np.zeros((h, w), np.uint8))
     scene = np.full((240, 320, 3), 90, np.uint8)
     scene[60:60 + h, 80:80 + w] = t
     cv2.imwrite(str(d / "scene.png"), scene)

@@ -105,3 +105,45 @@ def test_bad_runtime_env_is_refused_before_any_write(tmp_path, capsys, env, matc
     assert main(argv) == 2
     assert re.search(match, capsys.readouterr().err)
     assert not out.exists()
+
+
+def test_closed_stdout_still_writes_every_file(tmp_path):
+    """`occgrasp evaluate ... | head -1`: the reader is gone before the first line; the batch's
+    summary.json and plots are written all the same, and the exit is quiet (141, no trace)."""
+    out = tmp_path / "batch"
+    argv = _evaluate(out)
+    argv.remove("--no-plots")
+    read, write = os.pipe()
+    os.close(read)  # every write to stdout fails with EPIPE
+    proc = subprocess.run(argv, stdout=write, stderr=subprocess.PIPE, text=True, timeout=120,
+                          cwd=ROOT, env=_env())
+    os.close(write)
+    assert proc.returncode == 141, proc.stderr
+    assert "Traceback" not in proc.stderr and "Broken pipe" not in proc.stderr, proc.stderr
+    assert (out / "summary.json").is_file() and (out / "pick_success_vs_visible.png").is_file()
+
+
+def test_workers_are_capped_at_the_cpus_unless_forced(tmp_path, capsys):
+    from station.evaluation.config import cap_workers
+
+    argv = ["evaluate", "--episodes", "1", "--methods", "ours", "--no-progress", "--no-plots",
+            "--episode-fn", FN, "--out", str(tmp_path), "--workers", "1000"]
+    assert main(argv) in (0, 1)
+    assert "--workers 1000 capped at" in capsys.readouterr().err
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["settings"]["workers"] == os.cpu_count()
+    assert cap_workers(1000, force=True) == 1000
+
+
+@pytest.mark.parametrize("error", [OSError(28, "No space left on device"),
+                                   PermissionError(13, "Permission denied", "TMP")])
+def test_write_errors_name_the_output_not_its_temporary_file(tmp_path, error):
+    from perception.atomic_io import atomic_output
+
+    target = tmp_path / "d.json"
+    with pytest.raises(OSError) as caught, atomic_output(target) as tmp:
+        if error.filename == "TMP":
+            error = PermissionError(13, "Permission denied", str(tmp))
+        raise error
+    assert caught.value.filename == str(target) and caught.value.errno == error.errno
+    assert os.listdir(tmp_path) == []  # no hidden temporary file left

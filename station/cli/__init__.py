@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.util
+import os
 import sys
 import zipfile
 
@@ -70,6 +71,15 @@ def describe_error(err: BaseException) -> str:
     return str(err) or type(err).__name__
 
 
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's last flush raises nothing more."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every available subcommand registered."""
     parser = argparse.ArgumentParser(
@@ -94,6 +104,13 @@ def main(argv: list[str] | None = None) -> int:
                     if v)
     try:
         code = int(args.func(args) or 0)
+    except BrokenPipeError as err:
+        if err.filename is not None:
+            print(f"occgrasp {verb}: error: {describe_error(err)}", file=sys.stderr)
+            code = 2
+        else:  # stdout closed by its reader (`| head`): every file is written; stop quietly
+            _silence_stdout()
+            code = 141  # 128 + SIGPIPE, what a shell reports for a killed writer
     except expected_errors() as err:
         print(f"occgrasp {verb}: error: {describe_error(err)}", file=sys.stderr)
         code = 2

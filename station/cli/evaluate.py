@@ -14,7 +14,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "evaluate", help="run seeded pick episodes over methods and occlusion levels",
         description="Headless batch evaluation; rerunning the same command resumes.")
-    p.add_argument("--episodes", default="20", help="scenes per method (default 20)")
+    p.add_argument("--episodes", default=None, help="scenes per method (default 20)")
     p.add_argument("--task", choices=("single", "retrieve", "clear"), default="single",
                    help="single: one named target per episode (default); retrieve: the same "
                         "target, moving up to --declutter objects off it first "
@@ -22,7 +22,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         "named (station.tasks.clear)")
     p.add_argument("--declutter", default=None,
                    help="--task retrieve: removal grasps allowed before the target (4)")
-    p.add_argument("--objects", default="5", help="objects per clear-the-table round (5)")
+    p.add_argument("--objects", default=None,
+                   help="--task clear: objects per clear-the-table round (5)")
     p.add_argument("--rounds", default=None, help="--task clear: rounds per method (= --episodes)")
     p.add_argument("--retries", default=None,
                    help="--task clear: missed grasps an attempt retries inside itself (0..3; "
@@ -34,7 +35,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help=f"comma-separated, from {','.join(KNOWN_METHODS)}")
     p.add_argument("--visible", default="0.3:1.0",
                    help="visible-fraction range LO:HI to draw targets from (default 0.3:1.0)")
-    p.add_argument("--workers", default="1", help="worker processes (default 1)")
+    p.add_argument("--workers", default="1",
+                   help="worker processes (default 1; capped at the machine's CPUs)")
+    p.add_argument("--force-workers", action="store_true",
+                   help="start --workers processes even beyond the machine's CPUs")
     p.add_argument("--seed", default="0", help="batch seed (default 0)")
     p.add_argument("--out", required=True, help="output directory (resumed if it exists)")
     p.add_argument("--timeout", default=None,
@@ -107,6 +111,20 @@ def parse_methods(text: str) -> tuple[str, ...]:
     return tuple(m.strip() for m in text.split(",") if m.strip())
 
 
+def _check_counts(args: argparse.Namespace) -> None:
+    """Refuse the flags that would do nothing: ``--objects`` outside ``--task clear``,
+    ``--rounds`` with ``--episodes`` (a clear batch counts rounds), an empty ``--rounds``;
+    then fill in the defaults (20 episodes, 5 objects)."""
+    if args.task != "clear" and args.objects is not None:
+        raise InputError("--objects needs --task clear (objects per round)")
+    if args.rounds is not None and args.episodes is not None:
+        raise InputError("--task clear counts rounds: give --rounds or --episodes, not both")
+    if args.rounds is not None and not args.rounds.strip():
+        raise InputError("--rounds must be a number of rounds, got ''")
+    args.episodes = args.episodes if args.episodes is not None else "20"
+    args.objects = args.objects if args.objects is not None else "5"
+
+
 def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]:
     """(episodes, episode function, scene family, timeout) for ``--task``: ``retrieve`` runs
     ``station.tasks.retrieve`` with ``--declutter`` removals; ``clear`` runs
@@ -120,6 +138,7 @@ def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]
         raise InputError("--retries needs --task clear")
     if args.task != "clear" and args.pushes is not None:
         raise InputError("--pushes needs --task clear")
+    _check_counts(args)
     if args.task == "single":
         return args.episodes, args.episode_fn, args.scenes, args.timeout or "120"
     if args.episode_fn != DEFAULT_EPISODE_FN:
@@ -142,7 +161,7 @@ def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]
 
 def _evaluate(args: argparse.Namespace) -> int:
     from station.cli.objects import check_library, scenario_path
-    from station.evaluation.config import EvaluationConfig
+    from station.evaluation.config import EvaluationConfig, cap_workers
     from station.evaluation.report import write_report
     from station.evaluation.runner import run_batch
     from station.sim.scenario import load_scenario
@@ -150,7 +169,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     episodes, episode_fn, scenes, timeout = _task_settings(args)
     config = EvaluationConfig(
         episodes=_number(episodes, "episodes"), methods=parse_methods(args.methods),
-        visible=parse_visible(args.visible), workers=_number(args.workers, "workers"),
+        visible=parse_visible(args.visible),
+        workers=cap_workers(_number(args.workers, "workers"), args.force_workers),
         seed=_number(args.seed, "seed"), timeout_s=_number(timeout, "timeout", float),
         episode_fn=episode_fn,
         scenario=scenario_path(args), split=args.split, scenes=scenes,
@@ -161,10 +181,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     result = run_batch(config, args.out, progress=not args.no_progress, backend=args.backend,
                        address=args.address, runtime_env=args.runtime_env)
     counts = result.status_counts
+    write_report(args.out, plots=not args.no_plots)  # files first: a closed stdout loses none
     print(f"{result.ran} episodes run, {result.skipped} resumed, in {result.elapsed_s:.1f} s "
           f"({result.episodes_per_min:.1f}/min); status: "
           + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))
-    write_report(args.out, plots=not args.no_plots)
     return 0 if counts.get("ok") else 1
 
 

@@ -123,7 +123,10 @@ def add(args: argparse.Namespace) -> int:
     if args.mask:
         m = read_image(args.mask)
         mask = (m if m.ndim == 2 else m[:, :, 0]) > 0
-    K = read_intrinsics(args.intrinsics) if args.intrinsics else None
+        if not mask.any():
+            raise InputError(f"--mask {args.mask} is an empty mask (every pixel is 0): "
+                             "nothing in it marks the object")
+    K = read_intrinsics(args.intrinsics, image.shape[:2]) if args.intrinsics else None
     meta = None
     if args.grasps:
         grasps, source = read_user_grasps(args.grasps, image.shape[:2]), "user"

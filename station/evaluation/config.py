@@ -102,8 +102,9 @@ class EvaluationConfig:
             raise InputError(f"visible range must satisfy 0 < lo <= hi <= 1, got {self.visible}")
         if self.workers < 1:
             raise InputError(f"workers must be >= 1, got {self.workers}")
-        if not (self.timeout_s > 0):
-            raise InputError(f"timeout must be > 0 s, got {self.timeout_s}")
+        if not (0 < self.timeout_s < float("inf")):  # inf would write Infinity (not JSON)
+            raise InputError(f"timeout must be a finite number of seconds > 0, got "
+                             f"{self.timeout_s}")
         if not 0 <= self.seed < 2**63:
             raise InputError(f"seed must be in [0, 2**63), got {self.seed}")
         if not _FN_RE.match(self.episode_fn):
@@ -150,6 +151,17 @@ class EvaluationConfig:
         if self.scenes is not None:
             argv += ["--scenes", self.scenes]
         return shlex.join(argv)
+
+
+def cap_workers(workers: int, force: bool = False) -> int:
+    """``workers`` capped at the machine's CPUs (each worker wants a core and ~0.5 GB) with
+    a warning line saying so, unless ``force`` (``--force-workers``)."""
+    cpus = os.cpu_count() or 1
+    if workers > cpus and not force:
+        print(f"warning: --workers {workers} capped at {cpus}, this machine's CPUs (pass "
+              f"--force-workers to start {workers})", file=sys.stderr)
+        return cpus
+    return workers
 
 
 def scenario_digest(path: str | None) -> str | None:
