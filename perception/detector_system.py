@@ -13,8 +13,10 @@ those within ``NEAR_PX`` of the optional abstract ``near`` input (a scene-pixel 
 (``perception.unknown_objects``, ``diagnostics["target"] == "unknown"``), and so is what
 lies on the detected object (``perception.on_top``: it is picked first; when it has no
 grasp, or ``"unknown"`` is excluded, the next detection with nothing on it is). Outputs:
-``candidates`` (GraspDetections, best first) and ``best_X_WG`` (abstract RigidTransform;
-identity when there is no candidate — the reason is in ``candidates``).
+``observation`` (``perception.observation.GraspObservation``: the grasp-source contract the
+pick cycle reads), ``candidates`` (the same as the perception core's GraspDetections, best
+first, its diagnostics untouched) and ``best_X_WG`` (abstract RigidTransform; identity when
+there is no candidate — the reason is in ``observation``).
 The detection is cached on the inputs only, so the scene's SIFT runs once per new image.
 It never raises inside a simulation: any failure is an empty list with a reason.
 """
@@ -35,6 +37,7 @@ from perception.detection import DEPTH_INVALID, NO_TEMPLATE, detect_candidates
 from perception.errors import InputError
 from perception.grasp import GraspDetections
 from perception.matching import MATCHERS, make_matcher
+from perception.observation import GraspObservation
 from perception.on_top import covering_blob
 from perception.scene_cloud import grown_mask, outline_mask
 from perception.templates import TemplateLibrary
@@ -105,6 +108,9 @@ class GraspDetector(LeafSystem):
         self._candidates = self.DeclareAbstractOutputPort(
             "candidates", lambda: AbstractValue.Make(GraspDetections([])),
             self._calc_candidates, prerequisites_of_calc=inputs)
+        self.DeclareAbstractOutputPort(
+            "observation", lambda: AbstractValue.Make(GraspObservation()),
+            self._calc_observation, prerequisites_of_calc=inputs)
         self.DeclareAbstractOutputPort(
             "best_X_WG", lambda: AbstractValue.Make(RigidTransform()), self._calc_best,
             prerequisites_of_calc=inputs)
@@ -189,6 +195,9 @@ class GraspDetector(LeafSystem):
             result = GraspDetections([], DETECTOR_ERROR, {"error": f"{type(err).__name__}: "
                                                                    f"{err}"})
         output.set_value(result)
+
+    def _calc_observation(self, context, output) -> None:
+        output.set_value(GraspObservation.from_detections(self._candidates.Eval(context)))
 
     def _calc_best(self, context, output) -> None:
         det: GraspDetections = self._candidates.Eval(context)

@@ -28,6 +28,7 @@ from perception.grasp import GraspCandidate
 from planning.cell_model import bin_box
 from planning.ik import IkResult, cartesian_path, refine_pose_ik, solve_pose_ik
 from planning.planning_scene import PlanningScene
+from planning.refusals import Refusal, Refused, code_of
 from planning.tilted_grasps import arm_base_xy, lean_sign, leaned, out_of_reach
 from planning.trajectory import joint_trajectory, path_trajectory, sample_configurations
 
@@ -103,7 +104,7 @@ class PlanResult:
     """The first feasible plan (or None) and why each tried candidate failed."""
 
     plan: GraspPlan | None
-    failures: list[tuple[int, str]] = field(default_factory=list)  # (candidate rank, reason)
+    failures: list[tuple[int, Refused]] = field(default_factory=list)  # (candidate rank, why)
     chosen: int | None = None  # rank of the planned candidate
     wall_s: float = 0.0
 
@@ -183,13 +184,14 @@ def grasp_poses(candidate: GraspCandidate, X_WO: RigidTransform, bin_xy: np.ndar
 
 
 def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndarray,
-               config: PlannerConfig | None = None) -> GraspPlan | str:
-    """Plan one candidate end to end: a ``GraspPlan``, or the reason it is infeasible."""
+               config: PlannerConfig | None = None) -> GraspPlan | Refused:
+    """Plan one candidate end to end: a ``GraspPlan``, or why it is infeasible (a
+    ``planning.refusals.Refused``: its message and code)."""
     config = config or PlannerConfig()
     t_all = time.perf_counter()
     candidate, why = scene.grasp_check(candidate)
     if candidate is None:
-        return f"grasp_check: {why}"
+        return Refused(code_of(why) or Refusal.OTHER, f"grasp_check: {why}")
     scene.set_opening(candidate.opening or scene.open_width)
     plant = scene.plant
     bin_xy = bin_position(plant, scene.scene_graph, scene.plant_context("free"), config.bin_xy)
@@ -199,10 +201,10 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
     for turn in (0.0, math.pi):  # the gripper is symmetric: the place pose may turn by pi
         poses = grasp_poses(candidate, scene.X_WO, bin_xy, config, place_turn=turn)
         failure = _solve_stages(scene, poses, q, paths, timings, config, first=(turn == 0.0))
-        if failure is None or not failure.startswith("place"):
+        if failure is None or failure.code is not Refusal.PLACE:
             break
     if failure is not None:
-        return f"ik_infeasible at {failure}"
+        return failure.prefixed("ik_infeasible at ")
     t0 = time.perf_counter()
     _, _, v_max = arm_limits(plant, scene.arm)
     v, a = v_max * config.speed_scale, np.full(7, config.accel_limit)
@@ -222,7 +224,8 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
         hit = scene.first_collision(kind, samples, carried, config.allowed_penetration)
         if hit is not None:
             t_hit = hit[0] / (len(samples) - 1) * (traj.end_time() - traj.start_time())
-            return f"collision on the {name} path at {t_hit:.2f} s: {hit[1]}"
+            return Refused(Refusal.COLLISION,
+                           f"collision on the {name} path at {t_hit:.2f} s: {hit[1]}")
     timings["path_check"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return GraspPlan(candidate, poses, q, approach, lift, place, X_GO.GetAsMatrix4(), paths,
@@ -230,10 +233,11 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
 
 
 def _solve_stages(scene: PlanningScene, poses: GraspPoses, q: dict, paths: dict,
-                  timings: dict, config: PlannerConfig, first: bool) -> str | None:
+                  timings: dict, config: PlannerConfig, first: bool) -> Refused | None:
     """Solve the IK of each stage into ``q`` (seeded from the previous one; straight-line
-    waypoints into ``paths``); the failing stage and its reason, or None. With ``first``
-    False only the place stage is re-solved."""
+    waypoints into ``paths``); the failing stage and its reason (code ``PLACE`` at the
+    place, ``GRIPPER_BLOCKED`` for a gripper inside something, else ``OUT_OF_REACH``), or
+    None. With ``first`` False only the place stage is re-solved."""
     seed = q["start"]
     for k, (stage, X) in enumerate(poses.items()):
         if not first and stage != "place":
@@ -243,7 +247,9 @@ def _solve_stages(scene: PlanningScene, poses: GraspPoses, q: dict, paths: dict,
         result = _solve_stage(scene, stage, X, seed, config, k)
         timings[f"ik_{stage}"] = time.perf_counter() - t0
         if not result.success:
-            return f"{stage}: {result.reason.removeprefix('ik_infeasible: ')}"
+            code = Refusal.PLACE if stage == "place" else (
+                code_of(result.reason) or Refusal.OUT_OF_REACH)
+            return Refused(code, f"{stage}: {result.reason.removeprefix('ik_infeasible: ')}")
         q[stage] = seed = result.q
         if result.path is not None:
             paths[stage] = result.path
@@ -286,7 +292,7 @@ def _solve_stage(scene: PlanningScene, stage: str, X: RigidTransform, seed: np.n
     distance, pair, gripper = near
     if gripper and distance < 0.0:  # within the pose tolerance no posture frees it
         word = "blocked" if distance < -config.blocked_depth else "in contact"
-        return IkResult(False, None, f"gripper {word}: {pair}")
+        return IkResult(False, None, Refused(Refusal.GRIPPER_BLOCKED, f"gripper {word}: {pair}"))
     return solve_pose_ik(plant, ctx, scene.grasp_frame, X, scene.arm, seed, min_distance=margin,
                          restarts=restarts, **args)
 
@@ -319,6 +325,6 @@ def plan_pick(scene: PlanningScene, candidates: list[GraspCandidate], q_start: n
                                      config)
                 if isinstance(outcome, GraspPlan):
                     return PlanResult(outcome, failures, rank, time.perf_counter() - t0)
-                failures.append((rank, f"leaning {math.degrees(sign * angle):+.0f} deg: "
-                                       f"{outcome}"))
+                failures.append((rank, outcome.prefixed(
+                    f"leaning {math.degrees(sign * angle):+.0f} deg: ")))
     return PlanResult(None, failures, None, time.perf_counter() - t0)

@@ -21,10 +21,17 @@ Two planning sources, one planner:
 * **truth** (the oracle only): a ``body_poses`` input; PLAN builds the ground-truth
   ``PlanningScene`` from the plant's body poses.
 
+PLAN calls the cycle's ``planner`` (``planning.planner.GraspPlanner``; default
+``planning.grasp_planner.plan_pick``).
+
 Ports -- inputs: ``iiwa.position_measured`` (7), ``wsg.state_measured`` (opening, rate),
-``candidates`` (abstract: ``list[GraspCandidate]``, see ``pick_modes.unpack_candidates``),
+``observation`` (abstract ``perception.observation.GraspObservation``: the grasp-source
+contract; a ``GraspDetections`` or a plain ``list[GraspCandidate]`` is accepted too),
 sensed: ``depth_image`` (ImageDepth32F), ``X_WC`` (camera pose); truth: ``body_poses``.
 Outputs: ``iiwa.position`` (7), ``wsg.position`` (1), ``status`` (abstract ``PickStatus``).
+The sensed cloud marks the target from the observation's ``outline``, ``pixels`` and
+``depth``; an observation without an outline is marked from its candidates' jaw rectangles
+(``perception.observation.target_region``).
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
+from perception.observation import GraspObservation, as_observation, target_region
 from perception.scene_cloud import Workspace, sense_cloud
 from planning.grasp_planner import arm_limits, plan_pick
 from planning.pick_modes import (
@@ -47,11 +55,12 @@ from planning.pick_modes import (
     PickStatus,
     closed_on_air,
     slipped,
-    unpack_candidates,
     untried,
 )
+from planning.planner import GraspPlanner
 from planning.planning_scene import ARM, PlanningScene
 from planning.push_planner import PushPlan, needs_push, plan_push
+from planning.refusals import Failure
 from planning.sensed_scene import SensedPlanningScene
 from planning.trajectory import joint_trajectory
 
@@ -63,22 +72,26 @@ class PickCycle(LeafSystem):
 
     def __init__(self, plant, scene_graph, planning_diagram, config: PickConfig | None = None,
                  *, intrinsics: np.ndarray | None = None, workspace: Workspace | None = None,
-                 truth_target_index=None):
+                 truth_target_index=None, planner: GraspPlanner | None = None):
         """``planning_diagram`` is the (station) diagram holding ``plant`` and ``scene_graph``;
         the cycle makes scratch contexts of it to plan. Sensed planning (the default) needs
         the camera's ``intrinsics`` (3x3 K) and crops its cloud to ``workspace``; only the
         oracle passes ``truth_target_index`` (the target's ``BodyIndex``), which replaces
-        the camera inputs by ``body_poses``. These handles are structure only."""
+        the camera inputs by ``body_poses``. These handles are structure only.
+        ``planner``: what PLAN calls (``planning.planner.GraspPlanner``; default
+        ``plan_pick``)."""
         super().__init__()
         self.set_name("pick_cycle")
         self._config = config or PickConfig()
+        self._planner: GraspPlanner = planner or plan_pick
         self._plant, self._scene_graph, self._diagram = plant, scene_graph, planning_diagram
         arm = plant.GetModelInstanceByName(ARM)
         self._q_home = plant.GetDefaultPositions(arm)
         _, _, self._v_max = arm_limits(plant, arm)
         self._q_in = self.DeclareVectorInputPort("iiwa.position_measured", 7)
         self._wsg_in = self.DeclareVectorInputPort("wsg.state_measured", 2)
-        self._cand_in = self.DeclareAbstractInputPort("candidates", AbstractValue.Make([]))
+        self._obs_in = self.DeclareAbstractInputPort("observation",
+                                                     AbstractValue.Make(GraspObservation()))
         self._truth = truth_target_index is not None
         if self._truth:
             self._target = plant.get_body(truth_target_index)
@@ -115,6 +128,16 @@ class PickCycle(LeafSystem):
     @property
     def config(self) -> PickConfig:
         return self._config
+
+    @property
+    def plant(self):
+        """The plant it plans with (a sensed cycle's: the static cell's, no free body)."""
+        return self._plant
+
+    @property
+    def planner(self) -> GraspPlanner:
+        """What PLAN calls."""
+        return self._planner
 
     @property
     def uses_truth(self) -> bool:
@@ -167,42 +190,42 @@ class PickCycle(LeafSystem):
         return s.to(Mode.DONE, t) if s.traj_done(t, self._config.settle) else None
 
     def _perceive(self, s: CycleState, context, t: float) -> CycleState:
-        if not self._cand_in.HasValue(context):
-            return self._fail(s, t, "perception: the candidates input is not connected")
+        if not self._obs_in.HasValue(context):
+            return self._fail(s, t, "perception: the observation input is not connected",
+                              Failure.PERCEPTION)
         start = time.perf_counter()
-        value = self._cand_in.Eval(context)
-        candidates, reason = unpack_candidates(value)
-        diagnostics = dict(getattr(value, "diagnostics", None) or {})
-        wall = float(diagnostics.get("wall_s", time.perf_counter() - start))
+        obs = as_observation(self._obs_in.Eval(context))
+        candidates = list(obs.candidates)
+        wall = float(obs.wall_s if obs.wall_s is not None else time.perf_counter() - start)
         first = s.status.perceptions == 0
         status = dataclasses.replace(
             s.status, n_candidates=len(candidates) if first else s.status.n_candidates,
             perceive_wall_s=s.status.perceive_wall_s + wall,
             perceived=list(candidates) if first else s.status.perceived,
-            perceive_diagnostics=diagnostics if first else s.status.perceive_diagnostics,
+            perceive_diagnostics=dict(obs.diagnostics) if first else
+            s.status.perceive_diagnostics,
+            observation=obs if first else s.status.observation,
             perceptions=s.status.perceptions + 1,
             perceive_times=[*s.status.perceive_times, t],
-            last_target=diagnostics.get("target") or None)
+            last_target=obs.target)
         ranks = untried(candidates, s.missed, self._config)
         candidates = [candidates[r] for r in ranks]
         if not candidates:
             s = dataclasses.replace(s, status=status)
-            why = reason or ("no grasp candidates" if not s.missed else
-                             "every candidate repeats a grasp that missed")
-            return self._fail(s, t, f"perception: {why}")
-        cloud = None if self._truth else self._sense(context, diagnostics)
+            why = obs.reason or ("no grasp candidates" if not s.missed else
+                                 "every candidate repeats a grasp that missed")
+            return self._fail(s, t, f"perception: {why}", Failure.PERCEPTION)
+        cloud = None if self._truth else self._sense(context, obs)
         return s.to(Mode.PLAN, t, candidates=candidates, ranks=ranks, cloud=cloud, next_rank=0,
                     status=status)
 
-    def _sense(self, context, diagnostics: dict):
-        """The cloud of the current depth image, target points from the detection."""
+    def _sense(self, context, obs: GraspObservation):
+        """The cloud of the current depth image, target points from the observation."""
         depth = np.asarray(self._depth_in.Eval(context).data)[:, :, 0]
         X_WC = self._camera_in.Eval(context).GetAsMatrix4()
-        outline, seeds = diagnostics.get("target_outline"), diagnostics.get("target_pixels")
-        return sense_cloud(depth, self._K, X_WC, self._workspace,
-                           None if outline is None else np.asarray(outline, float),
-                           diagnostics.get("target_depth"),
-                           seeds=None if seeds is None else np.asarray(seeds, float))
+        outline, seeds, target_depth = target_region(obs, self._K, X_WC)
+        return sense_cloud(depth, self._K, X_WC, self._workspace, outline, target_depth,
+                           seeds=seeds)
 
     def planning_scene(self, context, cloud=None) -> PlanningScene:
         """The scene PLAN uses in ``context``: sensed from ``cloud`` or, for the oracle,
@@ -219,9 +242,9 @@ class PickCycle(LeafSystem):
         q, _, _ = self._measured(context)
         try:
             scene = self.planning_scene(context, s.cloud)
-            result = plan_pick(scene, s.candidates[s.next_rank:], q, self._config.planner)
+            result = self._planner(scene, s.candidates[s.next_rank:], q, self._config.planner)
         except RuntimeError as err:  # a solver or query error is a failed plan, not a crash
-            return self._fail(s, t, f"planning error: {err}")
+            return self._fail(s, t, f"planning error: {err}", Failure.PLANNING_ERROR)
         status = dataclasses.replace(s.status, plan_wall_s=s.status.plan_wall_s + result.wall_s)
         if not result.success:
             s = dataclasses.replace(s, status=status)
@@ -233,8 +256,8 @@ class PickCycle(LeafSystem):
                                                                  push.describe()])
                     return s.to(Mode.PUSH, t, traj=push.trajectory, traj_t0=t, gripper=0.0,
                                 status=status)
-                return self._fail(s, t, f"{result.reason}; {push}")
-            return self._fail(s, t, result.reason)
+                return self._fail(s, t, f"{result.reason}; {push}", Failure.NO_PUSH)
+            return self._fail(s, t, result.reason, Failure.NO_FEASIBLE_GRASP)
         rank = s.next_rank + result.chosen
         status = dataclasses.replace(status, candidate_rank=s.ranks[rank],
                                      grasp_source=result.plan.candidate.source)
@@ -320,7 +343,8 @@ class PickCycle(LeafSystem):
         s = dataclasses.replace(s, status=status, gripper=self._config.open_width,
                                 missed=missed)
         if s.status.retries >= self._config.max_retries:
-            return self._fail(s, t, f"missed grasp: {why}; {s.status.retries} retries used")
+            return self._fail(s, t, f"missed grasp: {why}; {s.status.retries} retries used",
+                              Failure.MISSED)
         status = dataclasses.replace(status, retries=status.retries + 1)
         if s.mode == Mode.CLOSE:  # back off along the approach before planning again
             back = self._move(s.command(t), s.plan.q["pregrasp"],
@@ -329,6 +353,6 @@ class PickCycle(LeafSystem):
         return s.to(Mode.RETREAT, t, status=status)
 
     @staticmethod
-    def _fail(s: CycleState, t: float, reason: str) -> CycleState:
-        status = dataclasses.replace(s.status, reason=reason)
+    def _fail(s: CycleState, t: float, reason: str, failure: Failure) -> CycleState:
+        status = dataclasses.replace(s.status, reason=reason, failure=failure)
         return s.to(Mode.FAILED, t, status=status)

@@ -16,8 +16,10 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from perception.grasp import GraspCandidate
 from perception.gripper_model import default_gripper
+from perception.observation import GraspObservation
 from perception.scene_cloud import SceneCloud
 from planning.grasp_planner import GraspPlan, PlannerConfig
+from planning.refusals import Failure
 
 
 class Mode(str, Enum):
@@ -91,6 +93,7 @@ class PickStatus:
     mode: str
     retries: int = 0
     reason: str | None = None
+    failure: Failure | None = None  # why it ended FAILED (typed; ``reason`` is the message)
     stage_times: dict[str, float] = field(default_factory=dict)  # sim s each mode last began
     history: list[tuple[str, float]] = field(default_factory=list)  # (mode, sim s) entries
     plan_wall_s: float = 0.0  # wall seconds spent planning (all PLAN entries)
@@ -101,6 +104,7 @@ class PickStatus:
     perceive_wall_s: float = 0.0  # wall seconds spent evaluating the candidates input
     perceived: list[GraspCandidate] = field(default_factory=list)  # as received (world frame)
     perceive_diagnostics: dict = field(default_factory=dict)  # the source's own diagnostics
+    observation: GraspObservation | None = None  # what the first PERCEIVE received
     perceptions: int = 0  # PERCEIVE entries (1 + one per re-perception after a miss)
     perceive_times: list[float] = field(default_factory=list)  # sim s of each PERCEIVE
     last_target: str | None = None  # the object the last PERCEIVE's detection names

@@ -1,7 +1,7 @@
 """Singulating pushes: slide a boxed-in object along its long axis out of a row.
 
 When every grasp of an object is refused because a jaw would land on a touching neighbour
-(``SensedPlanningScene.grasp_check``: "a jaw lands on sensed points ..."), no top-down grasp
+(``SensedPlanningScene.grasp_check``: ``Refusal.JAW_ON_NEIGHBOUR``), no top-down grasp
 can take it where it lies. A person slides it out first. ``plan_push`` plans that from the
 sensed scene alone: the target's visible points give its long axis ``u`` (principal axis in
 the table plane), its half-length and half-width; the neighbours beside it (foreign points
@@ -25,9 +25,8 @@ from pydrake.math import RigidTransform
 from perception.grasp3d import top_down_frame
 from planning.grasp_planner import PlannerConfig, arm_limits, fingertip_depth
 from planning.ik import cartesian_path, solve_pose_ik
+from planning.refusals import Refusal, Refused, code_of
 from planning.trajectory import joint_trajectory, path_trajectory, sample_configurations
-
-BLOCKED_BY_NEIGHBOUR = "a jaw lands on sensed points"  # the refusal a push may resolve
 
 
 @dataclass
@@ -61,9 +60,9 @@ class PushPlan:
                 f"{self.start_xy[1]:.3f}) towards ({self.end_xy[0]:.3f}, {self.end_xy[1]:.3f})")
 
 
-def needs_push(failures: list[tuple[int, str]]) -> bool:
-    """Whether a failed plan's refusals include a jaw landing on a neighbour."""
-    return any(BLOCKED_BY_NEIGHBOUR in why for _, why in failures)
+def needs_push(failures: list[tuple[int, Refused]]) -> bool:
+    """Whether a failed plan's refusals include a jaw landing on a neighbour (by code)."""
+    return any(code_of(why) is Refusal.JAW_ON_NEIGHBOUR for _, why in failures)
 
 
 def main_axis(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

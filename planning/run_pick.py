@@ -1,13 +1,17 @@
 """Wiring ``PickCycle`` to the station's exported ports in an outer ``DiagramBuilder``.
 
-Usage (the candidate source -- a detector, the oracle, a constant -- is the caller's)::
+Usage (the grasp source -- a detector, the oracle, a constant -- is the caller's; its
+``observation`` output is a ``perception.observation.GraspObservation``)::
 
     builder = DiagramBuilder()
     station_sys = builder.AddSystem(station.diagram)
     cycle = add_pick_cycle(builder, station, "mustard_bottle", station_system=station_sys)
-    source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(candidates)))
-    builder.Connect(source.get_output_port(), cycle.GetInputPort("candidates"))
+    source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(
+        GraspObservation(candidates, target="mustard_bottle"))))
+    builder.Connect(source.get_output_port(), cycle.GetInputPort("observation"))
     diagram = builder.Build()
+
+``station.testing`` wraps this for tests (``run_cycle``).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from pydrake.systems.framework import DiagramBuilder
 from perception.scene_cloud import Workspace
 from planning.pick_cycle import PickCycle
 from planning.pick_modes import PickConfig
+from planning.planner import GraspPlanner
 
 CYCLE_TO_STATION = ("iiwa.position", "wsg.position")
 MEASURED = ("iiwa.position_measured", "wsg.state_measured")
@@ -39,7 +44,7 @@ def station_workspace(station) -> Workspace:
 
 def add_pick_cycle(builder: DiagramBuilder, station, target_name: str | None = None,
                    station_system=None, config: PickConfig | None = None,
-                   truth: bool = False) -> PickCycle:
+                   truth: bool = False, planner: GraspPlanner | None = None) -> PickCycle:
     """Add a ``PickCycle`` to ``builder`` and connect it to ``station``'s ports.
 
     ``station`` is a ``station.sim.builder.Station``; ``station_system`` the system its diagram
@@ -47,9 +52,12 @@ def add_pick_cycle(builder: DiagramBuilder, station, target_name: str | None = N
     not yet in ``builder``). Connects the cycle's arm/gripper commands to the station's
     ``iiwa.position`` / ``wsg.position`` inputs and the measured arm and gripper state to the
     cycle. A sensed cycle (the default: every perception method) also gets the camera's
-    ``depth_image`` and ``X_WC``, and nothing that carries object poses; only ``truth`` (the
-    oracle) plans on the plant's ``body_poses`` of ``target_name``. ``candidates`` is left
-    to the caller; ``wsg.force_limit`` stays unconnected (the controller's default applies).
+    ``depth_image`` and ``X_WC``, and nothing that carries object poses, and plans in
+    contexts of the static cell alone (``station.sim.cell``: no scene object in them); only
+    ``truth`` (the oracle) plans on the plant's ``body_poses`` of ``target_name``.
+    ``observation`` is left to the caller; ``wsg.force_limit`` stays unconnected (the
+    controller's default applies).
+    ``planner``: the cycle's ``planning.planner.GraspPlanner`` (default ``plan_pick``).
     """
     if station_system is None:
         station_system = station.diagram
@@ -59,11 +67,16 @@ def add_pick_cycle(builder: DiagramBuilder, station, target_name: str | None = N
         if target_name is None:
             raise ValueError("a ground-truth pick cycle needs the target's name")
         cycle = PickCycle(station.plant, station.scene_graph, station.diagram, config,
-                          truth_target_index=station.object_body(target_name).index())
+                          truth_target_index=station.object_body(target_name).index(),
+                          planner=planner)
         inputs = {"body_poses": "body_poses"}
-    else:
-        cycle = PickCycle(station.plant, station.scene_graph, station.diagram, config,
-                          intrinsics=station.intrinsics(), workspace=station_workspace(station))
+    else:  # plans in the static cell's contexts: no free body's true pose is in them
+        from station.sim.cell import build_cell
+
+        cell = build_cell(station.scenario)
+        cycle = PickCycle(cell.plant, cell.scene_graph, cell.diagram, config,
+                          intrinsics=station.intrinsics(), workspace=station_workspace(station),
+                          planner=planner)
         inputs = dict(CAMERA)
     builder.AddSystem(cycle)
     for name in CYCLE_TO_STATION:

@@ -2,8 +2,10 @@
 
 What a real cell has: the static cell from the model files (table, bin, robot) and the depth
 camera's point cloud (``perception.scene_cloud.SceneCloud``), with the target's points known
-only from the detection. Every free body of the plant is parked far away in the planning
-contexts, so Drake's queries see only the robot and the static cell; the cloud is checked with
+only from the detection. ``diagram`` is the static cell's (``station.sim.cell``, which the
+pick cycle plans in: it holds no scene object); given a plant that has free bodies anyway,
+they are parked far away, so Drake's queries see only the robot and the static cell. The
+cloud is checked with
 signed-distance queries of the robot's collision shapes at the points
 (``planning.cloud_collision``). Per copy (``PlanningScene`` kinds):
 
@@ -47,6 +49,7 @@ from planning.grasp_centring import (
     to_grasp_frame,
 )
 from planning.planning_scene import ARM, GRASP_FRAME, GRIPPER, KINDS, PlanningScene
+from planning.refusals import Refusal, Refused
 
 CARRIED_VOXEL = 0.01  # m: the carried target's points, checked against the static cell
 
@@ -208,9 +211,10 @@ class SensedPlanningScene(PlanningScene):
         cfg = self.config
         n_target = int(self.cloud.target.sum())
         if n_target < cfg.min_points:
-            return None, (f"the detected target has {n_target} sensed points (fewer than "
-                          f"{cfg.min_points}): it lies outside the cloud's crop box or its "
-                          "depth is missing, so there is nothing to grasp or carry")
+            return None, Refused(Refusal.FEW_TARGET_POINTS, (
+                f"the detected target has {n_target} sensed points (fewer than "
+                f"{cfg.min_points}): it lies outside the cloud's crop box or its depth is "
+                "missing, so there is nothing to grasp or carry"))
         X_WG = np.asarray(candidate.X_WG, float)
         poses = [(X_WG, float(candidate.width))]
         toward = self.X_WO.translation() if cfg.toward_centre else None
@@ -223,8 +227,9 @@ class SensedPlanningScene(PlanningScene):
             checked, why = self._jaws(candidate, X, width)
             if checked is not None and centred is not None and X is not centred[0]:
                 chord = self._chord(checked, centred[0])
-                if chord:
-                    return None, f"{first_why}; as perceived, {chord}"
+                if chord:  # the widest part's refusal decides (a push may free it)
+                    return None, Refused(first_why.code,
+                                         f"{first_why}; as perceived, {chord}")
             if checked is not None:
                 return checked, ""
             first_why = first_why or why
@@ -244,14 +249,15 @@ class SensedPlanningScene(PlanningScene):
                 "round target's widest part")
 
     def _jaws(self, candidate: GraspCandidate, X_WG: np.ndarray,
-              width: float) -> tuple[GraspCandidate | None, str]:
+              width: float) -> tuple[GraspCandidate | None, Refused | str]:
         """``grasp_check`` of ``candidate`` at pose ``X_WG`` for an object ``width`` wide."""
         cfg = self.config
-        why = "no opening fits"
+        why = Refused(Refusal.NO_OPENING, "no opening fits")
         for clearance in (cfg.wide_clearance, cfg.narrow_clearance):
             opening = min(self.open_width, width + 2.0 * clearance)
             if opening < width:
-                return None, f"object {1000 * width:.0f} mm wider than the gripper"
+                return None, Refused(Refusal.TOO_WIDE,
+                                     f"object {1000 * width:.0f} mm wider than the gripper")
             lift, why = self._jaw_obstacles(X_WG, width, opening)
             if lift is None:
                 continue
@@ -263,7 +269,7 @@ class SensedPlanningScene(PlanningScene):
         return None, why
 
     def _jaw_obstacles(self, X_WG: np.ndarray, width: float,
-                       opening: float) -> tuple[float | None, str]:
+                       opening: float) -> tuple[float | None, Refused | str]:
         """(how far to raise the grasp, "") for a clear or raisable grasp, else (None, why)."""
         cfg, g = self.config, self.geometry
         foreign = to_grasp_frame(X_WG, self.cloud.foreign_points)
@@ -285,9 +291,9 @@ class SensedPlanningScene(PlanningScene):
                 & (all_local[:, 1] <= -g.palm_depth + cfg.jaw_margin)
                 & (all_local[:, 1] >= -g.palm_depth - 2 * palm_half[1]))
         if palm.sum() >= cfg.min_points:
-            return None, "the palm would hit sensed points"
+            return None, Refused(Refusal.PALM, "the palm would hit sensed points")
         if between.sum() >= cfg.min_points:
-            return None, "something foreign lies between the jaws"
+            return None, Refused(Refusal.BETWEEN_JAWS, "something foreign lies between the jaws")
         if swept.sum() < cfg.min_points:
             return 0.0, ""
         # Raise the fingertips over the highest obstacle point in the swept volume (the
@@ -299,12 +305,14 @@ class SensedPlanningScene(PlanningScene):
             pad = (f"a pad would overlap the target only {1000 * overlap:.0f} mm on its side"
                    if overlap > 0 else f"a pad would stay {-1000 * overlap:.0f} mm above the "
                    "target on its side")
-            return None, (f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above "
-                          f"its fingertip (raised, {pad})")
+            return None, Refused(Refusal.JAW_ON_NEIGHBOUR, (
+                f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above its "
+                f"fingertip (raised, {pad})"))
         if rounded_across(target, g, cfg.min_points):
-            return None, (f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above "
-                          "its fingertip, and raised the pads would squeeze the round target "
-                          "above its widest part")
+            return None, Refused(Refusal.JAW_ON_NEIGHBOUR, (
+                f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above its "
+                "fingertip, and raised the pads would squeeze the round target above its "
+                "widest part"))
         return lift, ""
 
     def _lower_side_top(self, target: np.ndarray, width: float) -> float:

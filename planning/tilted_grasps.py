@@ -20,6 +20,7 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RotationMatrix
 
 from perception.grasp import GraspCandidate
+from planning.refusals import Refusal, code_of
 
 MID_REACH = 0.6  # m from the base: lean outwards beyond it, inwards within it
 JAW_CLEARANCE = 0.01  # m on each side of the object across the jaws (for the raise)
@@ -32,14 +33,11 @@ def arm_base_xy(plant, plant_context, arm) -> np.ndarray:
     return np.asarray(plant.EvalBodyPoseInWorld(plant_context, body).translation()[:2])
 
 
-def out_of_reach(reason: str) -> bool:
-    """Whether a candidate's top-down failure is one of reach: no IK solution for the
-    pregrasp, grasp or lift (not a blocked gripper, a collision, the jaws or the place)."""
-    for stage in ("pregrasp", "grasp", "lift"):
-        prefix = f"ik_infeasible at {stage}: "
-        if reason.startswith(prefix):
-            return not reason[len(prefix):].startswith("gripper")
-    return False
+def out_of_reach(reason) -> bool:
+    """Whether a candidate's top-down failure (a ``planning.refusals.Refused``) is one of
+    reach: no IK solution for the pregrasp, grasp or lift (not a blocked gripper, a
+    collision, the jaws or the place). Decided by its code, never its wording."""
+    return code_of(reason) is Refusal.OUT_OF_REACH
 
 
 def lean_sign(X_WG: np.ndarray, base_xy: np.ndarray) -> float:

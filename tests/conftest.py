@@ -1,10 +1,13 @@
-"""Shared fixtures: the default scenario and one seeded occluded scene (built once)."""
+"""Shared fixtures: the default scenario and one seeded occluded scene (built once), and
+the testing harness's (``station.testing``)."""
 
 from __future__ import annotations
 
 import warnings
 
 import pytest
+
+from station.testing import occgrasp_scenario, staged  # noqa: F401  (the harness's fixtures)
 
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 

@@ -46,7 +46,7 @@ def test_judge_attempt():
 
 def test_round_settings(scenario):
     from station.evaluation.runner import resolve_episode_fn
-    from station.tasks.clear import EpisodeConfig, clear_scenario, episode_fn_spec
+    from station.tasks.clear import EPISODE_FN, EpisodeConfig, clear_scenario, task_params
 
     two = clear_scenario(scenario, 2, seed=5)
     assert len(two.scene.objects) == 2 and two.scene.objects == clear_scenario(
@@ -55,11 +55,13 @@ def test_round_settings(scenario):
     assert (five.min_objects, five.max_objects) == (5, 5)
     for bad in (0, 10):
         with pytest.raises(InputError, match="1..9 objects"):
-            episode_fn_spec(bad)
-    fn, config_cls = resolve_episode_fn(episode_fn_spec(3))
-    assert callable(fn) and fn.__name__ == "clear_round_3_pushes_1" and config_cls is EpisodeConfig
-    with pytest.raises(AttributeError):
-        resolve_episode_fn("station.tasks.clear:clear_round_x")
+            task_params(bad)
+    fn, config_cls = resolve_episode_fn(EPISODE_FN)
+    assert fn.__name__ == "run_round" and config_cls is EpisodeConfig
+    assert task_params(3) == {"objects": 3, "retries": 0, "pushes": 1}
+    assert EpisodeConfig(**task_params(3)).objects == 3
+    with pytest.raises(AttributeError):  # the invented names of before are gone
+        resolve_episode_fn("station.tasks.clear:clear_round_3_pushes_1")
 
 
 def test_round_stop_rule():
@@ -67,11 +69,11 @@ def test_round_stop_rule():
     from station.tasks.clear import EpisodeConfig, _Round
 
     book = _Round(EpisodeConfig(objects=2))
-    miss = {"success": False, "executed": True, "target": "a"}
+    miss = {"success": False, "placed": False, "executed": True, "target": "a"}
     book.add(miss)
-    book.add({"success": False, "executed": False, "target": "b"})  # plan failed
+    book.add({"success": False, "placed": False, "executed": False, "target": "b"})  # refused
     assert book.skip == ["b"] and book.go_on(["a", "b"])
-    book.add({"success": True, "executed": True, "target": "a"})
+    book.add({"success": True, "placed": True, "executed": True, "target": "a"})
     assert book.skip == [] and book.failures == 0
     book.add(miss)
     book.add(miss)
@@ -116,11 +118,27 @@ def test_a_retry_whose_grasps_were_all_refused_skips_its_object():
     assert entry["grasps"] == 1
     again = attempt_entry(judged, missed, "scissors", 1.0, 6.0)
     assert again["blocked"] is None and again["grasps"] == 2
+    assert not entry["placed"] and not again["placed"]
     book = _Round(EpisodeConfig(objects=3))
     book.add(entry)
     assert book.failures == 1 and book.skip == ["water_bottle"] and book.go_on(["a"])
-    book.add({"success": True, "executed": True, "target": "scissors"})
+    book.add({"success": True, "placed": True, "executed": True, "target": "scissors"})
     assert book.skip == [] and book.failures == 0
+
+
+def test_the_next_attempt_follows_the_cycle_not_the_judge():
+    """The judge only scores: a grasp the cycle placed resets the skip list and the failure
+    count even when the judge failed it (e.g. two objects went in together), and one the
+    cycle did not place counts as a failure even when the judge found an object in the bin."""
+    from station.tasks.clear import EpisodeConfig, _Round
+
+    book = _Round(EpisodeConfig(objects=3))
+    book.add({"success": False, "placed": False, "executed": False, "target": "b"})
+    book.add({"success": False, "placed": True, "executed": True, "target": "a"})
+    assert book.skip == [] and book.failures == 0
+    book.add({"success": True, "placed": False, "executed": True, "target": "c"})
+    book.add({"success": True, "placed": False, "executed": True, "target": "c"})
+    assert book.failures == 2 and not book.go_on(["c"])
 
 
 def _rendered(scenario, objects):
@@ -279,12 +297,13 @@ def test_oracle_round_runs_to_the_end_and_resumes(tmp_path):
     from station.evaluation.config import EvaluationConfig
     from station.evaluation.report import write_report
     from station.evaluation.runner import run_batch
-    from station.tasks.clear import episode_fn_spec
+    from station.tasks.clear import EPISODE_FN, task_params
 
     scenario = tmp_path / "two.yaml"
     scenario.write_text("scene:\n  family: pile\n  objects: [soda_can, toothpaste_box]\n")
-    config = EvaluationConfig(episodes=1, methods=("oracle",), episode_fn=episode_fn_spec(2),
-                              scenario=str(scenario), scenes="pile", timeout_s=900.0)
+    config = EvaluationConfig(episodes=1, methods=("oracle",), episode_fn=EPISODE_FN,
+                              params=task_params(2), scenario=str(scenario), scenes="pile",
+                              timeout_s=900.0)
     out = tmp_path / "eval"
     first = run_batch(config, out, progress=False)
     (record,) = first.records
@@ -354,7 +373,7 @@ def test_a_diverging_simulation_ends_the_round_and_keeps_its_attempts(scenario):
     with pytest.raises(SimulationDiverged, match="non-finite"):
         advance_attempt(simulator, cycle, 1.0)
     book = _Round(EpisodeConfig(objects=2))
-    book.add({"success": True, "executed": True, "target": "soda_can"})
+    book.add({"success": True, "placed": True, "executed": True, "target": "soda_can"})
     try:
         advance_attempt(simulator, cycle, 1.0)
     except SimulationDiverged as err:
@@ -362,25 +381,23 @@ def test_a_diverging_simulation_ends_the_round_and_keeps_its_attempts(scenario):
     assert book.end.startswith("simulation diverged (at ") and len(book.attempts) == 1
 
 
-def test_retries_name_the_round_function():
-    """``--retries R`` / ``--pushes P`` name the round function; a name without
-    ``_pushes_P`` is a round of before pushes and runs without them."""
+def test_retries_and_pushes_are_config_fields_and_old_names_still_resume():
+    """``--retries R`` / ``--pushes P`` are fields of the round's config (the batch's
+    params); the names of before translate to them for a resume (a name without
+    ``_pushes_P`` is a round of before pushes: it ran without them)."""
     import station.tasks.clear as clear
+    from station.tasks.legacy import upgrade_episode_fn, upgrade_identity
 
-    assert clear.episode_fn_spec(5) == "station.tasks.clear:clear_round_5_pushes_1"
-    assert clear.episode_fn_spec(5, 2, 0) == "station.tasks.clear:clear_round_5_retries_2"
-    seen = {}
-    original = clear.run_round
-    try:
-        clear.run_round = lambda config, seed: seen.update(
-            objects=config.objects, retries=config.retries, pushes=config.pushes)
-        clear.clear_round_3_retries_2(clear.EpisodeConfig(), 1)
-        assert seen == {"objects": 3, "retries": 2, "pushes": 0}  # a name of before pushes
-        clear.clear_round_5_pushes_2(clear.EpisodeConfig(), 1)
-        assert seen == {"objects": 5, "retries": 0, "pushes": 2}
-    finally:
-        clear.run_round = original
+    assert clear.task_params(5, 2, 0) == {"objects": 5, "retries": 2, "pushes": 0}
+    assert upgrade_episode_fn("station.tasks.clear:clear_round_5_pushes_1") == (
+        clear.EPISODE_FN, {"objects": 5, "retries": 0, "pushes": 1})
+    assert upgrade_episode_fn("station.clear_task:clear_round_3_retries_2") == (
+        clear.EPISODE_FN, {"objects": 3, "retries": 2, "pushes": 0})
+    assert upgrade_episode_fn("station.retrieve_task:retrieve_4") == (
+        "station.tasks.retrieve:run_retrieval", {"declutter": 4})
+    assert upgrade_identity({"episode_fn": "station.episode:run_episode"}) == {
+        "episode_fn": "station.tasks.single:run_episode", "params": None}
     picked = clear.attempt_pick(clear.EpisodeConfig(retries=2))
     assert (picked["max_retries"], picked["max_pushes"]) == (2, 1)
     with pytest.raises(InputError, match="--pushes takes 0..3"):
-        clear.episode_fn_spec(5, 0, 4)
+        clear.task_params(5, 0, 4)

@@ -6,28 +6,22 @@ import dataclasses
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
 from station.sim.builder import build_station
 from station.sim.catalog import get_object
-from station.sim.scene_spec import PlacedObject, SceneSpec
+from station.sim.scene_spec import SceneSpec
 from station.tasks.single import EpisodeConfig, build_episode_diagram, run_episode
+from station.testing import place
 
 TARGET = "mustard_bottle"
 LIFT = 0.15  # m
 FIXED_SEEDS = range(1, 11)
 
 
-def _resting(name: str, xy, yaw: float = 0.0) -> PlacedObject:
-    info = get_object(name)
-    R = RotationMatrix.MakeZRotation(yaw) @ RotationMatrix(info.resting_rotation())
-    return PlacedObject.from_pose(name, RigidTransform(R, [*xy, info.resting_height()]))
-
-
 def test_gripper_closes_on_the_object_and_holds_it_through_a_15cm_lift(scenario):
-    spec = SceneSpec(0, TARGET, [_resting(TARGET, (0.6, 0.0), yaw=0.4),
-                                 _resting("sponge", (0.6, 0.2))])
+    spec = SceneSpec(0, TARGET, [place(TARGET, (0.6, 0.0), yaw=0.4),
+                                 place("sponge", (0.6, 0.2))])
     station = build_station(scenario, spec)
     diagram, station_sys, _, cycle = build_episode_diagram(station, "oracle", TARGET)
     config = cycle.config

@@ -6,13 +6,11 @@ import dataclasses
 
 import numpy as np
 import pytest
-from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.systems.analysis import Simulator
+from pydrake.math import RigidTransform
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantValueSource
 
-from perception.grasp import GraspCandidate
+from perception.grasp import GraspCandidate, GraspDetections
+from perception.observation import GraspObservation, as_observation
 from planning.grasp_planner import (
     GraspPlan,
     PlannerConfig,
@@ -31,26 +29,21 @@ from planning.pick_modes import (
     untried,
 )
 from planning.planning_scene import PlanningScene
+from planning.refusals import Failure
 from planning.run_pick import add_pick_cycle
 from station.scenes import generate_scene
 from station.sim.builder import build_station
 from station.sim.camera_io import capture
 from station.sim.catalog import get_object
 from station.sim.scenario import load_scenario
-from station.sim.scene_spec import PlacedObject, SceneSpec
+from station.sim.scene_spec import SceneSpec
+from station.testing import in_bin, place, run_cycle
 from station.truth.oracle import oracle_candidates, top_down_rotation
 
 TARGET = "mustard_bottle"  # lies with its 8 cm side along world y
 TARGET_XY = (0.6, 0.0)
 OCCLUDER = "tea_box"
-BIN_CENTRE, BIN_HALF, BIN_WALL = np.array([0.10, -0.60]), np.array([0.175, 0.225]), 0.12
 CYCLE_SEED = 3  # toothpaste_box, partly under a jello_box
-
-
-def _resting(name: str, xy, yaw: float = 0.0) -> PlacedObject:
-    info = get_object(name)
-    R = RotationMatrix.MakeZRotation(yaw) @ RotationMatrix(info.resting_rotation())
-    return PlacedObject.from_pose(name, RigidTransform(R, [*xy, info.resting_height()]))
 
 
 @pytest.fixture(scope="module")
@@ -63,8 +56,8 @@ def bench(scenario):
     """A hand-made scene: the target, and a tall box pressed against its +y side."""
     half_width = 0.5 * get_object(TARGET).extents()[1]
     occ_half = 0.5 * get_object(OCCLUDER).extents()[1]
-    objects = [_resting(TARGET, TARGET_XY),
-               _resting(OCCLUDER, (TARGET_XY[0], half_width + occ_half + 0.004))]
+    objects = [place(TARGET, TARGET_XY),
+               place(OCCLUDER, (TARGET_XY[0], half_width + occ_half + 0.004))]
     station = build_station(scenario, SceneSpec(0, TARGET, objects))
     return station, station.diagram.CreateDefaultContext()
 
@@ -239,39 +232,10 @@ def cycle_scene(scenario):
     return spec, candidates
 
 
-def _run_cycle(scenario, spec, candidates, t_max: float = 30.0, add_station: bool = True,
-               keep: dict | None = None):
-    """Simulate a fresh station + ground-truth PickCycle (the oracle's, fed by a constant
-    candidate source) until DONE/FAILED.
-
-    With ``add_station`` False, ``add_pick_cycle`` adds the station diagram itself; ``keep``
-    receives the ``cycle`` and its ``context``."""
-    station, target = build_station(scenario, spec), spec.target
-    builder = DiagramBuilder()
-    if add_station:
-        station_sys = builder.AddSystem(station.diagram)
-        cycle = add_pick_cycle(builder, station, target, station_system=station_sys, truth=True)
-    else:
-        cycle = add_pick_cycle(builder, station, target, truth=True)
-    source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(candidates)))
-    builder.Connect(source.get_output_port(), cycle.GetInputPort("candidates"))
-    simulator = Simulator(builder.Build())
-    context = simulator.get_mutable_context()
-    cycle_ctx = cycle.GetMyContextFromRoot(context)
-    status = cycle.GetOutputPort("status").Eval(cycle_ctx)
-    while not status.done and context.get_time() < t_max:
-        simulator.AdvanceTo(context.get_time() + 0.5)
-        status = cycle.GetOutputPort("status").Eval(cycle_ctx)
-    plant_ctx = station.plant.GetMyContextFromRoot(context)
-    positions = {n: station.object_body(n).EvalPoseInWorld(plant_ctx).translation()
-                 for n in station.objects}
-    if keep is not None:
-        keep.update(cycle=cycle, context=cycle_ctx)
-    return status, positions
-
-
-def _in_bin(p: np.ndarray) -> bool:
-    return bool(np.all(np.abs(p[:2] - BIN_CENTRE) < BIN_HALF) and p[2] < BIN_WALL)
+def _run_cycle(scenario, spec, candidates, t_max: float = 30.0):
+    """The oracle's truth cycle on a fresh station, fed ``candidates`` (station.testing)."""
+    return run_cycle(build_station(scenario, spec), candidates, target=spec.target, truth=True,
+                     timeout=t_max)
 
 
 def _assert_occluders_on_table(spec, positions):
@@ -282,10 +246,11 @@ def _assert_occluders_on_table(spec, positions):
 
 def test_cycle_picks_target_into_bin(scenario, cycle_scene):
     spec, candidates = cycle_scene
-    status, positions = _run_cycle(scenario, spec, candidates)
+    out = _run_cycle(scenario, spec, candidates)
+    status, positions = out.status, out.positions
     assert status.mode == Mode.DONE.value, status.reason
-    assert status.retries == 0 and status.reason is None
-    assert _in_bin(positions[spec.target]), positions[spec.target]
+    assert status.retries == 0 and status.reason is None and status.failure is None
+    assert in_bin(positions[spec.target]), positions[spec.target]
     _assert_occluders_on_table(spec, positions)
     order = [m for m, _ in status.history]
     assert order == ["PERCEIVE", "PLAN", "APPROACH", "CLOSE", "LIFT", "PLACE", "OPEN", "HOME",
@@ -302,8 +267,8 @@ def test_forced_miss_is_detected_and_retried(scenario, cycle_scene):
     X = np.array(best.X_WG)
     X[2, 3] += 0.05  # 5 cm too high: the pads close above the object
     missed = dataclasses.replace(best, X_WG=X, score=best.score + 1.0)
-    kept: dict = {}
-    status, positions = _run_cycle(scenario, spec, [missed, *candidates], keep=kept)
+    out = _run_cycle(scenario, spec, [missed, *candidates])
+    status, positions = out.status, out.positions
     assert status.retries == 1 and len(status.misses) == 1
     assert "closed on air" in status.misses[0]
     modes = [m for m, _ in status.history]
@@ -314,10 +279,10 @@ def test_forced_miss_is_detected_and_retried(scenario, cycle_scene):
     assert modes.index("RESET") < len(modes) - 1 - modes[::-1].index("PERCEIVE")
     assert status.candidate_rank == 1  # the missed grasp is not repeated: the next one is
     assert status.mode == Mode.DONE.value, status.reason
-    assert _in_bin(positions[spec.target])
+    assert in_bin(positions[spec.target])
     _assert_occluders_on_table(spec, positions)
     # a new pick (the next attempt of a round) may keep remembering the grasp that missed
-    cycle, ctx = kept["cycle"], kept["context"]
+    cycle, ctx = out.cycle, out.cycle.GetMyContextFromRoot(out.context)
     cycle.reset(ctx, keep_missed=True)
     state = cycle.cycle_state(ctx)
     assert len(state.missed) == 1 and np.allclose(state.missed[0], X)
@@ -328,10 +293,13 @@ def test_forced_miss_is_detected_and_retried(scenario, cycle_scene):
 
 def test_cycle_without_candidates_fails_with_the_reason(scenario, cycle_scene):
     spec, _ = cycle_scene
-    status, _ = _run_cycle(scenario, spec, ([], "target_not_found"), t_max=1.0,
-                           add_station=False)
-    assert status.mode == Mode.FAILED.value
+    status = _run_cycle(scenario, spec, ([], "target_not_found"), t_max=1.0).status
+    assert status.mode == Mode.FAILED.value and status.failure is Failure.PERCEPTION
     assert "target_not_found" in status.reason
+    builder = DiagramBuilder()  # without a station system, add_pick_cycle adds the diagram
+    station = build_station(scenario, spec)
+    add_pick_cycle(builder, station, spec.target, truth=True)
+    assert station.diagram in builder.GetSystems()
 
 
 def test_miss_predicates_and_candidate_input_forms():
@@ -342,6 +310,11 @@ def test_miss_predicates_and_candidate_input_forms():
     assert unpack_candidates([c]) == ([c], None)
     assert unpack_candidates(([], "occluded")) == ([], "occluded")
     assert unpack_candidates(None)[0] == []
+    for value, reason in (([c], None), (([], "occluded"), "occluded"),
+                          (GraspDetections([c], None, {"target": "a"}), None)):
+        obs = as_observation(value)
+        assert isinstance(obs, GraspObservation) and obs.reason == reason
+    assert as_observation(GraspDetections([c], None, {"target": "a"})).target == "a"
 
 
 def test_rank_order_is_kept_and_missed_grasps_are_not_repeated():
@@ -360,9 +333,11 @@ def test_rank_order_is_kept_and_missed_grasps_are_not_repeated():
 def test_slipping_grasp_is_caught_in_lift_and_retries_are_bounded(scenario, cycle_scene):
     spec, candidates = cycle_scene
     weak = dataclasses.replace(scenario, gripper_force_limit=1.0)  # 1 N cannot hold it
-    status, positions = _run_cycle(weak, spec, candidates)
+    out = _run_cycle(weak, spec, candidates)
+    status, positions = out.status, out.positions
     assert status.mode == Mode.FAILED.value and status.retries == PickConfig().max_retries
+    assert status.failure is Failure.MISSED
     assert len(status.misses) == status.retries + 1
     assert all("during LIFT" in m for m in status.misses)
     assert "missed grasp" in status.reason and "retries used" in status.reason
-    assert not _in_bin(positions[spec.target])
+    assert not in_bin(positions[spec.target])

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from planning.push_planner import PushConfig, needs_push, push_geometry
+from planning.refusals import Refusal, Refused
 
 
 def _box_top(cx: float, cy: float, half_x: float, half_y: float, z: float) -> np.ndarray:
@@ -49,6 +50,9 @@ def test_too_far_to_push_and_what_triggers_a_push():
     why = push_geometry(spatula, board, 0.0, PushConfig())
     assert isinstance(why, str) and "neighbours reach" in why, why
     assert push_geometry(TARGET[:5], LEFT, 0.0, PushConfig()) == "too few target points to push"
-    assert needs_push([(0, "grasp_check: a jaw lands on sensed points 37 mm above its "
-                          "fingertip"), (1, "ik_infeasible at pregrasp")])
-    assert not needs_push([(0, "grasp_check: the palm would hit sensed points")])
+    assert needs_push([(0, Refused(Refusal.JAW_ON_NEIGHBOUR, "grasp_check: a jaw lands on "
+                                   "sensed points 37 mm above its fingertip")),
+                       (1, Refused(Refusal.OUT_OF_REACH, "ik_infeasible at pregrasp"))])
+    assert needs_push([(0, Refused(Refusal.JAW_ON_NEIGHBOUR, "reworded entirely"))])
+    assert not needs_push([(0, Refused(Refusal.PALM, "a jaw lands on sensed points"))])
+    assert not needs_push([(0, "a jaw lands on sensed points: a plain string has no code")])

@@ -28,28 +28,18 @@ def test_detector_prefers_the_objects_next_to_the_named_one(scenario):
     """A jello box with a soup can beside it and a cracker box 20 cm away: with the jello box
     excluded the detector's best-supported object is the cracker box; given the jello box's
     outline on its ``near`` input it names the soup can."""
-    from pydrake.math import RigidTransform
-    from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
-
     from perception.detection import detect_candidates
     from perception.detector_system import GraspDetector
     from station.sim.paths import DEFAULT_LIBRARY
+    from station.testing import camera_inputs, fix_inputs
 
     station, frame = _near_scene(scenario)
     detector = GraspDetector(DEFAULT_LIBRARY, intrinsics=station.intrinsics(), any_target=True)
     ctx = detector.CreateDefaultContext()
-
-    color = ImageRgba8U(frame.color.shape[1], frame.color.shape[0])
-    color.mutable_data[:, :, :3] = frame.color
-    color.mutable_data[:, :, 3] = 255
-    depth = ImageDepth32F(frame.depth.shape[1], frame.depth.shape[0])
-    depth.mutable_data[:, :, 0] = frame.depth
-    detector.GetInputPort("color_image").FixValue(ctx, color)
-    detector.GetInputPort("depth_image").FixValue(ctx, depth)
-    detector.GetInputPort("X_WC").FixValue(ctx, RigidTransform(frame.X_WC))
-    detector.GetInputPort("exclude").FixValue(ctx, ["jello_box", "unknown"])
+    fix_inputs(detector, ctx, **camera_inputs(frame), exclude=["jello_box", "unknown"])
     anywhere = detector.GetOutputPort("candidates").Eval(ctx)
     assert anywhere.diagnostics["target"] == "cracker_box", anywhere.diagnostics["ranking"]
+    assert detector.GetOutputPort("observation").Eval(ctx).target == "cracker_box"
 
     jello = detect_candidates(detector.library.get("jello_box"), frame.color, frame.depth,
                               frame.K, frame.X_WC)
@@ -97,8 +87,10 @@ def _book(declutter=2, max_failures=2):
     return _Retrieval(EpisodeConfig(declutter=declutter, max_failures=max_failures), "tea_box")
 
 
-def _try(name, executed, success):
+def _try(name, executed, success, placed=None):
+    """An attempt entry: the judge's ``success``, the cycle's ``placed`` (default: the same)."""
     return {"object": name, "target": name, "executed": executed, "success": success,
+            "placed": success if placed is None else placed,
             "reason": None if success else "why"}
 
 
@@ -134,6 +126,15 @@ def test_retrieval_bookkeeping_alternates_and_stops():
     failing.add(_try("tea_box", True, False), [])
     failing.add(_try("tea_box", True, False), [])
     assert not failing.go_on() and failing.end == "2 consecutive failed grasps"
+
+    # the turn, the skip list and the failures follow the cycle; the judge only scores
+    cycle = _book()
+    cycle.add(_try("tea_box", False, False), [])
+    cycle.add(_try("book", False, False), [])
+    cycle.add(_try("sponge", True, False, placed=True), [])  # placed, though not judged so
+    assert cycle.skip == [] and cycle.failures == 0 and cycle.removed == []
+    cycle.add(_try("tea_box", True, True, placed=False), [])  # judged fine, the cycle missed
+    assert cycle.failures == 1 and cycle.go_on()
 
 
 def _attempts(record):

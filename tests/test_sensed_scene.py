@@ -25,6 +25,7 @@ from planning.sensed_scene import SensedPlanningScene
 from station.sim.builder import build_station
 from station.sim.camera_io import capture
 from station.sim.catalog import get_object
+from station.sim.cell import build_cell
 from station.sim.paths import DEFAULT_LIBRARY
 from station.sim.scenario import load_scenario
 from station.sim.scene_spec import PlacedObject, SceneSpec
@@ -67,7 +68,8 @@ def _sensed(scenario, objects: list[PlacedObject], target: str, workspace=None, 
                         np.asarray(d["target_outline"]), d["target_depth"],
                         seeds=np.asarray(d["target_pixels"]))
     q0 = station.plant.GetDefaultPositions(station.arm)
-    scene = SensedPlanningScene(station.diagram, station.plant, station.scene_graph, q0, cloud,
+    cell = build_cell(scenario)  # what the sensed cycle plans in: no scene object
+    scene = SensedPlanningScene(cell.diagram, cell.plant, cell.scene_graph, q0, cloud,
                                 config=SensedSceneConfig(**config))
     return station, scene, q0
 
@@ -91,10 +93,8 @@ def test_cloud_marks_the_target_from_the_detection_only(staged):
     f = cloud.foreign_points
     on_occluder = (f[:, 1] > Y0 + 0.02) & (f[:, 2] > 0.02)
     assert on_occluder.sum() > 30  # the leaning box is foreign
-    # nothing of the simulator's objects is in the planning copies: all parked far away
-    ctx = scene.plant_context("free")
-    for name in station.objects:
-        assert station.object_body(name).EvalPoseInWorld(ctx).translation()[2] < -2.0
+    # nothing of the simulator's objects is in the planning copies: the cell has no free body
+    assert not scene.plant.GetFloatingBaseBodies() and station.plant.GetFloatingBaseBodies()
 
 
 def test_jaw_on_the_leaning_occluder_is_rejected_and_the_clear_grasp_planned(staged):
@@ -208,8 +208,8 @@ def test_cloud_collision_queries_see_a_finger_in_the_occluder(staged):
     plan = plan_grasp(scene, _across(X0 - 0.05), q0)
     assert isinstance(plan, GraspPlan), plan
     X_blocked = RigidTransform(_across(X0 + 0.055).X_WG)
-    ik = solve_pose_ik(station.plant, scene.plant_context("grasp"), scene.grasp_frame,
-                       X_blocked, station.arm, plan.q["grasp"], min_distance=None)
+    ik = solve_pose_ik(scene.plant, scene.plant_context("grasp"), scene.grasp_frame,
+                       X_blocked, scene.arm, plan.q["grasp"], min_distance=None)
     assert ik.success, ik.reason
     scene.set_opening(scene.open_width)
     hit = scene.first_collision("grasp", [plan.q["grasp"], ik.q])
@@ -237,11 +237,12 @@ def test_perception_cycles_have_no_pose_input_and_only_the_oracle_reads_poses():
             if sys_in is cycle:
                 sources[cycle.get_input_port(port_in).get_name()] = (
                     sys_out, sys_out.get_output_port(port_out).get_name())
-        assert sources["candidates"][0] is source
+        assert sources["observation"] == (source, "observation")
         fed = {name for s, name in sources.values() if s is station_sys}
         if method == "ours":
             assert not cycle.uses_truth and not cycle.HasInputPort("body_poses")
             assert fed == allowed
+            assert not cycle.plant.GetFloatingBaseBodies()  # plans in the cell: no free body
             assert source.GetInputPort("X_WC") is not None  # the detector: images + pose
         else:
             assert cycle.uses_truth and "body_poses" in fed
@@ -288,7 +289,7 @@ def test_forced_miss_reperceives_from_a_new_image_with_the_real_detector():
     fault = builder.AddSystem(_RaiseTheBest())
     cycle = add_pick_cycle(builder, station, station_system=station_sys)
     builder.Connect(detector.GetOutputPort("candidates"), fault.get_input_port())
-    builder.Connect(fault.get_output_port(), cycle.GetInputPort("candidates"))
+    builder.Connect(fault.get_output_port(), cycle.GetInputPort("observation"))
     _, status, _ = simulate_until_done(builder.Build(), cycle, 40.0)
     assert not cycle.uses_truth
     assert status.retries == 1 and "closed on air" in status.misses[0], status.misses
@@ -343,7 +344,7 @@ def test_a_raised_grasp_whose_low_side_pad_barely_overlaps_is_refused(tea_box_ov
                             frame.depth, frame.K, frame.X_WC, "ours")
     best = det.candidates[0]
     def checked_with(**config):  # the same cloud, another SensedSceneConfig
-        return SensedPlanningScene(station.diagram, station.plant, station.scene_graph, q0,
+        return SensedPlanningScene(scene.diagram, scene.plant, scene.scene_graph, q0,
                                    scene.cloud, config=SensedSceneConfig(**config)
                                    ).grasp_check(best)
 

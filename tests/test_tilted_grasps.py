@@ -6,21 +6,18 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantValueSource
 
 from perception.grasp import GraspCandidate
 from planning.grasp_planner import PlannerConfig, plan_grasp, plan_pick
 from planning.pick_modes import Mode
 from planning.planning_scene import PlanningScene
-from planning.run_pick import add_pick_cycle
+from planning.refusals import Refusal, Refused
 from planning.tilted_grasps import arm_base_xy, lean_sign, leaned, out_of_reach
 from station.sim.builder import build_station
 from station.sim.catalog import get_object
 from station.sim.scene_spec import PlacedObject, SceneSpec
+from station.testing import run_cycle
 from station.truth.oracle import top_down_rotation
 
 TARGET = "mustard_bottle"  # lies with its 8 cm side along world y at zero yaw
@@ -66,13 +63,13 @@ def test_leaning_turns_the_approach_radially_and_keeps_the_lower_jaw_height():
     assert lean_sign(_candidate((0.32, 0.0)).X_WG, base) == -1.0
 
 
-def test_out_of_reach_is_an_ik_failure_not_a_blocked_gripper():
-    assert out_of_reach("ik_infeasible at pregrasp: SNOPT found no solution (info 13)")
-    assert out_of_reach("ik_infeasible at lift: SNOPT found no solution")
-    assert not out_of_reach("ik_infeasible at grasp: gripper blocked: wsg vs table")
-    assert not out_of_reach("ik_infeasible at place: SNOPT found no solution")
-    assert not out_of_reach("grasp_check: a jaw lands on sensed points")
-    assert not out_of_reach("collision on the approach path at 0.20 s: a vs b")
+def test_out_of_reach_is_decided_by_the_refusal_code_not_its_wording():
+    assert out_of_reach(Refused(Refusal.OUT_OF_REACH, "ik_infeasible at pregrasp: SNOPT"))
+    assert out_of_reach(Refused(Refusal.OUT_OF_REACH, "reworded: any text at all"))
+    assert not out_of_reach(Refused(Refusal.GRIPPER_BLOCKED, "ik_infeasible at grasp: ..."))
+    assert not out_of_reach(Refused(Refusal.PLACE, "ik_infeasible at place: SNOPT"))
+    assert not out_of_reach(Refused(Refusal.COLLISION, "ik_infeasible at pregrasp: words"))
+    assert not out_of_reach("ik_infeasible at pregrasp: a plain string has no code")
 
 
 def test_far_object_is_planned_leaning_after_top_down_fails(far_scene):
@@ -82,6 +79,7 @@ def test_far_object_is_planned_leaning_after_top_down_fails(far_scene):
     assert np.allclose(base, [0.0, 0.0], atol=1e-6)
     top_down = plan_grasp(scene, _candidate(FAR), q0, PlannerConfig(restarts=2))
     assert isinstance(top_down, str) and out_of_reach(top_down), top_down
+    assert top_down.code is Refusal.OUT_OF_REACH and top_down.startswith("ik_infeasible at")
     assert not plan_pick(scene, [_candidate(FAR)], q0,
                          PlannerConfig(restarts=2, lean_angles=())).success
     result = plan_pick(scene, [_candidate(FAR)], q0, PlannerConfig(restarts=2))
@@ -94,19 +92,6 @@ def test_far_object_is_planned_leaning_after_top_down_fails(far_scene):
 @pytest.mark.slow  # ~20 s: the whole simulated pick
 def test_far_object_is_picked_leaning_into_the_bin(scenario):
     station = build_station(scenario, _spec(FAR))
-    builder = DiagramBuilder()
-    station_sys = builder.AddSystem(station.diagram)
-    cycle = add_pick_cycle(builder, station, TARGET, station_system=station_sys, truth=True)
-    source = builder.AddSystem(ConstantValueSource(AbstractValue.Make([_candidate(FAR)])))
-    builder.Connect(source.get_output_port(), cycle.GetInputPort("candidates"))
-    simulator = Simulator(builder.Build())
-    context = simulator.get_mutable_context()
-    cycle_ctx = cycle.GetMyContextFromRoot(context)
-    status = cycle.GetOutputPort("status").Eval(cycle_ctx)
-    while not status.done and context.get_time() < 30.0:
-        simulator.AdvanceTo(context.get_time() + 0.5)
-        status = cycle.GetOutputPort("status").Eval(cycle_ctx)
-    assert status.mode == Mode.DONE.value, status.reason
-    p = station.object_body(TARGET).EvalPoseInWorld(
-        station.plant.GetMyContextFromRoot(context)).translation()
-    assert np.all(np.abs(p[:2] - [0.10, -0.60]) < [0.175, 0.225]) and p[2] < 0.12, p
+    out = run_cycle(station, [_candidate(FAR)], target=TARGET, truth=True)
+    assert out.mode == Mode.DONE.value, out.reason
+    assert TARGET in out.in_bin, out.positions[TARGET]

@@ -10,7 +10,9 @@ from station.cli import seed_int
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``demo`` verb."""
     p = subparsers.add_parser("demo", help="pick one partly occluded object (Meshcat + files)")
-    p.add_argument("--method", default="ours", choices=["oracle", "sift", "paper", "ours"])
+    p.add_argument("--method", default="ours",
+                   help="oracle, a matcher (sift, paper, ours, ...) or module:factory, a "
+                        "grasp-source factory (station.tasks.methods); default ours")
     p.add_argument("--seed", type=seed_int, default=1)
     p.add_argument("--visible", type=float, default=0.5,
                    help="requested visible fraction of the target (+-0.05)")
@@ -44,6 +46,9 @@ def _demo(args: argparse.Namespace) -> int:
     refuse_other_kind(args.out, "--out", "a demo folder")
     refuse_overwriting_inputs([("--out", args.out)], [("--scenario", args.scenario)],
                               [("--library", args.library)])
+    from station.tasks.methods import resolve_method
+
+    resolve_method(args.method)  # exit 2 naming a bad method before any output
     out = output_folder(args.out, "--out", create=False)  # made when the first file is written
     config = EpisodeConfig(method=args.method, visible_fraction=args.visible,
                            scenario=scenario_path(args), target=args.target,

@@ -32,7 +32,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="--task clear: pushes an attempt may make to slide an object whose "
                         "grasps a touching neighbour blocks out of its row (0..3; default 1)")
     p.add_argument("--methods", default=",".join(KNOWN_METHODS),
-                   help=f"comma-separated, from {','.join(KNOWN_METHODS)}")
+                   help=f"comma-separated: built in ({','.join(KNOWN_METHODS)}, and every "
+                        "matcher of perception.matching.MATCHERS) or module:factory, a "
+                        "grasp-source factory (station.tasks.methods), e.g. "
+                        "examples.custom_detector:make")
     p.add_argument("--visible", default="0.3:1.0",
                    help="visible-fraction range LO:HI to draw targets from (default 0.3:1.0)")
     p.add_argument("--workers", default="1",
@@ -45,6 +48,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="wall-clock seconds per episode (120; a clear-the-table round: 900)")
     p.add_argument("--episode-fn", default=DEFAULT_EPISODE_FN,
                    help=f"episode function module:function (default {DEFAULT_EPISODE_FN})")
+    p.add_argument("--params", default=None,
+                   help="JSON object of fields of the episode function's config, e.g. "
+                        "'{\"objects\": 4}' (--task clear/retrieve set their own)")
     p.add_argument("--scenario", default=None, help="scenario YAML passed to every episode")
     p.add_argument("--library", default=None,
                    help="template library of the perception methods (default: the scenario's "
@@ -111,6 +117,21 @@ def parse_methods(text: str) -> tuple[str, ...]:
     return tuple(m.strip() for m in text.split(",") if m.strip())
 
 
+def _params(text: str | None) -> dict | None:
+    """``--params``: a JSON object (None when not given)."""
+    if text is None:
+        return None
+    import json
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise InputError(f"--params must be a JSON object, got {text!r}: {err}") from None
+    if not isinstance(value, dict):
+        raise InputError(f"--params must be a JSON object, got {text!r}")
+    return value or None
+
+
 def _check_counts(args: argparse.Namespace) -> None:
     """Refuse the flags that would do nothing: ``--objects`` outside ``--task clear``,
     ``--rounds`` with ``--episodes`` (a clear batch counts rounds), an empty ``--rounds``;
@@ -125,11 +146,11 @@ def _check_counts(args: argparse.Namespace) -> None:
     args.objects = args.objects if args.objects is not None else "5"
 
 
-def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]:
-    """(episodes, episode function, scene family, timeout) for ``--task``: ``retrieve`` runs
-    ``station.tasks.retrieve`` with ``--declutter`` removals; ``clear`` runs
-    ``station.tasks.clear``'s round of ``--objects`` objects, ``--rounds`` times, on ``pile``
-    unless ``--scenes`` says ``packed``."""
+def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str, dict | None]:
+    """(episodes, episode function, scene family, timeout, params) for ``--task``:
+    ``retrieve`` runs ``station.tasks.retrieve:run_retrieval`` with ``--declutter``
+    removals; ``clear`` runs ``station.tasks.clear:run_round`` on ``--objects`` objects,
+    ``--rounds`` times, on ``pile`` unless ``--scenes`` says ``packed``."""
     if args.task != "clear" and args.rounds is not None:
         raise InputError("--rounds needs --task clear (use --episodes)")
     if args.task != "retrieve" and args.declutter is not None:
@@ -140,23 +161,26 @@ def _task_settings(args: argparse.Namespace) -> tuple[str, str, str | None, str]
         raise InputError("--pushes needs --task clear")
     _check_counts(args)
     if args.task == "single":
-        return args.episodes, args.episode_fn, args.scenes, args.timeout or "120"
-    if args.episode_fn != DEFAULT_EPISODE_FN:
-        raise InputError(f"--task {args.task} sets the episode function; drop --episode-fn")
+        return (args.episodes, args.episode_fn, args.scenes, args.timeout or "120",
+                _params(args.params))
+    if args.episode_fn != DEFAULT_EPISODE_FN or args.params is not None:
+        raise InputError(f"--task {args.task} sets the episode function and its params; drop "
+                         "--episode-fn and --params")
     if args.task == "retrieve":
-        from station.tasks.retrieve import episode_fn_spec as retrieve_spec
+        from station.tasks import retrieve
 
-        return (args.episodes, retrieve_spec(_number(args.declutter or "4", "declutter")),
-                args.scenes, args.timeout or "300")
+        return (args.episodes, retrieve.EPISODE_FN,
+                args.scenes, args.timeout or "300",
+                retrieve.task_params(_number(args.declutter or "4", "declutter")))
     if args.scenes == "lean":
         raise InputError("--task clear takes --scenes pile or packed")
-    from station.tasks.clear import PUSHES, episode_fn_spec
+    from station.tasks import clear
 
-    return (args.rounds or args.episodes,
-            episode_fn_spec(_number(args.objects, "objects"),
-                            _number(args.retries or "0", "retries"),
-                            _number(args.pushes or str(PUSHES), "pushes")),
-            args.scenes or "pile", args.timeout or "900")
+    return (args.rounds or args.episodes, clear.EPISODE_FN, args.scenes or "pile",
+            args.timeout or "900",
+            clear.task_params(_number(args.objects, "objects"),
+                              _number(args.retries or "0", "retries"),
+                              _number(args.pushes or str(clear.PUSHES), "pushes")))
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -165,16 +189,17 @@ def _evaluate(args: argparse.Namespace) -> int:
     from station.evaluation.report import write_report
     from station.evaluation.runner import run_batch
     from station.sim.scenario import load_scenario
+    from station.tasks.methods import check_methods
 
-    episodes, episode_fn, scenes, timeout = _task_settings(args)
+    episodes, episode_fn, scenes, timeout, params = _task_settings(args)
     config = EvaluationConfig(
-        episodes=_number(episodes, "episodes"), methods=parse_methods(args.methods),
+        episodes=_number(episodes, "episodes"),
+        methods=check_methods(parse_methods(args.methods)),  # exit 2 naming a bad one
         visible=parse_visible(args.visible),
         workers=cap_workers(_number(args.workers, "workers"), args.force_workers),
         seed=_number(args.seed, "seed"), timeout_s=_number(timeout, "timeout", float),
         episode_fn=episode_fn,
-        scenario=scenario_path(args), split=args.split, scenes=scenes,
-        known_methods=KNOWN_METHODS)
+        scenario=scenario_path(args), split=args.split, scenes=scenes, params=params)
     scenario = load_scenario(config.scenario)
     for method in config.methods:  # a target without a template: exit 2 before any episode
         check_library(args, scenario, scenario.scene.targets or None, method)

@@ -34,7 +34,7 @@ BATCH_KIND = "an evaluation batch"  # perception.atomic_io.folder_kind of a batc
 EPISODES_NAME = "episodes.jsonl"
 # Settings that must match when resuming (they change what an episode produces).
 IDENTITY_FIELDS = ("seed", "visible", "timeout_s", "episode_fn", "scenario_sha256", "split",
-                   "scenes")
+                   "scenes", "params")
 _VERSION_PACKAGES = {
     "occgrasp": ("occgrasp",),
     "drake": ("drake",),
@@ -42,7 +42,7 @@ _VERSION_PACKAGES = {
     "opencv": ("opencv-python-headless", "opencv-python", "opencv-contrib-python"),
     "numpy": ("numpy",),
 }
-_METHOD_RE = re.compile(r"^[A-Za-z0-9_.+-]+$")  # a matcher name may hold "+" (xfeat+lg)
+_METHOD_RE = re.compile(r"^[A-Za-z0-9_.+-]+(:[A-Za-z_]\w*)?$")  # a name (xfeat+lg), module:factory
 _FN_RE = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
 
 
@@ -74,6 +74,7 @@ class EvaluationConfig:
     scenario: str | None = None
     split: str | None = "test"  # seeds: "test" (held out), "dev" (tuning), None (raw uint32)
     scenes: str | None = None  # scene family of every episode (None: the scenario's)
+    params: dict | None = None  # fields of the episode function's config (a task's own)
     known_methods: tuple[str, ...] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
@@ -150,6 +151,8 @@ class EvaluationConfig:
             argv += ["--split", self.split]
         if self.scenes is not None:
             argv += ["--scenes", self.scenes]
+        if self.params:
+            argv += ["--params", json.dumps(self.params, sort_keys=True)]
         return shlex.join(argv)
 
 
@@ -282,7 +285,9 @@ def load_config(out_dir: str | os.PathLike) -> dict:
 
 
 def _check_resume(stored: dict, config: EvaluationConfig, path: Path) -> None:
-    old = stored.get("identity") or {}
+    from station.tasks.legacy import upgrade_identity  # episode functions of before
+
+    old = upgrade_identity(stored.get("identity") or {})
     new = config.identity()
     diffs = [f"{name}: {old.get(name)!r} -> {new[name]!r}"
              for name in IDENTITY_FIELDS if old.get(name) != new[name]]

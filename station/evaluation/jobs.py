@@ -55,7 +55,7 @@ def run_job(fn: Callable[[Any, int], Any], config_cls: type, job: dict[str, Any]
         if job.get("scene_cache") and "scene_cache" in _fields(config_cls):
             extra["scene_cache"] = job["scene_cache"]
         config = config_cls(method=job["method"], visible_fraction=job["visible_target"],
-                            scenario=scenario, **extra)
+                            scenario=scenario, **extra, **(job.get("params") or {}))
         result = fn(config, job["seed"])
         return episode_record(job, result, time.perf_counter() - start)
     except (Exception, SystemExit) as err:

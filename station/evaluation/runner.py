@@ -44,7 +44,7 @@ from station.evaluation.jobs import (  # also importable from here
     run_job,
     timeout_record,
 )
-from station.evaluation.progress import Progress
+from station.evaluation.progress import WARNINGS_LOG, Progress, count_lines, log_warnings_to
 from station.evaluation.ray_backend import RayPool
 from station.evaluation.records import (
     EpisodeLog,
@@ -99,10 +99,13 @@ class BatchResult:
 
 
 def _worker_main(conn: Any, spec: str, sys_path: list[str], parent_pid: int,
-                 scenario: str | None) -> None:
-    """Worker process: load the episode function, then run jobs until told to stop."""
+                 scenario: str | None, warnings_log: str | None = None) -> None:
+    """Worker process: load the episode function, then run jobs until told to stop. Its
+    log warnings (scene generation, ...) go to ``warnings_log``, not over the progress bar."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     limit_threads()
+    if warnings_log:
+        log_warnings_to(warnings_log)
     sys.path[:] = sys_path + [p for p in sys.path if p not in sys_path]
     _exit_with_parent(parent_pid)
     try:
@@ -146,10 +149,12 @@ def _exit_with_parent(parent_pid: int) -> None:
 class _Worker:
     """One spawned worker process and the job it is running."""
 
-    def __init__(self, ctx: Any, spec: str, scenario: str | None) -> None:
+    def __init__(self, ctx: Any, spec: str, scenario: str | None,
+                 warnings_log: str | None = None) -> None:
         self.conn, child = ctx.Pipe()
         self.process = ctx.Process(target=_worker_main, name="occgrasp-eval-worker",
-                                   args=(child, spec, list(sys.path), os.getpid(), scenario))
+                                   args=(child, spec, list(sys.path), os.getpid(), scenario,
+                                         warnings_log))
         self.process.start()
         child.close()
         self.started = time.monotonic()
@@ -200,6 +205,7 @@ class _Pool:
         self.ctx = mp.get_context("spawn")
         self.workers: list[_Worker] = []
         self.startup_failures = 0
+        self.warnings_log: str | None = None  # set by run_batch: OUT/log.txt
 
     def run(self, jobs: Sequence[Job]) -> Iterator[dict[str, Any]]:
         pending = deque(job.as_dict() for job in jobs)
@@ -207,7 +213,7 @@ class _Pool:
             busy = sum(1 for w in self.workers if w.job)
             while len(self.workers) < min(self.config.workers, busy + len(pending)):
                 self.workers.append(_Worker(self.ctx, self.config.episode_fn,
-                                            self.config.scenario))
+                                            self.config.scenario, self.warnings_log))
             for worker in self.workers:
                 if pending and worker.ready and worker.job is None:
                     job = pending.popleft()
@@ -305,7 +311,8 @@ def run_batch(config: EvaluationConfig, out_dir: str | os.PathLike, *,
     """
     out = Path(out_dir)
     check_directory(config, out)  # (also refuses a symlink loop and a folder of another kind)
-    jobs = [dataclasses.replace(j, scene_cache=str((out / SCENE_CACHE).resolve()))
+    jobs = [dataclasses.replace(j, scene_cache=str((out / SCENE_CACHE).resolve()),
+                                params=config.params)
             for j in job_list(config.seed, config.episodes, config.methods, config.visible,
                               config.split, config.scenes)]
     log_path = out / EPISODES_NAME
@@ -342,6 +349,10 @@ def _run_locked(config: EvaluationConfig, out: Path, jobs: list[Job], pool: Back
     batch = {(j.method, j.index): finished[(j.method, j.index)] for j in jobs
              if (j.method, j.index) in finished}
     todo = [j for j in jobs if (j.method, j.index) not in batch]
+    warnings_log = out / WARNINGS_LOG
+    if isinstance(pool, _Pool):
+        pool.warnings_log = str(warnings_log)
+    logged = count_lines(warnings_log)
     bar = Progress(len(jobs), list(batch.values()), progress)
     start = time.monotonic()
     try:
@@ -353,6 +364,10 @@ def _run_locked(config: EvaluationConfig, out: Path, jobs: list[Job], pool: Back
     finally:
         pool.close()
         bar.close()
+        new = count_lines(warnings_log) - logged
+        if new > 0:
+            print(f"{new} warning line(s) of this run (scene generation, ...) are in "
+                  f"{warnings_log}", file=sys.stderr)
     order = {(j.method, j.index): n for n, j in enumerate(jobs)}
     return BatchResult(out, len(todo), len(jobs) - len(todo), time.monotonic() - start,
                        sorted(batch.values(), key=lambda r: order[record_key(r)]))

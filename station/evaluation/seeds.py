@@ -39,6 +39,7 @@ class Job:
     visible_target: float
     scene_family: str | None = None  # None: the scenario's scene family
     scene_cache: str | None = None  # folder of scenes shared by the methods (scene_cache.py)
+    params: dict | None = None  # fields of the episode config (EvaluationConfig.params)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain-dict form (what is sent to a worker)."""

@@ -4,6 +4,12 @@ Shared by the multi-attempt tasks (``station.tasks.clear``, ``station.tasks.retr
 attempt advances the simulator in ``CHUNK_S`` steps until the ``PickCycle`` is DONE/FAILED
 (a non-finite plant state is ``SimulationDiverged``), then the judge's verdict
 (``station.truth.clear_judge.judge_attempt``) and the cycle's status make one ``attempt_entry``.
+
+The judge only scores. What the task does next is decided from what the cycle knows
+(``placed``: it ended DONE, the gripper's measured opening having held the object through
+PLACE; ``plan_failed``; ``nothing_detected``; the observation's target and outline); the
+judge may only end an episode whose score can no longer change (the table is clear, the
+target is in the bin).
 """
 
 from __future__ import annotations
@@ -11,7 +17,7 @@ from __future__ import annotations
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from station.sim.camera_io import connect_camera
+from planning.refusals import Failure
 
 CHUNK_S = 0.25  # sim seconds per AdvanceTo between status checks
 
@@ -22,20 +28,21 @@ class SimulationDiverged(RuntimeError):
 
 
 def sensed_simulator(scenario, station, detector, pick: dict | None = None):
-    """(initialized simulator, cycle) of ``station`` with ``detector`` (a ``GraspDetector``
-    not yet in a diagram, fed by the station camera) and a sensed ``PickCycle`` on its
-    candidates (``pick``: ``PickConfig`` overrides): the one simulator of a multi-attempt
-    task's perception methods."""
+    """(initialized simulator, cycle) of ``station`` with ``detector`` (a grasp source not
+    yet in a diagram, fed by the station camera) and a sensed ``PickCycle`` on its
+    ``observation`` (``pick``: ``PickConfig`` overrides): the one simulator of a
+    multi-attempt task's perception methods."""
     from planning.pick_modes import pick_config
     from planning.run_pick import add_pick_cycle
+    from station.tasks.methods import connect_source_camera
 
     builder = DiagramBuilder()
     station_system = builder.AddSystem(station.diagram)
     builder.AddSystem(detector)
-    connect_camera(builder, station_system, detector)
+    connect_source_camera(builder, station_system, detector)
     cycle = add_pick_cycle(builder, station, station_system=station_system,
                            config=pick_config(pick))
-    builder.Connect(detector.GetOutputPort("candidates"), cycle.GetInputPort("candidates"))
+    builder.Connect(detector.GetOutputPort("observation"), cycle.GetInputPort("observation"))
     simulator = Simulator(builder.Build())
     ApplySimulatorConfig(scenario.simulator_config, simulator)
     simulator.Initialize()
@@ -97,6 +104,7 @@ def attempt_entry(judged: dict, status, target: str | None, wall: float, sim: fl
             "blocked": status.last_target if plan_failed(status) else None,
             "success": bool(judged["success"]), "reason": None if judged["success"] else reason,
             "collateral": judged["collateral"], "final_mode": status.mode,
+            "placed": placed(status),
             "grasp_source": status.grasp_source, "retries": int(status.retries),
             "candidates": int(status.n_candidates), "pushes": list(status.pushes),
             "perceive_wall_s": float(status.perceive_wall_s),
@@ -113,4 +121,10 @@ def plan_failed(status) -> bool:
 def nothing_detected(status) -> bool:
     """The cycle stopped because the first look found nothing to pick."""
     return status.mode == "FAILED" and status.n_candidates == 0 and status.retries == 0 \
-        and (status.reason or "").startswith("perception:")
+        and status.failure is Failure.PERCEPTION
+
+
+def placed(status) -> bool:
+    """The cycle's own verdict: it ended DONE (the measured opening held the object through
+    LIFT and PLACE, then it opened over the bin)."""
+    return status.mode == "DONE"

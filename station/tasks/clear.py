@@ -15,18 +15,26 @@ named:
 
 An attempt is one grasp, as VGN counts them (``EpisodeConfig.retries``, default 0): a
 missed grasp ends it, the judge scores it on its own, and the next attempt looks again
-without repeating a grasp that missed (``PickCycle.reset(keep_missed=True)``, until a pick
-succeeds). An attempt whose plan fails executes no grasp: it is no failed grasp, and its
-object is skipped by the next looks until a pick succeeds; with ``retries`` > 0, so is the
+without repeating a grasp that missed (``PickCycle.reset(keep_missed=True)``, until the
+cycle places an object). An attempt whose plan fails executes no grasp: it is no failed
+grasp, and its object is skipped by the next looks until then; with ``retries`` > 0, so is the
 object of a retry's look (after a missed grasp, which may find another object) when the
 planner refused all its grasps (the attempt's ``blocked``). After each attempt the judge
-(``station.truth.clear_judge``) reads the simulator. The record has ``task: "clear"``, ``family``,
-``objects`` (names), ``attempts`` (one dict each: object, success, reason, collateral,
-executed, grasps, wall_s, sim_s, ...), ``cleared`` (fraction of the objects in the bin at
-the end), ``grasp_success_rate`` (picks / executed grasps), ``picks`` and ``left_on_table`` (name:
-world position of each object neither in the bin nor fallen at the end); ``pick_success`` (the
-runner's required flag) is True when the table was cleared. ``--task clear --objects N``
-runs ``clear_round_N`` of this module (``episode_fn_spec``).
+(``station.truth.clear_judge``) reads the simulator. The record has ``task: "clear"``,
+``family``, ``objects`` (names), ``attempts`` (one dict each: object, success, reason,
+collateral, executed, placed -- the cycle's own verdict --, grasps, wall_s, sim_s, ...),
+``cleared`` (fraction of the objects in the bin at the end), ``grasp_success_rate`` (picks /
+executed grasps), ``picks`` and ``left_on_table`` (name: world position of each object
+neither in the bin nor fallen at the end); ``pick_success`` (the runner's required flag) is
+True when the table was cleared. ``--task clear --objects N --retries R --pushes P`` runs
+``run_round`` with those fields of ``EpisodeConfig``
+(``task_params``; the batch's ``config.json`` keeps them).
+
+What the next attempt does is decided from the cycle alone (``station.tasks.attempts``): a
+grasp that missed is not repeated until the cycle places an object, the objects whose
+grasps the planner refused are skipped until then, and the consecutive failures that end a
+round are executed grasps after which the cycle did not place anything. The judge scores
+each attempt and ends the round when the table is clear.
 
 An object whose every grasp is refused because a jaw would land on a touching neighbour is
 first slid out of its row (``EpisodeConfig.pushes``, default 1 per attempt: the cycle's PUSH,
@@ -37,9 +45,8 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import re
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,7 +66,9 @@ from station.tasks.attempts import (
     sensed_simulator,
     truth_attempt,
 )
-from station.tasks.single import METHODS, worker_library
+from station.tasks.config import TaskConfig
+from station.tasks.methods import build_source, resolve_method
+from station.tasks.single import worker_library
 from station.truth.clear_judge import in_bin, judge_attempt, object_positions, on_table
 
 log = logging.getLogger(__name__)
@@ -68,7 +77,6 @@ GRASPS_REFUSED = "nothing left to try"  # the end of a round whose objects left 
 VISIBLE = (0.05, 1.0)  # no target is named: any visibility of the generator's anchor object
 PILE_MIN = 5  # the families put at least 4 others around their anchor object
 MAX_OBJECTS = 9  # ... and at most 8
-_ROUND_FN = re.compile(r"clear_round_([1-9]\d*)(?:_retries_([0-9]))?(?:_pushes_([0-9]))?")
 MAX_RETRIES = 3  # missed grasps an attempt may retry inside itself (--retries)
 MAX_PUSHES = 3  # singulating pushes an attempt may make (--pushes)
 PUSHES = 1  # the default
@@ -76,40 +84,34 @@ UNKNOWN_REACH = 0.32  # m around the workspace centre where unknown objects are 
 _NET: dict = {}
 
 
-@dataclass
-class EpisodeConfig:
-    """What a round runs (the runner fills ``method``, ``visible_fraction`` -- unused: no
-    target -- ``scenario`` and ``scene_family``)."""
+EPISODE_FN = f"{__name__}:run_round"
 
-    method: str = "ours"
-    visible_fraction: float | None = None
-    scenario: str | None = None
-    scene_family: str | None = None  # None: pile
+
+@dataclass
+class EpisodeConfig(TaskConfig):
+    """What a round runs: ``TaskConfig`` (``visible_fraction`` unused: no target;
+    ``scene_family`` None: pile) plus the round's own fields."""
+
     objects: int = 5
-    library: str | None = None
-    max_sim_seconds: float = 45.0  # per attempt
     max_failures: int = 2  # consecutive failed attempts that end a round
     max_attempts: int | None = None  # None: 3 x objects
-    pick: dict | None = None  # PickConfig overrides
     retries: int = 0  # missed grasps retried inside an attempt (0: every grasp is one)
     pushes: int = PUSHES  # singulating pushes per attempt (see the module docstring)
     unknown_objects: bool = True  # what no template explains: the network on depth blobs
     on_top_first: bool = True  # ... and on what lies on the detected object, picked first
 
 
-def episode_fn_spec(objects: int, retries: int = 0, pushes: int = PUSHES) -> str:
-    """The ``--episode-fn`` of a round of ``objects`` objects whose attempts retry a missed
-    grasp ``retries`` times and push up to ``pushes`` times (InputError outside 1..9 /
-    0..``MAX_RETRIES`` / 0..``MAX_PUSHES``). A name without ``_pushes_P`` (the rounds of
-    earlier versions) runs without pushes, as they did."""
+def task_params(objects: int, retries: int = 0, pushes: int = PUSHES) -> dict:
+    """The ``EpisodeConfig`` fields of a round of ``objects`` objects whose attempts retry a
+    missed grasp ``retries`` times and push up to ``pushes`` times (InputError outside 1..9
+    / 0..``MAX_RETRIES`` / 0..``MAX_PUSHES``): the batch's ``params``."""
     check_objects(objects)
     if not is_count(retries, 0, MAX_RETRIES):
         raise InputError(f"--retries takes 0..{MAX_RETRIES} retries of a missed grasp, got "
                          f"{retries!r}")
     if not is_count(pushes, 0, MAX_PUSHES):
         raise InputError(f"--pushes takes 0..{MAX_PUSHES} pushes per attempt, got {pushes!r}")
-    return (f"{__name__}:clear_round_{int(objects)}" + (f"_retries_{retries}" if retries else "")
-            + (f"_pushes_{pushes}" if pushes else ""))
+    return {"objects": int(objects), "retries": int(retries), "pushes": int(pushes)}
 
 
 def attempt_pick(config: EpisodeConfig) -> dict:
@@ -125,22 +127,6 @@ def check_objects(objects: int) -> int:
         raise InputError(f"a clear-the-table round takes 1..{MAX_OBJECTS} objects, got "
                          f"{objects!r}")
     return objects
-
-
-def __getattr__(name: str) -> Callable[[EpisodeConfig, int], dict]:
-    """``clear_round_N`` (``_retries_R``) (``_pushes_P``): ``run_round`` with ``objects=N``
-    (``retries=R``, ``pushes=P``; without the suffix 0): the runner's episode function."""
-    match = _ROUND_FN.fullmatch(name)
-    if match is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    n, retries, pushes = (int(g or 0) for g in match.groups())
-
-    def round_of_n(config: EpisodeConfig, seed: int) -> dict:
-        return run_round(dataclasses.replace(config, objects=n, retries=retries,
-                                             pushes=pushes), seed)
-
-    round_of_n.__name__ = name
-    return round_of_n
 
 
 def clear_scenario(scenario: Scenario, objects: int, seed: int) -> Scenario:
@@ -176,10 +162,11 @@ def _diverged(book: _Round, err: SimulationDiverged) -> None:
 
 
 class _Round:
-    """Bookkeeping of one round: attempts, the stop rule, the end reason. An attempt that
-    executed no grasp (its plan failed) is no failed grasp: its object is skipped by the
-    next looks until a pick succeeds (``skip``); so is the object of a retry's look (after a
-    missed grasp) whose every grasp the planner refused."""
+    """Bookkeeping of one round: attempts, the stop rule, the end reason, all from the
+    cycle's outcome (``placed``), never the judge's. An attempt that executed no grasp (its
+    plan failed) is no failed grasp: its object is skipped by the next looks until the
+    cycle places an object (``skip``); so is the object of a retry's look (after a missed
+    grasp) whose every grasp the planner refused."""
 
     def __init__(self, config: EpisodeConfig) -> None:
         self.config = config
@@ -192,7 +179,7 @@ class _Round:
 
     def add(self, attempt: dict) -> None:
         self.attempts.append(attempt)
-        if attempt["success"]:
+        if attempt["placed"]:
             self.failures, self.skip = 0, []
             return
         if attempt["executed"]:
@@ -228,29 +215,40 @@ def unknown_grasper(scenario: Scenario):
                                         cy - UNKNOWN_REACH, cy + UNKNOWN_REACH))
 
 
+def round_detector(config: EpisodeConfig, scenario: Scenario, station: Station):
+    """The round's grasp source: a built-in matcher's ``GraspDetector`` over every template
+    (with the unknown-object fallback), or a user factory's system with no target."""
+    from station.sim.paths import DEFAULT_LIBRARY
+
+    method = resolve_method(config.method)
+    library = config.library or scenario.templates or DEFAULT_LIBRARY
+    if method.matcher is None:
+        return build_source(method, station.intrinsics(), library, None, scenario)
+    from perception.detector_system import GraspDetector
+
+    return GraspDetector(
+        worker_library(library), matcher=method.matcher, intrinsics=station.intrinsics(),
+        any_target=True, unknown=unknown_grasper(scenario) if config.unknown_objects else None,
+        on_top_first=config.on_top_first)
+
+
 def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
                       book: _Round) -> Station:
     """Every attempt in one simulator: reset the cycle, look, pick, judge."""
-    from perception.detector_system import GraspDetector
-    from station.sim.paths import DEFAULT_LIBRARY
-
     station = build_station(scenario, scene)
-    detector = GraspDetector(
-        worker_library(config.library or scenario.templates or DEFAULT_LIBRARY),
-        matcher=config.method, intrinsics=station.intrinsics(), any_target=True,
-        unknown=unknown_grasper(scenario) if config.unknown_objects else None,
-        on_top_first=config.on_top_first)
+    detector = round_detector(config, scenario, station)
     simulator, cycle = sensed_simulator(scenario, station, detector, attempt_pick(config))
     context = simulator.get_mutable_context()
     plant_ctx = station.plant.GetMyContextFromRoot(context)
     box = bin_box(station.plant, station.scene_graph, plant_ctx)
     book.final = object_positions(station, plant_ctx)
     while book.go_on(on_table(book.final, box)):
-        if book.attempts:  # grasps that missed are not repeated until a pick succeeds
+        if book.attempts:  # grasps that missed are not repeated until the cycle places one
             cycle.reset(cycle.GetMyContextFromRoot(context),
-                        keep_missed=not book.attempts[-1]["success"])
-        detector.GetInputPort("exclude").FixValue(detector.GetMyContextFromRoot(context),
-                                                  list(book.skip))
+                        keep_missed=not book.attempts[-1]["placed"])
+        if detector.HasInputPort("exclude"):
+            detector.GetInputPort("exclude").FixValue(detector.GetMyContextFromRoot(context),
+                                                      list(book.skip))
         wall0, t0 = time.perf_counter(), context.get_time()
         start = object_positions(station, plant_ctx)
         try:
@@ -265,7 +263,7 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
             break
         book.final = object_positions(station, plant_ctx)
         judged = judge_attempt(start, book.final, box)
-        target = (status.perceive_diagnostics or {}).get("target") or None
+        target = status.observation.target if status.observation is not None else None
         book.add(attempt_entry(judged, status, target, time.perf_counter() - wall0,
                           context.get_time() - t0))
     return station
@@ -336,23 +334,24 @@ def _oracle_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
         book.final = object_positions(station, plant_ctx)
         placed = placed_objects(station, plant_ctx)
         judged = judge_attempt(start, book.final, box)
-        if not judged["success"]:
+        entry = attempt_entry(judged, status, target, time.perf_counter() - wall0,
+                              context.get_time())
+        if not entry["placed"]:
             failed[target] = failed.get(target, 0) + 1
-        book.add(attempt_entry(judged, status, target, time.perf_counter() - wall0,
-                          context.get_time()))
+        book.add(entry)
     return station
 
 
 def run_round(config: EpisodeConfig, seed: int) -> dict:
     """Run one seeded clear-the-table round and return its record (module docstring)."""
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    if config.method not in METHODS:
-        raise InputError(f"unknown method {config.method!r}; choose from {', '.join(METHODS)}")
+    method = resolve_method(config.method)
+    task_params(config.objects, config.retries, config.pushes)
     scenario = load_scenario(config.scenario)
     scene = round_scene(config, scenario, seed)
     scene_wall = time.perf_counter() - wall0
     book = _Round(config)
-    run = _oracle_round if config.method == "oracle" else _perception_round
+    run = _oracle_round if method.truth else _perception_round
     station = run(config, scenario, scene, book)
     box = bin_box(station.plant, station.scene_graph)
     binned = in_bin(book.final, box)

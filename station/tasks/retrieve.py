@@ -21,15 +21,18 @@ first, and so does a retrieval episode, with at most ``declutter`` removal grasp
 The record is a single-target episode's (``pick_success``: the target went into the bin by
 its own grasp, alone) plus ``attempts`` (``role``: ``target`` or ``remove``), ``removed``
 (objects binned before the target), ``declutter`` (the budget) and ``end_reason``.
-``occgrasp evaluate --task retrieve --declutter N`` runs ``retrieve_N`` of this module.
+``occgrasp evaluate --task retrieve --declutter N`` runs ``run_retrieval`` with
+``EpisodeConfig.declutter`` N (``task_params``; the batch's ``config.json`` keeps it).
+
+Whose turn is next, what is skipped and the consecutive failures are decided from the cycle
+(``placed``, ``executed``, the observation's target and outline); the judge scores each
+attempt and ends the episode once the target is in the bin.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import re
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,10 +53,11 @@ from station.tasks.attempts import (
     sensed_simulator,
     truth_attempt,
 )
+from station.tasks.methods import build_source, resolve_method
 from station.truth.clear_judge import in_bin, judge_attempt, object_positions
 
 MAX_DECLUTTER = 8
-_RETRIEVE_FN = re.compile(r"retrieve_(\d+)")
+EPISODE_FN = f"{__name__}:run_retrieval"
 
 
 @dataclass
@@ -64,26 +68,13 @@ class EpisodeConfig(episode.EpisodeConfig):
     max_failures: int = 2  # consecutive failed executed grasps that end the episode
 
 
-def episode_fn_spec(declutter: int) -> str:
-    """The ``--episode-fn`` of retrieval with ``declutter`` removals (InputError outside
-    0..MAX_DECLUTTER)."""
+def task_params(declutter: int) -> dict:
+    """The ``EpisodeConfig`` fields of retrieval with ``declutter`` removals (InputError
+    outside 0..MAX_DECLUTTER): the batch's ``params``."""
     if not is_count(declutter, 0, MAX_DECLUTTER):
         raise InputError(f"--declutter takes 0..{MAX_DECLUTTER} removal grasps, got "
                          f"{declutter!r}")
-    return f"{__name__}:retrieve_{declutter}"
-
-
-def __getattr__(name: str) -> Callable[[EpisodeConfig, int], dict]:
-    """``retrieve_N``: ``run_retrieval`` with ``declutter=N`` (the runner's episode function)."""
-    match = _RETRIEVE_FN.fullmatch(name)
-    if match is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-    def retrieve_n(config: EpisodeConfig, seed: int) -> dict:
-        return run_retrieval(dataclasses.replace(config, declutter=int(match.group(1))), seed)
-
-    retrieve_n.__name__ = name
-    return retrieve_n
+    return {"declutter": int(declutter)}
 
 
 class _Retrieval:
@@ -110,11 +101,12 @@ class _Retrieval:
             self.end = "target picked" if attempt["success"] and role == "target" else \
                 f"target went into the bin with a {role} grasp: {attempt['reason']}"
             return
-        if attempt["executed"]:
+        if attempt["executed"]:  # the cycle's verdict decides; the judge's only scores
             self.removals += role == "remove"
-            self.failures = 0 if attempt["success"] else self.failures + 1
+            self.failures = 0 if attempt["placed"] else self.failures + 1
             if attempt["success"]:
                 self.removed.append(attempt["object"])
+            if attempt["placed"]:
                 self.skip = []
             self.remove_next = False  # the scene changed: look at the target again
         elif role == "target":
@@ -134,17 +126,27 @@ class _Retrieval:
         return self.end is None
 
 
+def retrieval_detector(config: EpisodeConfig, scenario: Scenario, station: Station):
+    """The episode's grasp source: a built-in matcher's ``GraspDetector`` that may look for
+    any template (its ``target`` input names the one in turn), or a user factory's system."""
+    from station.sim.paths import DEFAULT_LIBRARY
+
+    method = resolve_method(config.method)
+    library = config.library or scenario.templates or DEFAULT_LIBRARY
+    if method.matcher is None:
+        return build_source(method, station.intrinsics(), library, None, scenario)
+    from perception.detector_system import GraspDetector
+
+    return GraspDetector(episode.worker_library(library), matcher=method.matcher,
+                         intrinsics=station.intrinsics(), any_target=True)
+
+
 def _perception_retrieval(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
                           book: _Retrieval) -> tuple[Station, dict]:
     """Every attempt in one simulator; the detector's ``target``, ``exclude`` and ``near``
     inputs say what to look for. Returns the station and the final object positions."""
-    from perception.detector_system import GraspDetector
-    from station.sim.paths import DEFAULT_LIBRARY
-
     station = build_station(scenario, scene)
-    detector = GraspDetector(
-        episode.worker_library(config.library or scenario.templates or DEFAULT_LIBRARY),
-        matcher=config.method, intrinsics=station.intrinsics(), any_target=True)
+    detector = retrieval_detector(config, scenario, station)
     simulator, cycle = sensed_simulator(scenario, station, detector, config.pick)
     context = simulator.get_mutable_context()
     plant_ctx = station.plant.GetMyContextFromRoot(context)
@@ -155,10 +157,11 @@ def _perception_retrieval(config: EpisodeConfig, scenario: Scenario, scene: Scen
         if book.attempts:
             cycle.reset(cycle.GetMyContextFromRoot(context))
         removing = book.remove_next
-        detector.GetInputPort("target").FixValue(detector_ctx, "" if removing else book.target)
-        detector.GetInputPort("exclude").FixValue(detector_ctx, [book.target, *book.skip])
-        detector.GetInputPort("near").FixValue(detector_ctx, (book.near or []) if removing
-                                               else [])
+        for port, value in (("target", "" if removing else book.target),
+                            ("exclude", [book.target, *book.skip]),
+                            ("near", (book.near or []) if removing else [])):
+            if detector.HasInputPort(port):
+                detector.GetInputPort(port).FixValue(detector_ctx, value)
         wall0, t0 = time.perf_counter(), context.get_time()
         start = final
         try:
@@ -167,11 +170,11 @@ def _perception_retrieval(config: EpisodeConfig, scenario: Scenario, scene: Scen
             book.end = f"simulation diverged ({err})"
             break
         final = object_positions(station, plant_ctx)
-        diag = status.perceive_diagnostics or {}
-        name = diag.get("target") or None
+        seen = status.observation
+        name = seen.target if seen is not None else None
         if not removing:
-            if diag.get("target_outline"):
-                book.near = diag["target_outline"]
+            if seen is not None and seen.outline is not None:
+                book.near = seen.outline.tolist()
             if not book.attempts:
                 book.first = (status, station)
         elif name is None:
@@ -241,28 +244,26 @@ def _oracle_retrieval(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
         plant_ctx = station.plant.GetMyContextFromRoot(context)
         final = object_positions(station, plant_ctx)
         placed = placed_objects(station, plant_ctx)
-        judged = judge_attempt(start, final, box)
-        if not judged["success"]:
+        entry = attempt_entry(judge_attempt(start, final, box), status, name,
+                              time.perf_counter() - wall0, context.get_time())
+        if not entry["placed"]:
             failed[name] = failed.get(name, 0) + 1
         if not book.attempts:
             book.first = (status, station)
-        book.add(attempt_entry(judged, status, name, time.perf_counter() - wall0,
-                               context.get_time()), in_bin(final, box))
+        book.add(entry, in_bin(final, box))
     return station, final
 
 
 def run_retrieval(config: EpisodeConfig, seed: int) -> dict:
     """Run one seeded retrieval episode and return its record (module docstring)."""
     wall0 = time.perf_counter()
-    if config.method not in episode.METHODS:
-        raise InputError(f"unknown method {config.method!r}; choose from "
-                         f"{', '.join(episode.METHODS)}")
-    episode_fn_spec(config.declutter)
+    method = resolve_method(config.method)
+    task_params(config.declutter)
     scenario = load_scenario(config.scenario)
     scene = episode.episode_scene(config, scenario, seed)
     scene_wall = time.perf_counter() - wall0
     book = _Retrieval(config, scene.target)
-    run = _oracle_retrieval if config.method == "oracle" else _perception_retrieval
+    run = _oracle_retrieval if method.truth else _perception_retrieval
     station, final = run(config, scenario, scene, book)
     detected = None if book.first is None else episode.detection_success(
         book.first[1], book.first[0], scene)

@@ -19,30 +19,23 @@ from perception.errors import InputError
 from station.scenes import generate_scene
 from station.scenes.cache import cached_scene
 from station.sim.builder import Station, build_station
-from station.sim.camera_io import connect_camera
 from station.sim.recording import start_recording, write_recording
 from station.sim.scenario import Scenario, load_scenario
 from station.sim.scene_spec import SceneSpec
+from station.tasks.config import TaskConfig
+from station.tasks.methods import build_source, connect_source_camera, resolve_method
 from station.truth.outcome import pick_outcome
 
 log = logging.getLogger(__name__)
-METHODS = ("oracle", "sift", "paper", "ours")
 
 
 @dataclass
-class EpisodeConfig:
-    """What an episode runs; ``visible_fraction`` is the requested value (None: scenario's)."""
+class EpisodeConfig(TaskConfig):
+    """A single-target pick: ``TaskConfig`` plus the target (None: the scene's seeded one)
+    and the tolerance around the requested ``visible_fraction``."""
 
-    method: str = "ours"
-    visible_fraction: float | None = None
-    scenario: str | None = None
     target: str | None = None
-    library: str | None = None  # template library folder (default: the shipped one)
-    max_sim_seconds: float = 45.0
     visible_tolerance: float = 0.05
-    pick: dict | None = None  # PickConfig field overrides ("planner": PlannerConfig fields)
-    scene_family: str | None = None  # lean | pile | packed (None: the scenario's)
-    scene_cache: str | None = None  # folder shared by a batch's methods (station.scenes.cache)
 
 
 def visible_range(config: EpisodeConfig, scenario: Scenario) -> tuple[float, float]:
@@ -67,9 +60,11 @@ def episode_scene(config: EpisodeConfig, scenario: Scenario, seed: int) -> Scene
 
 
 def add_grasp_source(builder: DiagramBuilder, station: Station, station_system, method: str,
-                     target: str, library: str | None):
-    """Add the method's grasp source wired to the station camera; returns the system."""
-    if method == "oracle":
+                     target: str | None, library: str | None):
+    """Add the grasp source of ``method`` (a method string, ``station.tasks.methods``) wired
+    to the station camera; returns the system (its ``observation`` output is the cycle's)."""
+    resolved = resolve_method(method)
+    if resolved.truth:
         from station.truth.oracle_system import OracleGraspSource
 
         source = builder.AddSystem(OracleGraspSource(station, target))
@@ -80,15 +75,12 @@ def add_grasp_source(builder: DiagramBuilder, station: Station, station_system, 
         builder.Connect(station_system.GetOutputPort("camera.depth_image"),
                         source.GetInputPort("depth_image"))
         return source
-    if method not in METHODS:
-        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
-    from perception.detector_system import GraspDetector
     from station.sim.paths import DEFAULT_LIBRARY
 
-    lib = worker_library(library or DEFAULT_LIBRARY)
-    source = builder.AddSystem(GraspDetector(lib, matcher=method, target=target,
-                                             intrinsics=station.intrinsics()))
-    connect_camera(builder, station_system, source)
+    source = builder.AddSystem(build_source(resolved, station.intrinsics(),
+                                            library or DEFAULT_LIBRARY, target,
+                                            station.scenario))
+    connect_source_camera(builder, station_system, source)
     return source
 
 
@@ -111,9 +103,11 @@ def worker_library(root: str | Path):
 
 
 def build_episode_diagram(station: Station, method: str, target: str,
-                          library: str | None = None, pick: dict | None = None):
+                          library: str | None = None, pick: dict | None = None,
+                          planner=None):
     """(diagram, station subsystem, grasp source, pick cycle) for one episode; ``pick``
-    overrides fields of the cycle's ``PickConfig``."""
+    overrides fields of the cycle's ``PickConfig``; ``planner``: the cycle's
+    ``planning.planner.GraspPlanner`` (default ``plan_pick``)."""
     from planning.pick_modes import pick_config
     from planning.run_pick import add_pick_cycle
 
@@ -121,8 +115,9 @@ def build_episode_diagram(station: Station, method: str, target: str,
     station_system = builder.AddSystem(station.diagram)
     source = add_grasp_source(builder, station, station_system, method, target, library)
     cycle = add_pick_cycle(builder, station, target, station_system=station_system,
-                           config=pick_config(pick), truth=(method == "oracle"))
-    builder.Connect(source.GetOutputPort("candidates"), cycle.GetInputPort("candidates"))
+                           config=pick_config(pick), truth=resolve_method(method).truth,
+                           planner=planner)
+    builder.Connect(source.GetOutputPort("observation"), cycle.GetInputPort("observation"))
     diagram = builder.Build()
     diagram.set_name(f"episode_{method}")
     return diagram, station_system, source, cycle
@@ -153,8 +148,7 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
     """
     wall0 = time.perf_counter()
     scenario = load_scenario(config.scenario)
-    if config.method not in METHODS:
-        raise InputError(f"unknown method {config.method!r}; choose from {', '.join(METHODS)}")
+    resolve_method(config.method)  # InputError before any scene is made
     if scene is None:
         scene = episode_scene(config, scenario, seed)
     scene_wall = time.perf_counter() - wall0
@@ -240,13 +234,14 @@ def save_camera_images(station: Station, out_dir: str | Path, method: str = "ora
 
     frame = capture(station, station.diagram.CreateDefaultContext())
     paths = save_frame(frame, out_dir)
-    if method != "oracle" and target:
+    matcher = resolve_method(method).matcher
+    if matcher is not None and target:
         from perception.figures import detection_figure, save_figure
         from perception.transfer import detect
         from station.sim.paths import DEFAULT_LIBRARY
 
         template = worker_library(library or DEFAULT_LIBRARY).get(target)
-        det = detect(template, frame.color, frame.depth, method)
+        det = detect(template, frame.color, frame.depth, matcher)
         paths["perception"] = str(Path(out_dir) / "perception.png")
         view = template.all_views[det.view]  # the view that matched
         save_figure(paths["perception"], detection_figure(view.image, view.grasps,

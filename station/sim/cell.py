@@ -1,0 +1,51 @@
+"""``build_cell``: the static cell alone -- robot, table, bin -- as a plant + SceneGraph diagram.
+
+What a real cell knows without looking: the model files of the scenario's directives, no scene
+object. The sensed pick cycle plans in contexts of this diagram (``planning.run_pick``), so no
+free body's true pose is ever in them. One per scenario per process (contexts are cheap).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pydrake.multibody.parsing import Parser, ProcessModelDirectives
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
+from pydrake.systems.framework import Diagram, DiagramBuilder
+
+from station.sim.paths import register_packages
+from station.sim.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Cell:
+    """The static cell's diagram and its plant and SceneGraph (structure only)."""
+
+    diagram: Diagram
+    plant: MultibodyPlant
+    scene_graph: object
+
+
+_CELLS: dict[int, tuple[Scenario, Cell]] = {}
+
+
+def build_cell(scenario: Scenario) -> Cell:
+    """The cell of ``scenario`` (its directives and plant config; no scene objects)."""
+    from station.sim.builder import _directives
+    from station.sim.object_sets import scenario_packages
+
+    cached = _CELLS.get(id(scenario))
+    if cached is not None and cached[0] is scenario:
+        return cached[1]
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
+    parser = Parser(plant)
+    register_packages(parser.package_map(), scenario_packages(scenario))
+    ProcessModelDirectives(_directives(scenario), plant, parser)
+    plant.Finalize()
+    diagram = builder.Build()
+    diagram.set_name("occgrasp_cell")
+    cell = Cell(diagram, plant, scene_graph)
+    _CELLS.clear()
+    _CELLS[id(scenario)] = (scenario, cell)
+    return cell
