@@ -81,3 +81,11 @@ _BY_METHOD = {"raise": raising, "hang": hanging, "die": dying, "kill": killed}
 def chaos(config: Any, seed: int) -> dict[str, Any]:
     """Misbehaves by method name (raise, hang, die, kill); any other method is deterministic."""
     return _BY_METHOD.get(config.method, deterministic)(config, seed)
+
+
+def warning(config: Any, seed: int) -> dict[str, Any]:
+    """``deterministic`` after logging a warning, as the scene generator does."""
+    import logging
+
+    logging.getLogger("station.scenes").warning("seed %d: a scene-generation warning", seed)
+    return deterministic(config, seed)

@@ -206,6 +206,8 @@ CASES = [
     Case("mask-empty", ADD_G + " --mask {in}/zero_mask.png", 2, "empty mask"),
     Case("objects-no-mapping", "eval-cornell --rgb-only --data {in}/nodepth@objects=mug "
          f"--weights {WEIGHTS}", 2, "nodepth has no z.txt"),
+    Case("demo-target-cannot-be-occluded", "demo --headless --method oracle --target tuna_can "
+         "--visible 0.3 --out {out}/demo", 2, "cannot be reached.*tuna_can", "{out}/demo"),
     Case("huge-scene", DETECT.replace("scene.png", "huge.png") + " --json {out}/d.json", 1,
          "shrunk to"),
 ]

@@ -147,3 +147,31 @@ def test_write_errors_name_the_output_not_its_temporary_file(tmp_path, error):
         raise error
     assert caught.value.filename == str(target) and caught.value.errno == error.errno
     assert os.listdir(tmp_path) == []  # no hidden temporary file left
+
+
+def test_worker_warnings_go_to_the_batch_log_not_the_terminal(tmp_path, capsys):
+    argv = ["evaluate", "--episodes", "3", "--methods", "ours", "--no-progress", "--no-plots",
+            "--episode-fn", "episode_fixtures:warning", "--out", str(tmp_path)]
+    assert main(argv) in (0, 1)
+    err = capsys.readouterr().err
+    assert "a scene-generation warning" not in err
+    assert f"3 warning line(s) of this run (scene generation, ...) are in {tmp_path}" in err
+    lines = (tmp_path / "log.txt").read_text().splitlines()
+    assert len(lines) == 3 and all("a scene-generation warning" in line for line in lines)
+
+
+def test_demo_clears_only_its_own_files_and_says_when_the_viewer_closes(tmp_path, capsys,
+                                                                       monkeypatch):
+    import io
+
+    from station.cli.demo import clear_demo_files, keep_viewer_up
+
+    for name in ("perception.png", "result.json", "camera_color.png", "camera_depth.tiff",
+                 "recording.html", "notes.txt", "camera.yaml"):
+        (tmp_path / name).write_text("x")
+    clear_demo_files(tmp_path)
+    assert sorted(os.listdir(tmp_path)) == ["camera.yaml", "notes.txt"]
+    monkeypatch.setattr(sys, "stdin", io.StringIO(""))  # not a terminal: no wait
+    keep_viewer_up("http://localhost:7000")
+    assert "stdin is not a terminal: the viewer at http://localhost:7000 closes now" in (
+        capsys.readouterr().out)

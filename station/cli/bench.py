@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from station.cli import verb_group
 
@@ -76,8 +77,6 @@ def occlusion(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     if args.cached_only:
-        from pathlib import Path
-
         cache = Path(args.cache) if args.cache else Path(args.out) / "scenes"
         if not cache.is_dir() or not any(cache.iterdir()):
             raise InputError(f"--cached-only: the scene cache {cache} is missing or empty, so "
@@ -86,11 +85,14 @@ def occlusion(args: argparse.Namespace) -> int:
     scenario = scenario_from(args)
     if scenario.object_set != BUNDLED:  # every object of the set is a target: templates first
         check_library(args, scenario, base_objects(list(scenario_objects(scenario).names)))
-    report = run_occlusion_bench(args.out, args.scenes, _floats(args.levels), methods,
-                                 args.templates, args.library, args.weights, scenario=scenario,
-                                 progress=not args.no_progress, cache=args.cache,
-                                 split=args.split, family=args.family,
-                                 cached_only=args.cached_only, workers=args.workers)
+    from station.evaluation.progress import WARNINGS_LOG, warnings_to_file
+
+    with warnings_to_file(Path(args.out) / WARNINGS_LOG, "this benchmark"):
+        report = run_occlusion_bench(args.out, args.scenes, _floats(args.levels), methods,
+                                     args.templates, args.library, args.weights, scenario=scenario,
+                                     progress=not args.no_progress, cache=args.cache,
+                                     split=args.split, family=args.family,
+                                     cached_only=args.cached_only, workers=args.workers)
     print(format_table(report))
     print(f"wrote {args.out}/occlusion.json and {args.out}/occlusion.png")
     return 0

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 from station.cli import seed_int
 
@@ -28,6 +30,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_demo)
 
 
+VISIBLE_TOLERANCE = 0.05  # --visible's promise (+-)
+# what a demo writes into --out (and clears there first)
+DEMO_FILES = ("recording.html", "camera_*.png", "camera_*.tiff", "perception.png", "result.json")
+
+
 def _demo(args: argparse.Namespace) -> int:
     import logging
 
@@ -37,6 +44,7 @@ def _demo(args: argparse.Namespace) -> int:
         refuse_other_kind,
         refuse_overwriting_inputs,
     )
+    from perception.errors import InputError
     from station.cli.objects import check_library, scenario_path
     from station.sim.recording import make_meshcat
     from station.sim.scenario import load_scenario
@@ -56,14 +64,21 @@ def _demo(args: argparse.Namespace) -> int:
     scenario = load_scenario(config.scenario)
     visible_range(config, scenario)  # bad input fails before any output
     check_library(args, scenario, [args.target] if args.target else None, args.method)
+    clear_demo_files(out)  # a reused --out keeps no file of an earlier demo
     meshcat = make_meshcat(headless=args.headless)
     if not args.headless:
         print(f"Meshcat (live): {meshcat.web_url()}", flush=True)
     print(f"demo: method={args.method} seed={args.seed} visible~{args.visible}", flush=True)
-    record = run_episode(config, args.seed, meshcat=meshcat, out_dir=out)
+    from station.scenes import SceneUnreachable
+
+    try:
+        record = run_episode(config, args.seed, meshcat=meshcat, out_dir=out)
+    except SceneUnreachable as err:  # a property of this seed and range: another one works
+        raise InputError(f"--seed {args.seed} --visible {args.visible}: no scene "
+                         f"({str(err)[:300]}); try another --seed or --visible") from None
     result = {"method": record["method"], "seed": record["seed"], "target": record["target"],
               "visible_fraction": round(record["visible_fraction"], 4),
-              "success": record["pick_success"], "reason": record["reason"],
+              "pick_success": record["pick_success"], "reason": record["reason"],
               "retries": record["retries"], "detection_success": record["detection_success"],
               "stages": record["stages"], "sim_seconds": record["sim_seconds"],
               "wall_seconds": record["wall_seconds"]}
@@ -71,9 +86,37 @@ def _demo(args: argparse.Namespace) -> int:
     for stage, info in record["stages"].items():
         extra = "".join(f" {k}={v}" for k, v in info.items() if k != "wall_s")
         print(f"  {stage:9s} {info['wall_s']:7.2f} s{extra}")
-    verdict = "picked" if result["success"] else f"FAILED ({result['reason']})"
+    verdict = "picked" if result["pick_success"] else f"FAILED ({result['reason']})"
     print(f"{verdict}: {result['target']} at visible fraction {result['visible_fraction']:.2f}, "
           f"{result['sim_seconds']:.1f} s simulated in {result['wall_seconds']:.1f} s wall")
     print(f"wrote {out}/recording.html, camera_*.png, perception.png (perception methods), "
           "result.json")
-    return 0 if result["success"] else 1
+    if abs(result["visible_fraction"] - args.visible) > VISIBLE_TOLERANCE:
+        print(f"warning: the scene's target is {result['visible_fraction']:.2f} visible, not "
+              f"{args.visible:g} +-{VISIBLE_TOLERANCE:g} as asked (the generator's closest)",
+              file=sys.stderr)
+    if not args.headless:
+        keep_viewer_up(meshcat.web_url())
+    return 0 if result["pick_success"] else 1
+
+
+def clear_demo_files(out: Path) -> None:
+    """Remove the files a demo writes (``DEMO_FILES``) from ``out``, nothing else."""
+    if out.is_dir():
+        for pattern in DEMO_FILES:
+            for path in out.glob(pattern):
+                if path.is_file():
+                    path.unlink()
+
+
+def keep_viewer_up(url: str) -> None:
+    """Keep this process (and so its Meshcat server) alive until Enter or Ctrl-C, when a
+    person is at the terminal; otherwise say that the viewer closes with the process."""
+    if sys.stdin is not None and sys.stdin.isatty():
+        try:
+            input(f"Meshcat viewer at {url} stays up: press Enter (or Ctrl-C) to close it ")
+        except (EOFError, KeyboardInterrupt):
+            print()
+    else:
+        print(f"stdin is not a terminal: the viewer at {url} closes now (the recording "
+              "stays in recording.html)")

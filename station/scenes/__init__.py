@@ -167,8 +167,9 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
         comp = fam.compose(scenario, seed, subseed, target)
         never = getattr(fam, "impossible", lambda *_: None)(comp, search.goal < 1.0 - search.tol)
         if never is not None and (target or cfg.target):  # the same target every sub-seed
-            raise RuntimeError(f"scene seed {seed} ({fam.name}): visible fraction "
-                               f"{lo:.2f}-{hi:.2f} cannot be reached: {never}")
+            raise InputError(f"scene seed {seed} ({fam.name}): visible fraction "
+                             f"{lo:.2f}-{hi:.2f} cannot be reached: {never} (choose another "
+                             "target, visible fraction or scene family)")
         found = search.composition(comp, subseed) if never is None else (never, False)
         if isinstance(found, SceneSpec):
             return found
