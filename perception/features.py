@@ -78,12 +78,16 @@ SceneFeatures = Features
 
 class FeatureSource(Protocol):
     """An extractor (every ``perception.matching`` matcher is one): the ``Features.kind`` it
-    makes, a versioned key of its settings (equal keys make equal features), and itself."""
+    makes, a versioned key of its settings (equal keys make equal features), and its scene
+    and template extractors."""
 
     feature_kind: str
     feature_key: str
 
     def extract(self, image: np.ndarray, mask: np.ndarray | None = None) -> Features: ...
+
+    def extract_template(self, image: np.ndarray,
+                         mask: np.ndarray | None = None) -> Features: ...
 
 
 class SceneFeatureCache:

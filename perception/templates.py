@@ -85,8 +85,8 @@ class Template:
     def features_for(self, source: FeatureSource) -> Features:
         """This view's features of ``source.feature_kind``: ``features`` for SIFT; any other
         kind is loaded from ``features-<kind>.npz`` when its key and image digest match, else
-        computed once with ``source.extract(image, mask)`` and written there atomically (kept
-        in memory only when the folder is read-only or unknown)."""
+        computed once with ``source.extract_template(image, mask)`` and written there
+        atomically (kept in memory only when the folder is read-only or unknown)."""
         kind = source.feature_kind
         if kind == self.features.kind:
             return self.features
@@ -98,7 +98,7 @@ class Template:
         path = None if self.folder is None else self.folder / EXTRA_FEATURES.format(kind=kind)
         feats = None if path is None else _read_extra(path, kind, key, digest)
         if feats is None:
-            feats = source.extract(self.image, self.mask)
+            feats = source.extract_template(self.image, self.mask)
             if path is not None:
                 _write_extra(path, feats, key, digest)
         self._extra[kind] = (key, feats)

@@ -49,7 +49,8 @@ class Matcher:
 
     ``feature_kind`` / ``feature_key`` name the features the matcher reads (``Features.kind``;
     the key also versions cached copies) and :meth:`extract` computes them; a learned matcher
-    overrides these and :meth:`pair_match` (the descriptor matching) only."""
+    overrides these, :meth:`extract_template` and :meth:`pair_match` (the descriptor
+    matching)."""
 
     name = "base"
     feature_kind = "sift"
@@ -62,9 +63,19 @@ class Matcher:
         self.min_inliers = min_inliers
         self.seed = seed
 
+    @classmethod
+    def check_available(cls) -> None:
+        """Raise ``InputError`` (``MissingExtraError``, naming the install command) when an
+        optional dependency the matcher needs is missing; SIFT's matchers need none."""
+
     def extract(self, image: np.ndarray, mask: np.ndarray | None = None) -> Features:
         """This matcher's features of ``image`` (SIFT; ``mask`` nonzero = where to detect)."""
         return extract(image, mask)
+
+    def extract_template(self, image: np.ndarray, mask: np.ndarray | None = None) -> Features:
+        """Features of a template image (what ``Template.features_for`` caches): those of
+        :meth:`extract` unless a matcher needs more on the template side."""
+        return self.extract(image, mask)
 
     def pair_match(self, a: Features, b: Features) -> np.ndarray:
         """Descriptor matches (a idx, b idx) of ``a`` to ``b``: Lowe's ratio test for SIFT."""
