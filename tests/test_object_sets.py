@@ -248,3 +248,18 @@ def test_real_iiwa_and_wsg_build_and_pick_offline(method):
                            scenario=str(scenario_file(scenario)))
     record = run_episode(config, seed=2)
     assert record["pick_success"], record["reason"]
+
+
+@needs_ycb
+def test_mixed_set_of_bundled_and_ycb_objects_makes_one_pile(tmp_path):
+    from station.scenes import generate_scene
+    from station.sim.catalog import load_catalog
+    from station.sim.scenario import load_scenario, with_object_set
+
+    mixed = write_set(tmp_path / "mixed.yaml", ["bundled", "ycb"])
+    names = load_object_set(str(mixed)).names
+    assert len(names) == len(load_catalog()) + 4 and "004_sugar_box" in names
+    scenario = with_object_set(load_scenario(), str(mixed))
+    scene = generate_scene(scenario, 2, (0.45, 0.65), None, "pile")
+    kinds = {o.name in load_catalog() for o in scene.objects}
+    assert kinds == {True, False}  # bundled and YCB objects in one pile

@@ -8,6 +8,7 @@
     objects:                       # package:// URLs or paths (relative to this file)
       - package://drake_models/ycb/004_sugar_box.sdf
       - my_objects/mug.sdf
+      - bundled                    # a whole set: bundled or ycb (mixed sets)
 
 Each object's catalog entry is read from its model file (``station.sim.model_reader``) and
 registered with the catalog; a bundled model's URL takes the bundled entry. Package folders
@@ -123,7 +124,8 @@ def _set_file(path: Path) -> tuple[list[str], dict[str, str]]:
             raise InputError(f"{path}: each object is a package:// URL or a file path, "
                              f"got {entry!r}")
         entry = entry.strip()
-        models.append(entry if "://" in entry else str((path.parent / entry).resolve()))
+        keep = "://" in entry or entry in (BUNDLED, YCB)  # a URL, or a whole set
+        models.append(entry if keep else str((path.parent / entry).resolve()))
     return models, packages
 
 
@@ -161,9 +163,12 @@ def _load(spec: str, given: Packages) -> ObjectSet:
         models, where = _ycb_models(packages), "object set ycb"
     else:
         path = Path(spec)
-        models, from_file = _set_file(path)
+        listed, from_file = _set_file(path)
         packages = _packages(default_packages(), from_file, dict(given))
         where = str(path)
+        models = [m for entry in listed for m in (
+            [i.model_url for _, i in sorted(load_catalog().items())] if entry == BUNDLED else
+            _ycb_models(packages) if entry == YCB else [entry])]
     infos = _read(models, packages, where)
     register_objects(infos, where)
     return ObjectSet(spec, tuple(sorted(i.name for i in infos)), packages, _fingerprint(infos))
