@@ -44,13 +44,14 @@ class Gripper:
 
 @dataclass(frozen=True)
 class Primitive:
-    """A box (full extents x y z) or cylinder (radius, length; axis = z) in its own frame."""
+    """A box (full extents x y z), cylinder (radius, length; axis = z) or sphere (radius)
+    in its own frame."""
 
     shape: str
     size: tuple[float, ...]
 
     def __post_init__(self) -> None:
-        n = {"box": 3, "cylinder": 2}.get(self.shape)
+        n = {"box": 3, "cylinder": 2, "sphere": 1}.get(self.shape)
         if n is None or len(self.size) != n or min(self.size) <= 0:
             raise ValueError(f"bad primitive {self.shape} {self.size}")
 
@@ -59,6 +60,8 @@ class Primitive:
         if self.shape == "box":
             inside = np.abs(p) <= np.asarray(self.size) / 2
             return inside[:, 0] & inside[:, 1] & inside[:, 2]
+        if self.shape == "sphere":
+            return np.einsum("ij,ij->i", p, p) <= self.size[0] ** 2
         r, half = self.size[0], self.size[1] / 2
         return (p[:, 0] ** 2 + p[:, 1] ** 2 <= r * r) & (np.abs(p[:, 2]) <= half)
 
@@ -82,8 +85,8 @@ class Primitive:
 
     def corners(self) -> np.ndarray:
         """Points whose convex hull bounds the primitive (object frame)."""
-        if self.shape == "box":
-            h = np.asarray(self.size) / 2
+        if self.shape in ("box", "sphere"):  # a sphere: its bounding cube
+            h = np.asarray(self.size) / 2 if self.shape == "box" else np.full(3, self.size[0])
             return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
                              for sz in (-1, 1)]) * h
         r, half = self.size[0], self.size[1] / 2
@@ -95,6 +98,10 @@ class Primitive:
         """Uniform points inside the primitive (object frame)."""
         if self.shape == "box":
             return (rng.random((n, 3)) - 0.5) * np.asarray(self.size)
+        if self.shape == "sphere":
+            u = rng.normal(size=(n, 3))
+            u /= np.linalg.norm(u, axis=1, keepdims=True)
+            return u * (self.size[0] * np.cbrt(rng.random(n)))[:, None]
         r, half = self.size[0], self.size[1] / 2
         rad, ang = r * np.sqrt(rng.random(n)), rng.random(n) * 2 * math.pi
         return np.column_stack([rad * np.cos(ang), rad * np.sin(ang),
@@ -123,6 +130,8 @@ def _intersect_lines(prim: Primitive, p: np.ndarray, d: np.ndarray):
     with np.errstate(divide="ignore", invalid="ignore"):
         if prim.shape == "box":
             return _slab_lines(p, d, np.asarray(prim.size) / 2)
+        if prim.shape == "sphere":
+            return _sphere_lines(p, d, prim.size[0])
         return _cylinder_lines(p, d, prim.size[0], prim.size[1] / 2)
 
 
@@ -142,6 +151,15 @@ def _slab_lines(p: np.ndarray, d: np.ndarray, half: np.ndarray):
         up = ~tiny & (np.maximum(t0, t1) < s_out)
         s_out, n_out = np.where(up, np.maximum(t0, t1), s_out), np.where(up[:, None], -e, n_out)
     return hit & any_axis & (s_in < s_out), s_in, s_out, n_in, n_out
+
+
+def _sphere_lines(p: np.ndarray, d: np.ndarray, r: float):
+    a, b, c = _dot(d, d), _dot(p, d), _dot(p, p) - r * r
+    disc = b * b - a * c
+    root = np.sqrt(np.maximum(disc, 0.0))
+    s0, s1 = (-b - root) / a, (-b + root) / a
+    return ((a > 1e-12) & (disc > 0), s0, s1, (p + s0[:, None] * d) / r,
+            (p + s1[:, None] * d) / r)
 
 
 def _cylinder_lines(p: np.ndarray, d: np.ndarray, r: float, half: float):

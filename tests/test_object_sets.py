@@ -263,3 +263,22 @@ def test_mixed_set_of_bundled_and_ycb_objects_makes_one_pile(tmp_path):
     scene = generate_scene(scenario, 2, (0.45, 0.65), None, "pile")
     kinds = {o.name in load_catalog() for o in scene.objects}
     assert kinds == {True, False}  # bundled and YCB objects in one pile
+
+
+def test_sphere_collision_is_a_primitive_the_labeler_grasps(tmp_path):
+    from perception.labeler import AntipodalLabeler
+    from station.sim.scenario import load_scenario
+
+    path = write_sdf_object(tmp_path / "ball", "ball",
+                            collision="<sphere><radius>0.03</radius></sphere>")
+    info = read_model(str(path))
+    assert (info.shape, info.size) == ("sphere", (0.03,))
+    assert np.allclose(info.extents(), 0.06) and info.resting_height() == pytest.approx(0.03)
+    camera = load_scenario().camera
+    K = camera.MakeCameras()[0].core().intrinsics().intrinsic_matrix()
+    X_WC = camera.X_PB.GetDeterministicValue().GetAsMatrix4()
+    X_WO = np.eye(4)
+    X_WO[:3, 3] = [0.6, 0.0, 0.03]
+    positives, _ = AntipodalLabeler().sample(info.labeler_shape(), X_WO, K, X_WC,
+                                             image_size=(640, 480), n_samples=200, seed=0)
+    assert positives

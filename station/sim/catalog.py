@@ -41,8 +41,8 @@ class ObjectInfo:
     """Geometry of one catalog object in its object frame (the centre of its primitive)."""
 
     name: str
-    shape: str  # "box" | "cylinder" (a compound: its bounding box, the parts in ``parts``)
-    size: tuple[float, ...]  # box: (x, y, z) extents; cylinder: (radius, length)
+    shape: str  # "box" | "cylinder" | "sphere" (a compound: its bounding box, see ``parts``)
+    size: tuple[float, ...]  # box: (x, y, z) extents; cylinder: (radius, length); sphere: (r,)
     mass: float
     category: str = ""
     family: str = ""  # texture family: a look-alike names the object whose artwork it shares
@@ -91,6 +91,8 @@ class ObjectInfo:
         """Full extents of the primitive along its body x, y, z axes."""
         if self.shape == "box":
             return np.array(self.size, dtype=float)
+        if self.shape == "sphere":
+            return np.full(3, 2.0 * self.size[0])
         r, length = self.size
         return np.array([2 * r, 2 * r, length], dtype=float)
 
@@ -100,6 +102,8 @@ class ObjectInfo:
         Boxes lie on their largest face (shortest extent vertical); long cylinders lie on
         their side (axis along world x), short ones stand upright.
         """
+        if self.shape == "sphere":
+            return np.eye(3)
         if self.shape == "cylinder":
             r, length = self.size
             if length > 3.0 * r:

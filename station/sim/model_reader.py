@@ -1,10 +1,11 @@
 """Catalog entries read from model files (SDFormat / URDF) with Drake's parser.
 
 ``read_model`` parses one model alone and reads what the station needs: its name (the
-model's name in the file), its one body, the collision primitives (boxes, cylinders and
-compounds of them; Drake's tiny point-contact spheres, radius below ``POINT_CONTACT_RADIUS``,
-are not the object's shape), mass, inertia and the visual mesh with its texture. A model the
-station cannot use is refused with an ``InputError`` naming the file and the problem.
+model's name in the file), its one body, the collision primitives (boxes, cylinders,
+spheres and compounds of them; Drake's tiny point-contact spheres, radius below
+``POINT_CONTACT_RADIUS``, are not the object's shape), mass, inertia and the visual mesh with
+its texture. A model the station cannot use is refused with an ``InputError`` naming the
+file and the problem.
 ``add_object`` adds a catalog object to a plant, giving a model without contact properties
 the station's defaults (``STATION_CONTACT``, as the bundled objects' URDFs have).
 """
@@ -117,13 +118,15 @@ def _parts(plant, inspector, body, where: str) -> tuple[list[tuple[Part, object]
             parts.append((Part("box", (shape.width(), shape.depth(), shape.height()), ()), X_BP))
         elif isinstance(shape, Cylinder):
             parts.append((Part("cylinder", (shape.radius(), shape.length()), ()), X_BP))
+        elif isinstance(shape, Sphere):
+            parts.append((Part("sphere", (shape.radius(),), ()), X_BP))
         else:
             kind = type(shape).__name__.lower()
             detail = (" (a non-convex collision mesh)" if kind == "mesh" else "")
             raise InputError(f"{where}: collision geometry {name!r} is a {kind}{detail}; the "
-                             "station needs box or cylinder collision primitives")
+                             "station needs box, cylinder or sphere collision primitives")
     if not parts:
-        raise InputError(f"{where}: no collision geometry (box or cylinder) on body "
+        raise InputError(f"{where}: no collision geometry (box, cylinder or sphere) on body "
                          f"{body.name()!r}" + (f" ({points} point-contact spheres only)"
                                                if points else ""))
     return parts, points, has_contact
