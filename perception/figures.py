@@ -75,8 +75,10 @@ def detection_figure(template_image: np.ndarray, template_grasps, scene_image: n
     text = (f"{res.diagnostics.get('matcher', '?')}: {res.n_inliers} inliers, "
             f"{len(detection.grasps)} grasps" + (f", {detection.reason}"
                                                  if detection.reason else ""))
-    cv2.putText(bottom, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3)
-    cv2.putText(bottom, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1)
+    caption = np.full((28, sw, 3), 255, np.uint8)  # drawn once, on a strip of its own
+    cv2.putText(caption, text, (8, 19), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1,
+                cv2.LINE_AA)
+    bottom = np.vstack([caption, bottom])
     pad = np.full((bottom.shape[0], top.shape[1] - sw, 3), 255, np.uint8)
     return np.vstack([top, np.hstack([pad[:, : (top.shape[1] - sw) // 2], bottom,
                                       pad[:, (top.shape[1] - sw) // 2:]])])

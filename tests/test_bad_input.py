@@ -475,3 +475,19 @@ def test_report_mixed_splits_when_asked(tmp_path, workspace, capsys):
                  "--out", str(out)]) == 0
     assert json.loads((out / "combined_from.json").read_text())["splits"] == ["dev", "test"]
     assert json.loads((out / "summary.json").read_text())["methods"]["ours"]["episodes"] == 20
+
+
+def test_perception_figure_caption_is_drawn_once_on_its_own_strip(workspace, capsys):
+    """The figure's caption sits on a white strip above the scene, written once in black
+    (no second, offset copy of it over the image)."""
+    ws = Path(workspace["ws"])
+    fig = Path(workspace["out"]) / "fig.png"
+    assert main(["detect", "--library", str(ws / "lib"), "--target", "jello_box", "--scene",
+                 str(ws / "scene.png"), "--out", str(fig)]) in (0, 1)
+    image = cv2.imread(str(fig))
+    template_h = cv2.imread(str(TEMPLATES / "jello_box" / "image.png")).shape[0]
+    strip = image[max(template_h, 240):max(template_h, 240) + 28]
+    assert strip.shape[0] == 28
+    gray = strip.min(axis=2)
+    assert (strip[:3] == 255).all() and (gray < 80).any()  # a white strip; the text on it
+    assert (np.ptp(strip.astype(int), axis=2) < 30).all()  # black on white only: no colour

@@ -3,6 +3,7 @@ cluster, bad Ray options. Real ``occgrasp evaluate`` processes where processes m
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -72,9 +73,14 @@ def test_a_dead_writers_lock_is_taken_over(tmp_path, capsys):
     assert (out / ".lock").read_text() == ""  # released: no PID left behind
 
 
+# find_spec, not importorskip: Ray read in this process before test_ray_backend's token
+# environment is set would break that module's in-process sessions
+needs_ray = pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs Ray")
+
+
+@needs_ray
 @pytest.mark.parametrize("address", ["127.0.0.1:1", "ray://127.0.0.1:1", "nonsense"])
 def test_unreachable_ray_address_ends_fast_and_writes_nothing(tmp_path, address):
-    pytest.importorskip("ray")
     out = tmp_path / "batch"
     start = time.monotonic()
     proc = subprocess.run(_evaluate(out, "--backend", "ray", "--address", address),
@@ -86,6 +92,7 @@ def test_unreachable_ray_address_ends_fast_and_writes_nothing(tmp_path, address)
     assert not out.exists()
 
 
+@needs_ray
 @pytest.mark.parametrize("env, match", [
     ('{"working_dir": "/nonexistent"}', "working_dir /nonexistent does not exist"),
     ('{"workdir": "."}', "unknown field.*workdir"),
@@ -93,7 +100,6 @@ def test_unreachable_ray_address_ends_fast_and_writes_nothing(tmp_path, address)
     ("@FILE", "env.txt"),
 ])
 def test_bad_runtime_env_is_refused_before_any_write(tmp_path, capsys, env, match):
-    pytest.importorskip("ray")
     import re
 
     bad = tmp_path / "env.txt"
@@ -175,3 +181,16 @@ def test_demo_clears_only_its_own_files_and_says_when_the_viewer_closes(tmp_path
     keep_viewer_up("http://localhost:7000")
     assert "stdin is not a terminal: the viewer at http://localhost:7000 closes now" in (
         capsys.readouterr().out)
+
+
+def test_full_disk_names_the_file_and_leaves_no_empty_out(tmp_path, capsys, monkeypatch):
+    def no_space(fd):
+        raise OSError(28, "No space left on device")
+
+    out = tmp_path / "batch"
+    monkeypatch.setattr(os, "fsync", no_space)
+    argv = ["evaluate", "--episodes", "1", "--methods", "ours", "--no-progress", "--no-plots",
+            "--episode-fn", FN, "--out", str(out)]
+    assert main(argv) == 2
+    assert f"No space left on device: {out / 'config.json'}" in capsys.readouterr().err
+    assert not out.exists()

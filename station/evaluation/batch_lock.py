@@ -62,9 +62,10 @@ def batch_lock(folder: str | os.PathLike) -> Iterator[Path]:
         if stale and stale[0] != str(os.getpid()):
             print(f"note: {folder} was locked by {_holder_text(' '.join(stale))}, which is "
                   "no longer running; taking the lock over", file=sys.stderr)
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()} {socket.gethostname()}\n".encode(), 0)
-        os.fsync(fd)
+        with contextlib.suppress(OSError):  # the flock is the lock; the PID is for messages
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()} {socket.gethostname()}\n".encode(), 0)
+            os.fsync(fd)
         try:
             yield path
         finally:

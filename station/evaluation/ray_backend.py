@@ -203,10 +203,10 @@ class RayPool:
 
     def __init__(self, config: EvaluationConfig, address: str | None = None,
                  runtime_env: str | dict | None = None) -> None:
-        check_address(address)
+        check_address(address)  # both checked before Ray is imported (it reads its
+        self.runtime_env = parse_runtime_env(runtime_env)  # environment at import)
         self.ray = import_ray()
         self.config, self.address = config, address
-        self.runtime_env = parse_runtime_env(runtime_env)
         self.tracker: Any = None
         self.tasks: dict[Any, _Task] = {}
         self._sys_path = [os.path.abspath(p) for p in sys.path]  # '' is the driver's cwd
@@ -348,7 +348,10 @@ class RayPool:
                     task.job, "crashed", f"{reason} (after {task.attempt} attempts)",
                     elapsed), task)
             return
-        except ray.exceptions.RayError as err:  # e.g. runtime_env setup failed: stop the batch
+        except ray.exceptions.RuntimeEnvSetupError as err:  # the user's --runtime-env
+            raise InputError(f"--runtime-env: Ray could not set it up for a worker: "
+                             f"{_summary(err)}") from None
+        except ray.exceptions.RayError as err:  # the cluster failed: stop the batch
             raise RuntimeError(f"Ray failed episode {record_key(task.job)}: "
                                f"{type(err).__name__}: {err}") from err
         if kind == "init_error":

@@ -17,6 +17,7 @@ import contextlib
 import dataclasses
 import multiprocessing as mp
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -324,9 +325,15 @@ def run_batch(config: EvaluationConfig, out_dir: str | os.PathLike, *,
         stack.callback(pool.close)
         if _todo(jobs, read_records(log_path)):
             pool.connect()  # a Ray address that cannot be reached is refused before any write
+        created = not out.exists()
         out.mkdir(parents=True, exist_ok=True)
         stack.enter_context(batch_lock(out))  # BatchLocked: another process writes there
-        return _run_locked(config, out, jobs, pool, command, progress)
+        try:
+            return _run_locked(config, out, jobs, pool, command, progress)
+        except BaseException:
+            if created and all(p.name.startswith(".") for p in out.iterdir()):
+                shutil.rmtree(out, ignore_errors=True)  # e.g. a full disk: no empty --out
+            raise
 
 
 def _todo(jobs: Sequence[Job], records: Sequence[dict[str, Any]]) -> list[Job]:
