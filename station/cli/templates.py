@@ -19,6 +19,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "store image, mask, depth, SIFT features, grasps and K. The shipped "
                     "libraries: occgrasp templates build --objects all --out models/templates "
                     "(network) and --grasps analytic --out models/templates_analytic")
+    b.add_argument("--render-scale", type=int, default=1, metavar="K",
+                   help="render templates at K x the camera's resolution, same field of view "
+                        "(default 1): more SIFT features on sparse printed artwork")
     b.add_argument("--objects", default="all",
                    help="'all' (the object set's objects) or comma-separated names")
     from station.cli.objects import add_arguments
@@ -82,7 +85,8 @@ def build(args: argparse.Namespace) -> int:
     weights = args.weights or (DEFAULT_WEIGHTS if args.grasps == "network" else None)
     refused: list[str] = []
     lib = build_library(args.out, names, args.grasps, weights, scenario=scenario,
-                        seed=args.seed, rolls=rolls, refused=refused)
+                        seed=args.seed, rolls=rolls, refused=refused,
+                        render_scale=args.render_scale)
     built = [n for n in names if n in lib]
     for line in refused + feature_warnings(lib, built):
         print(f"warning: {line}")

@@ -267,6 +267,30 @@ def build_template(renderer, lib: TemplateLibrary, name: str, grasps: str = "net
     return lib.add_template(name, **primary, overwrite=True, views=views)
 
 
+def scaled_camera(scenario, k: int):
+    """``scenario`` (default: the shipped one) with its camera's resolution times ``k``
+    and the same field of view (focal lengths and principal point scaled too)."""
+    import copy
+
+    from pydrake.systems.sensors import CameraConfig
+
+    from station.sim.scenario import load_scenario
+
+    scenario = scenario or load_scenario()
+    if int(k) == 1:
+        return scenario
+    if int(k) < 1:
+        raise InputError(f"--render-scale must be >= 1, got {k}")
+    scaled = copy.deepcopy(scenario)
+    cam = scaled.camera
+    cam.width, cam.height = cam.width * int(k), cam.height * int(k)
+    if isinstance(cam.focal, CameraConfig.FocalLength):
+        cam.focal = CameraConfig.FocalLength(x=cam.focal.x * k, y=cam.focal.y * k)
+    if cam.center_x is not None:
+        cam.center_x, cam.center_y = cam.center_x * k, cam.center_y * k
+    return scaled
+
+
 def check_view(what: str, view: dict) -> None:
     """InputError (with the count) when a rendered view has too few SIFT features for a
     template (``perception.templates.MIN_FEATURES``)."""
@@ -281,11 +305,14 @@ def check_view(what: str, view: dict) -> None:
 def build_library(out: str | Path, names: Sequence[str], grasps: str = "network",
                   weights: str | Path | None = None, scenario=None, seed: int = 0,
                   progress: bool = True, rolls: int = CYLINDER_ROLLS,
-                  refused: list[str] | None = None) -> TemplateLibrary:
+                  refused: list[str] | None = None,
+                  render_scale: int = 1) -> TemplateLibrary:
     """Build (or refresh) the templates of ``names`` in the library folder ``out``; network
     grasps come from ``weights`` (default: the shipped weights). With ``refused`` (a list)
     an object or view that cannot be a template is skipped and why is appended there;
-    without it the first such object raises its InputError."""
+    without it the first such object raises its InputError. ``render_scale`` renders the
+    templates at that many times the camera's resolution (same field of view): more
+    features for sparse artwork; the homography absorbs the scale."""
     from tqdm import tqdm
 
     from station.sim.paths import DEFAULT_WEIGHTS
@@ -300,7 +327,7 @@ def build_library(out: str | Path, names: Sequence[str], grasps: str = "network"
             raise InputError(f"--grasps network needs a weights file; {weights} does not exist")
         network = network_grasp_fn(weights)
     lib = TemplateLibrary(out, create=True)
-    renderer = SingleObjectRenderer(scenario)
+    renderer = SingleObjectRenderer(scaled_camera(scenario, render_scale))
     for name in tqdm(names, desc="templates", unit="obj", disable=not progress):
         try:
             build_template(renderer, lib, name, grasps, network, seed, rolls, refused)
