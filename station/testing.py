@@ -18,7 +18,7 @@ once per session) and ``staged`` (``staged_station`` on it). Worked examples:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -161,7 +161,8 @@ def _add_source(builder, station, station_system, source, target):
 
 def run_cycle(station: Station, source=None, *, target: str | None = None, planner=None,
               pick: dict | None = None, truth: bool | None = None, timeout: float = 30.0,
-              chunk: float = 0.25) -> CycleOutcome:
+              chunk: float = 0.25, stop: Callable[[object], bool] | None = None
+              ) -> CycleOutcome:
     """Simulate ``station`` with a grasp ``source`` and a ``PickCycle`` until the cycle is
     DONE/FAILED or ``timeout`` simulated seconds.
 
@@ -170,7 +171,9 @@ def run_cycle(station: Station, source=None, *, target: str | None = None, plann
     (a ``GraspObservation``, a ``GraspDetections``, a list of ``GraspCandidate``).
     ``truth``: the oracle's cycle, planning on the plant's body poses of ``target``
     (default: True for ``"oracle"``, else False: the camera-only cycle). ``planner``: a
-    ``planning.planner.GraspPlanner``; ``pick``: ``PickConfig`` overrides."""
+    ``planning.planner.GraspPlanner``; ``pick``: ``PickConfig`` overrides; ``stop``: a
+    predicate of the cycle's ``PickStatus`` that ends the run early (checked every
+    ``chunk`` simulated seconds, e.g. ``lambda s: s.mode == "PLACE"``)."""
     from planning.pick_modes import pick_config
     from planning.run_pick import add_pick_cycle
     from station.tasks.methods import resolve_method
@@ -193,7 +196,7 @@ def run_cycle(station: Station, source=None, *, target: str | None = None, plann
     simulator.Initialize()
     cycle_ctx = cycle.GetMyContextFromRoot(context)
     status = cycle.GetOutputPort("status").Eval(cycle_ctx)
-    while not status.done and context.get_time() < timeout:
+    while not status.done and context.get_time() < timeout and not (stop and stop(status)):
         simulator.AdvanceTo(min(timeout, context.get_time() + chunk))
         status = cycle.GetOutputPort("status").Eval(cycle_ctx)
     plant_ctx = station.plant.GetMyContextFromRoot(context)

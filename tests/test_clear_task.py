@@ -145,13 +145,13 @@ def _rendered(scenario, objects):
     """A station of ``objects`` (name, xy, yaw) resting on the table, and its camera frame."""
     from station.scenes.geometry import resting
     from station.sim.builder import build_station
-    from station.sim.camera_io import capture
     from station.sim.catalog import get_object
     from station.sim.scene_spec import SceneSpec
+    from station.testing import capture_frame
 
     placed = [resting(get_object(n), xy, yaw) for n, xy, yaw in objects]
     station = build_station(scenario, SceneSpec(seed=0, target=objects[0][0], objects=placed))
-    return station, capture(station, station.diagram.CreateDefaultContext())
+    return station, capture_frame(station)
 
 
 @pytest.fixture(scope="module")
@@ -195,9 +195,9 @@ def test_detect_any_picks_the_object_on_top_first(scenario, library):
     from perception.transfer import covered_fraction, detect, matched_view
     from station.scenes.geometry import resting, yawed
     from station.sim.builder import build_station
-    from station.sim.camera_io import capture
     from station.sim.catalog import get_object
     from station.sim.scene_spec import PlacedObject, SceneSpec
+    from station.testing import capture_frame
 
     under = resting(get_object("cracker_box"), (0.6, 0.0), 0.3)
     top = get_object("tuna_can")
@@ -205,7 +205,7 @@ def test_detect_any_picks_the_object_on_top_first(scenario, library):
     on_top = PlacedObject.from_pose(top.name, RigidTransform(yawed(top, -0.2), [0.63, 0.0, z]))
     station = build_station(scenario, SceneSpec(seed=0, target="cracker_box",
                                                 objects=[under, on_top]))
-    frame = capture(station, station.diagram.CreateDefaultContext())
+    frame = capture_frame(station)
     fs = extract(frame.color)
     covered = {}
     for name in ("cracker_box", "tuna_can"):

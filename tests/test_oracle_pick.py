@@ -2,17 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
-from pydrake.systems.analysis import Simulator
 
-from station.sim.builder import build_station
 from station.sim.catalog import get_object
-from station.sim.scene_spec import SceneSpec
-from station.tasks.single import EpisodeConfig, build_episode_diagram, run_episode
-from station.testing import place
+from station.tasks.single import EpisodeConfig, run_episode
+from station.testing import place, run_cycle, staged_station
 
 TARGET = "mustard_bottle"
 LIFT = 0.15  # m
@@ -20,28 +15,19 @@ FIXED_SEEDS = range(1, 11)
 
 
 def test_gripper_closes_on_the_object_and_holds_it_through_a_15cm_lift(scenario):
-    spec = SceneSpec(0, TARGET, [place(TARGET, (0.6, 0.0), yaw=0.4),
-                                 place("sponge", (0.6, 0.2))])
-    station = build_station(scenario, spec)
-    diagram, station_sys, _, cycle = build_episode_diagram(station, "oracle", TARGET)
-    config = cycle.config
-    config.planner = dataclasses.replace(config.planner, lift_height=LIFT)
-    simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    cycle_ctx = cycle.GetMyContextFromRoot(context)
-    plant_ctx = station.plant.GetMyContextFromRoot(context)
+    station = staged_station(place(TARGET, (0.6, 0.0), yaw=0.4), place("sponge", (0.6, 0.2)),
+                             scenario=scenario)
     body = station.object_body(TARGET)
-    z0 = body.EvalPoseInWorld(plant_ctx).translation()[2]
-    status = cycle.GetOutputPort("status").Eval(cycle_ctx)
-    while status.mode not in ("PLACE", "DONE", "FAILED") and context.get_time() < 15.0:
-        simulator.AdvanceTo(context.get_time() + 0.1)
-        status = cycle.GetOutputPort("status").Eval(cycle_ctx)
+    z0 = body.EvalPoseInWorld(station.plant.CreateDefaultContext()).translation()[2]
+    out = run_cycle(station, "oracle", pick={"planner": {"lift_height": LIFT}}, timeout=15.0,
+                    chunk=0.1, stop=lambda s: s.mode == "PLACE")
+    status, plant_ctx = out.status, station.plant.GetMyContextFromRoot(out.context)
     assert status.mode == "PLACE", status.reason  # LIFT ended with the target in the hand
     assert status.retries == 0 and not status.misses
     held = body.EvalPoseInWorld(plant_ctx).translation()
     assert held[2] - z0 > LIFT - 0.01, held
-    opening = station_sys.GetOutputPort("wsg.state_measured").Eval(
-        station_sys.GetMyContextFromRoot(context))[0]
+    opening = station.diagram.GetOutputPort("wsg.state_measured").Eval(
+        station.diagram.GetMyContextFromRoot(out.context))[0]
     width = min(get_object(TARGET).extents())
     assert 0.5 * width < opening < get_object(TARGET).extents()[1] + 0.005, opening
     grasp = station.plant.GetFrameByName("grasp_frame", station.gripper)

@@ -13,15 +13,15 @@ SEED, VISIBLE = 8196, 0.49381800463745895
 def _near_scene(scenario):
     from station.scenes.geometry import resting
     from station.sim.builder import build_station
-    from station.sim.camera_io import capture
     from station.sim.catalog import get_object
     from station.sim.scene_spec import SceneSpec
+    from station.testing import capture_frame
 
     objects = [("jello_box", (0.60, 0.10), 0.0), ("soup_can", (0.60, 0.175), 0.0),
                ("cracker_box", (0.62, -0.10), 0.3)]
     placed = [resting(get_object(n), xy, yaw) for n, xy, yaw in objects]
     station = build_station(scenario, SceneSpec(seed=0, target="jello_box", objects=placed))
-    return station, capture(station, station.diagram.CreateDefaultContext())
+    return station, capture_frame(station)
 
 
 def test_detector_prefers_the_objects_next_to_the_named_one(scenario):
@@ -60,9 +60,9 @@ def test_the_oracle_is_not_blocked_by_what_lies_below_its_fingertips(scenario):
     from perception.grasp3d import FINGERTIP_BELOW
     from station.scenes.geometry import resting
     from station.sim.builder import build_station
-    from station.sim.camera_io import capture
     from station.sim.catalog import get_object
     from station.sim.scene_spec import PlacedObject, SceneSpec
+    from station.testing import capture_frame
     from station.truth.oracle import oracle_candidates, pixel_heights
 
     can = get_object("soda_can")
@@ -72,7 +72,7 @@ def test_the_oracle_is_not_blocked_by_what_lies_below_its_fingertips(scenario):
            resting(get_object("scissors"), (0.6, 0.073), 0.0)]
     station = build_station(scenario, SceneSpec(seed=0, target=can.name,
                                                 objects=[standing, *low]))
-    frame = capture(station, station.diagram.CreateDefaultContext())
+    frame = capture_frame(station)
     args = (can, standing.pose(), frame.label, station.object_label(can.name),
             station.obstacle_labels(can.name), frame.K, frame.X_WC)
     label_only = oracle_candidates(*args, fingertip_below=FINGERTIP_BELOW)

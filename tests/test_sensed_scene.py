@@ -23,12 +23,12 @@ from planning.pick_modes import Mode
 from planning.run_pick import station_workspace
 from planning.sensed_scene import SensedPlanningScene
 from station.sim.builder import build_station
-from station.sim.camera_io import capture
 from station.sim.catalog import get_object
 from station.sim.cell import build_cell
 from station.sim.paths import DEFAULT_LIBRARY
 from station.sim.scenario import load_scenario
 from station.sim.scene_spec import PlacedObject, SceneSpec
+from station.testing import capture_frame
 from station.truth.oracle import top_down_rotation
 
 TARGET, OCCLUDER = "mustard_bottle", "jello_box"
@@ -58,8 +58,7 @@ def _sensed(scenario, objects: list[PlacedObject], target: str, workspace=None, 
     from planning.sensed_scene import SensedSceneConfig
 
     station = build_station(scenario, SceneSpec(0, target, objects))
-    context = station.diagram.CreateDefaultContext()
-    frame = capture(station, context)
+    frame = capture_frame(station)
     det = detect_candidates(TemplateLibrary.load(DEFAULT_LIBRARY).get(target), frame.color,
                             frame.depth, frame.K, frame.X_WC, "ours")
     assert det.diagnostics.get("target_outline"), det.reason
@@ -339,7 +338,7 @@ def test_a_raised_grasp_whose_low_side_pad_barely_overlaps_is_refused(tea_box_ov
     from planning.sensed_scene import SensedSceneConfig
 
     station, scene, q0 = tea_box_over_sponge
-    frame = capture(station, station.diagram.CreateDefaultContext())
+    frame = capture_frame(station)
     det = detect_candidates(TemplateLibrary.load(DEFAULT_LIBRARY).get("tea_box"), frame.color,
                             frame.depth, frame.K, frame.X_WC, "ours")
     best = det.candidates[0]

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform
 
 from perception.grasp import GraspCandidate
 from planning.grasp_planner import PlannerConfig, plan_grasp, plan_pick
@@ -16,8 +16,8 @@ from planning.refusals import Refusal, Refused
 from planning.tilted_grasps import arm_base_xy, lean_sign, leaned, out_of_reach
 from station.sim.builder import build_station
 from station.sim.catalog import get_object
-from station.sim.scene_spec import PlacedObject, SceneSpec
-from station.testing import run_cycle
+from station.sim.scene_spec import SceneSpec
+from station.testing import place, run_cycle, staged_scene
 from station.truth.oracle import top_down_rotation
 
 TARGET = "mustard_bottle"  # lies with its 8 cm side along world y at zero yaw
@@ -25,9 +25,7 @@ FAR = (0.86, 0.0)  # beyond the top-down reach
 
 
 def _spec(xy) -> SceneSpec:
-    info = get_object(TARGET)
-    X = RigidTransform(RotationMatrix(info.resting_rotation()), [*xy, info.resting_height()])
-    return SceneSpec(0, TARGET, [PlacedObject.from_pose(TARGET, X)])
+    return staged_scene(place(TARGET, xy))
 
 
 def _candidate(xy, closing=(0.0, 1.0)) -> GraspCandidate:
