@@ -194,3 +194,17 @@ def test_full_disk_names_the_file_and_leaves_no_empty_out(tmp_path, capsys, monk
     assert main(argv) == 2
     assert f"No space left on device: {out / 'config.json'}" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_bench_skips_a_level_whose_first_seeds_have_no_scene(tmp_path, capsys, monkeypatch):
+    """An unreachable level (lean at 0.3 for most targets) is skipped with a message after
+    LEVEL_PROBE_SEEDS seeds, not searched seed after seed."""
+    from station.evaluation import occlusion_bench
+
+    calls = []
+    monkeypatch.setattr(occlusion_bench, "get_scene",
+                        lambda *args, **kwargs: calls.append(args[3]) and None)
+    occlusion_bench.run_occlusion_bench(tmp_path / "b", scenes=30, levels=[0.3],
+                                        methods=["sift"], progress=False)
+    assert len(calls) == occlusion_bench.LEVEL_PROBE_SEEDS
+    assert "level 0.3 skipped: none of its first 5 seeds has a scene" in capsys.readouterr().err

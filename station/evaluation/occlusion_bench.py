@@ -45,6 +45,7 @@ LEVELS = (1.0, 0.8, 0.6, 0.5, 0.4, 0.3)
 MATCHERS = tuple(MATCHER_CLASSES)  # every matcher is a method
 METHODS = (*MATCHERS, "network")
 MAX_EXTRA_SEEDS = 20  # seeds beyond N tried when some scenes cannot be generated
+LEVEL_PROBE_SEEDS = 5  # a level whose first seeds all have no scene is skipped (unreachable)
 
 
 def _top_face(template: Template) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -241,6 +242,13 @@ def run_occlusion_bench(out_dir: str | Path, scenes: int = 30,
                 notes.append(f"level {key} seed {seed}: " + (
                     "not in the cache (--cached-only)" if cached_only else
                     "no scene could be generated; the next seed after the range replaces it"))
+                if done == 0 and index + 1 >= LEVEL_PROBE_SEEDS and not cached_only:
+                    skip = (f"level {key} skipped: none of its first {index + 1} seeds has a "
+                            f"scene (family {family} may not reach a visible fraction of "
+                            f"{key}; see the notes)")
+                    notes.append(skip)
+                    bar.write(skip, file=sys.stderr)
+                    break
                 continue
             done += 1
             bar.update(1)

@@ -143,6 +143,12 @@ class SceneUnreachable(RuntimeError):
     record_status = "no_scene"
 
 
+class UnreachableTarget(InputError, RuntimeError):
+    """The named target cannot be occluded to the range in this family, whatever the seed
+    (an upright cylinder on ``lean``): bad input where a person named them (exit 2), and a
+    RuntimeError to the searches that go on with the next seed or target."""
+
+
 def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] | None = None,
                    target: str | None = None, family: str | None = None,
                    in_view: bool = False) -> SceneSpec:
@@ -167,9 +173,9 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
         comp = fam.compose(scenario, seed, subseed, target)
         never = getattr(fam, "impossible", lambda *_: None)(comp, search.goal < 1.0 - search.tol)
         if never is not None and (target or cfg.target):  # the same target every sub-seed
-            raise InputError(f"scene seed {seed} ({fam.name}): visible fraction "
-                             f"{lo:.2f}-{hi:.2f} cannot be reached: {never} (choose another "
-                             "target, visible fraction or scene family)")
+            raise UnreachableTarget(f"scene seed {seed} ({fam.name}): visible fraction "
+                                    f"{lo:.2f}-{hi:.2f} cannot be reached: {never} (choose "
+                                    "another target, visible fraction or scene family)")
         found = search.composition(comp, subseed) if never is None else (never, False)
         if isinstance(found, SceneSpec):
             return found
