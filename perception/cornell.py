@@ -253,6 +253,9 @@ def split(dataset: CornellDataset, mode: str, fold: int, n_folds: int = 5,
     ``mode="image"``: images are shuffled (seeded) and cut into folds; ``mode="object"``:
     object ids are shuffled and cut, so no object of the test fold is seen in training.
     """
+    if n_folds < 2:
+        raise InputError(f"{n_folds} folds: cross-validation needs at least 2 (one tests, the "
+                         "others train)")
     if not 0 <= fold < n_folds:
         raise InputError(f"fold {fold} out of range 0..{n_folds - 1}")
     ids = dataset.ids
