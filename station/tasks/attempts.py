@@ -14,6 +14,7 @@ target is in the bin).
 
 from __future__ import annotations
 
+import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 
@@ -82,20 +83,28 @@ def advance_attempt(simulator: Simulator, cycle, until: float):
         try:
             simulator.AdvanceTo(min(until, context.get_time() + CHUNK_S))
         except RuntimeError as err:
-            if "non-finite" not in str(err):
+            if state_is_finite(context):  # decided on the state, not the error's wording
                 raise
-            raise SimulationDiverged(f"at {context.get_time():.2f} s simulated: "
-                                     f"{str(err).splitlines()[0]}") from err
+            raise SimulationDiverged(f"at {context.get_time():.2f} s simulated: the state is "
+                                     f"non-finite ({str(err).splitlines()[0]})") from err
         status = cycle.GetOutputPort("status").Eval(cycle_ctx)
     return status
+
+
+def state_is_finite(context) -> bool:
+    """Whether every continuous and discrete state value of ``context`` is finite."""
+    values = [context.get_continuous_state_vector().CopyToVector()]
+    values += [context.get_discrete_state(i).value()
+               for i in range(context.num_discrete_state_groups())]
+    return bool(all(np.all(np.isfinite(v)) for v in values))
 
 
 def attempt_entry(judged: dict, status, target: str | None, wall: float, sim: float) -> dict:
     """One attempt's entry of the record."""
     reason = judged["reason"]
+    nothing_in = judged["picked"] is None and not judged["collateral"].get("in_bin")
     if not judged["success"] and status.reason:
-        reason = status.reason if reason == "nothing went into the bin" else \
-            f"{status.reason}; {reason}"
+        reason = status.reason if nothing_in else f"{status.reason}; {reason}"
     if not status.done:
         reason = f"sim time limit in {status.mode}" + (f"; {reason}" if reason else "")
     grasps = sum(mode == "APPROACH" for mode, _ in status.history)
