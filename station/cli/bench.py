@@ -37,6 +37,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     o.add_argument("--templates", type=int, choices=(1, 10), default=1,
                    help="templates matched per scene (the target's first; default 1)")
     o.add_argument("--library", default=None, help="template library (default: shipped)")
+    o.add_argument("--scenario", default=None,
+                   help="scenario YAML: camera, plant, scene settings (default: shipped)")
     from station.cli.objects import add_arguments
 
     add_arguments(o)
@@ -89,7 +91,8 @@ def occlusion(args: argparse.Namespace) -> int:
 
     with warnings_to_file(Path(args.out) / WARNINGS_LOG, "this benchmark"):
         report = run_occlusion_bench(args.out, args.scenes, _floats(args.levels), methods,
-                                     args.templates, args.library, args.weights, scenario=scenario,
+                                     args.templates, args.library or scenario.templates or None,
+                                 args.weights, scenario=scenario,
                                      progress=not args.no_progress, cache=args.cache,
                                      split=args.split, family=args.family,
                                      cached_only=args.cached_only, workers=args.workers)

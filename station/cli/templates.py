@@ -19,6 +19,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "store image, mask, depth, SIFT features, grasps and K. The shipped "
                     "libraries: occgrasp templates build --objects all --out models/templates "
                     "(network) and --grasps analytic --out models/templates_analytic")
+    b.add_argument("--scenario", default=None,
+                   help="scenario YAML: its camera renders the templates (default: shipped)")
     b.add_argument("--render-scale", type=int, default=1, metavar="K",
                    help="render templates at K x the camera's resolution, same field of view "
                         "(default 1): more SIFT features on sparse printed artwork")
