@@ -6,7 +6,7 @@ STAMP := $(VENV)/.occgrasp-installed
 OUT ?= out
 PYTEST_ARGS ?=
 
-.PHONY: venv test test-all lint demo bench bench-all clean
+.PHONY: venv test test-all lint demo bench bench-all clean results
 
 venv: $(STAMP)
 
@@ -36,3 +36,7 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(OUT) .pytest_cache
+
+# docs/results.md and the README's headline table, from the run summaries in docs/results/.
+results: $(STAMP)
+	$(BIN)/occgrasp report --markdown docs/results.md --headline README.md docs/results/*/

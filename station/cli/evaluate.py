@@ -189,9 +189,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     from station.evaluation.report import write_report
     from station.evaluation.runner import run_batch
     from station.sim.scenario import load_scenario
+    from station.tasks.config import check_params
     from station.tasks.methods import check_methods
 
     episodes, episode_fn, scenes, timeout, params = _task_settings(args)
+    params = check_params(episode_fn, params)  # exit 2 naming an unknown field
     config = EvaluationConfig(
         episodes=_number(episodes, "episodes"),
         methods=check_methods(parse_methods(args.methods)),  # exit 2 naming a bad one
@@ -239,7 +241,8 @@ def _markdown(args: argparse.Namespace) -> int:
     atomic_write_text(args.markdown, markdown.results_markdown(results))
     if args.headline is not None:
         readme = Path(args.headline)
-        table = markdown.headline_table([r for r in results if r.split == "test"])
+        table = markdown.headline_table([r for r in results if r.split == "test"],
+                                        readme.parent)
         atomic_write_text(readme, markdown.replace_headline(readme.read_text(), table))
     print(f"{args.markdown}: {len(results)} results")
     return 0

@@ -11,6 +11,7 @@ The title, the command and the split of each result come from its own files.
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +29,7 @@ class Result:
     """One run's summary, read from its folder."""
 
     name: str
+    folder: Path
     kind: str  # "episodes" | "clear" | "occlusion"
     title: str
     command: str
@@ -63,7 +65,7 @@ def load_result(folder: str | Path) -> Result:
     if (folder / "occlusion.json").is_file():
         s = _read_json(folder / "occlusion.json")
         family = s.get("family", "lean")
-        return Result(folder.name, "occlusion", f"occlusion benchmark, `{family}` scenes",
+        return Result(folder.name, folder, "occlusion", f"occlusion benchmark, `{family}` scenes",
                       _relative(s.get("command", "occgrasp bench occlusion")),
                       s.get("split", "?"), s)
     if not (folder / "summary.json").is_file() or not (folder / "config.json").is_file():
@@ -74,7 +76,7 @@ def load_result(folder: str | Path) -> Result:
     task = s.get("task") or settings.get("task") or "single"
     kind = "clear" if s.get("task") == "clear" else "episodes"
     command = config.get("canonical_command") or config.get("command_line", "")
-    return Result(folder.name, kind, _episodes_title(settings, task), _relative(command),
+    return Result(folder.name, folder, kind, _episodes_title(settings, task), _relative(command),
                   settings.get("split") or "?", s)
 
 
@@ -185,10 +187,14 @@ def _headline_cells(r: Result) -> str:
                      for m, v in r.summary["methods"].items() if v.get("pick_success") is not None)
 
 
-def headline_table(results: Sequence[Result]) -> str:
-    """The README's headline table: one row per result."""
-    return _table(["figure", "split", "result"],
-                  [[r.title, f"`{r.split}`", _headline_cells(r)] for r in results])
+def headline_table(results: Sequence[Result], relative_to: str | Path = ".") -> str:
+    """The README's headline table: one row per result, linking its folder (relative to
+    ``relative_to``, the README's folder)."""
+    def link(r: Result) -> str:
+        return f"[{r.name}]({os.path.relpath(r.folder, relative_to)}/)"
+
+    return _table(["figure", "result", "run"],
+                  [[r.title, _headline_cells(r), link(r)] for r in results])
 
 
 def replace_headline(readme_text: str, table: str) -> str:
