@@ -118,3 +118,16 @@ def test_evaluate_runs_a_user_method_from_the_repo_root(tmp_path, monkeypatch):
     assert record["status"] == "ok", record.get("traceback")
     assert record["method"] == "examples.custom_detector:make"
     assert os.getcwd() == str(ROOT)
+
+
+def test_params_name_fields_of_the_episode_config(tmp_path, capsys):
+    from station.cli import main
+
+    out = tmp_path / "out"
+    assert main(["evaluate", "--episodes", "1", "--methods", "ours", "--out", str(out),
+                 "--episode-fn", "station.tasks.clear:run_round",
+                 "--params", '{"objectz": 3}']) == 2
+    assert "objectz not a field" in capsys.readouterr().err and not out.exists()
+    assert main(["evaluate", "--episodes", "1", "--methods", "ours", "--out", str(out),
+                 "--params", "[1]"]) == 2
+    assert "--params must be a JSON object" in capsys.readouterr().err

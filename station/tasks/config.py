@@ -23,3 +23,26 @@ class TaskConfig:
     library: str | None = None  # template library folder (None: the scenario's / shipped)
     max_sim_seconds: float = 45.0  # per pick attempt
     pick: dict | None = None  # PickConfig field overrides ("planner": PlannerConfig fields)
+
+
+def check_params(episode_fn: str, params: dict | None) -> dict | None:
+    """``params`` if each names a field of ``episode_fn``'s config class (InputError naming
+    the unknown ones; an episode function that does not import is left to the runner)."""
+    import dataclasses
+
+    from perception.errors import InputError
+    from station.evaluation.jobs import resolve_episode_fn
+
+    if not params:
+        return params
+    try:
+        _, config_cls = resolve_episode_fn(episode_fn)
+    except Exception:  # noqa: BLE001  (the runner's own check names it)
+        return params
+    fields = {f.name for f in dataclasses.fields(config_cls)} \
+        if dataclasses.is_dataclass(config_cls) else set()
+    unknown = sorted(set(params) - fields)
+    if unknown:
+        raise InputError(f"--params: {', '.join(unknown)} not a field of {episode_fn}'s "
+                         f"config ({', '.join(sorted(fields))})")
+    return params
