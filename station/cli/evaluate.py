@@ -190,11 +190,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     from station.evaluation.runner import run_batch
     from station.sim.scenario import load_scenario
     from station.tasks.config import check_params
-    from station.tasks.config import check_params
     from station.tasks.methods import check_methods
 
     episodes, episode_fn, scenes, timeout, params = _task_settings(args)
-    params = check_params(episode_fn, params)  # exit 2 naming an unknown field
     params = check_params(episode_fn, params)  # exit 2 naming an unknown field
     config = EvaluationConfig(
         episodes=_number(episodes, "episodes"),
