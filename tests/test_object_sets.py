@@ -282,3 +282,30 @@ def test_sphere_collision_is_a_primitive_the_labeler_grasps(tmp_path):
     positives, _ = AntipodalLabeler().sample(info.labeler_shape(), X_WO, K, X_WC,
                                              image_size=(640, 480), n_samples=200, seed=0)
     assert positives
+
+
+def test_scenario_object_set_is_relative_to_the_scenario_and_targets_restrict(tmp_path):
+    from station.scenes import generate_scene
+    from station.sim.scenario import load_scenario
+
+    write_sdf_object(tmp_path / "models")
+    write_set(tmp_path / "set.yaml", ["models/my_box.sdf", BOOK,
+                                      "package://occgrasp/objects/spatula/spatula.urdf"])
+    (tmp_path / "scenario.yaml").write_text("object_set: set.yaml\nscene:\n"
+                                            "  targets: [book]\n")
+    scenario = load_scenario(tmp_path / "scenario.yaml")
+    assert scenario.object_set == str((tmp_path / "set.yaml").resolve())
+    for seed in (1, 2):
+        assert generate_scene(scenario, seed, (0.9, 1.0), None, "lean").target == "book"
+
+
+def test_report_gives_pick_success_per_object():
+    from station.evaluation.report import by_object
+
+    records = [{"target": "a", "pick_success": True, "graspable": True},
+               {"target": "a", "pick_success": False, "graspable": True},
+               {"target": "b", "pick_success": False, "graspable": False}]
+    summary = by_object(records)
+    assert summary["a"]["n"] == 2 and summary["a"]["pick_success"] == 0.5
+    assert summary["b"] == {"n": 1, "pick_success": 0.0, "ci95": summary["b"]["ci95"],
+                            "graspable": 0}
