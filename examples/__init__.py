@@ -1,0 +1,2 @@
+"""Small programs to copy: a grasp source (``custom_detector``), a planner
+(``custom_planner``)."""
