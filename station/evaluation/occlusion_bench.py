@@ -331,7 +331,8 @@ def plot_success(report: dict, path: Path) -> None:
     ax.set_ylim(0, 1.02)
     ax.invert_xaxis()
     ax.grid(alpha=0.3)
-    ax.legend()
+    if ax.get_legend_handles_labels()[0]:  # no level scored (all skipped): no legend
+        ax.legend()
     ax.set_title(f"Occlusion benchmark ({report['scenes_per_level']} scenes per level, "
                  f"{report.get('split', 'dev')} seeds, {report.get('family', 'lean')})")
     fig.tight_layout()
