@@ -288,8 +288,8 @@ def test_scenario_object_set_is_relative_to_the_scenario_and_targets_restrict(tm
     from station.scenes import generate_scene
     from station.sim.scenario import load_scenario
 
-    write_sdf_object(tmp_path / "models")
-    write_set(tmp_path / "set.yaml", ["models/my_box.sdf", BOOK,
+    write_sdf_object(tmp_path / "models", "my_other_box")  # (names are unique per process)
+    write_set(tmp_path / "set.yaml", ["models/my_other_box.sdf", BOOK,
                                       "package://occgrasp/objects/spatula/spatula.urdf"])
     (tmp_path / "scenario.yaml").write_text("object_set: set.yaml\nscene:\n"
                                             "  targets: [book]\n")
