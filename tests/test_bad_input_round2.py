@@ -259,3 +259,30 @@ def test_perception_figure_caption_is_drawn_once_on_its_own_strip(ws2, capsys):
     gray = strip.min(axis=2)
     assert (strip[:3] == 255).all() and (gray < 80).any()  # a white strip; the text on it
     assert (np.ptp(strip.astype(int), axis=2) < 30).all()  # black on white only: no colour
+
+
+def test_demo_warns_off_target_visibility_and_clears_its_old_files(tmp_path, capsys,
+                                                                   monkeypatch):
+    """A demo whose scene is 0.49 visible for --visible 0.4 says so; a reused --out loses the
+    earlier demo's perception.png (not the user's file); result.json says pick_success."""
+    import station.tasks.single as single
+
+    def fake_episode(config, seed, meshcat=None, out_dir=None):
+        stages = {s: {"wall_s": 0.1} for s in ("perceive", "plan", "execute")}
+        return {"method": config.method, "seed": seed, "target": "soda_can",
+                "visible_fraction": 0.49, "pick_success": True, "reason": None, "retries": 0,
+                "detection_success": True, "stages": stages, "sim_seconds": 1.0,
+                "wall_seconds": 1.0}
+
+    monkeypatch.setattr(single, "run_episode", fake_episode)
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "perception.png").write_text("an earlier demo's")
+    (out / "notes.txt").write_text("mine")
+    assert main(["demo", "--headless", "--method", "oracle", "--visible", "0.4",
+                 "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: the scene's target is 0.49 visible, not 0.4 +-0.05" in err
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "result.json"]
+    result = json.loads((out / "result.json").read_text())
+    assert result["pick_success"] is True and "success" not in result
