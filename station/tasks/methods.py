@@ -85,7 +85,6 @@ def builtin_methods() -> tuple[str, ...]:
 def _detector_factory(matcher: str) -> Factory:
     def make(ctx: SourceContext):
         from perception.detector_system import GraspDetector
-        from station.tasks.single import worker_library
 
         return GraspDetector(worker_library(ctx.library), matcher=matcher, target=ctx.target,
                              intrinsics=ctx.intrinsics, any_target=ctx.target is None)
@@ -156,3 +155,21 @@ def connect_source_camera(builder, station_system, source) -> None:
         if source.HasInputPort(port):
             builder.Connect(station_system.GetOutputPort(f"camera.{port}"),
                             source.GetInputPort(port))
+
+
+_LIBRARIES: dict[tuple[str, tuple], object] = {}
+
+
+def worker_library(root: str | Path):
+    """The template library at ``root``, loaded once per process (a batch worker runs many
+    episodes): reloaded only when a template's manifest changed on disk."""
+    from perception.templates import MANIFEST, TemplateLibrary
+
+    root = Path(root).resolve()
+    stamp = tuple(sorted((p.parent.name, p.stat().st_mtime_ns)
+                         for p in root.glob(f"*/{MANIFEST}")))
+    key = (str(root), stamp)
+    if key not in _LIBRARIES:
+        _LIBRARIES.clear()
+        _LIBRARIES[key] = TemplateLibrary.load(root)
+    return _LIBRARIES[key]

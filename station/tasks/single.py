@@ -23,7 +23,12 @@ from station.sim.recording import start_recording, write_recording
 from station.sim.scenario import Scenario, load_scenario
 from station.sim.scene_spec import SceneSpec
 from station.tasks.config import TaskConfig
-from station.tasks.methods import build_source, connect_source_camera, resolve_method
+from station.tasks.methods import (  # noqa: F401  (worker_library: imported from here too)
+    build_source,
+    connect_source_camera,
+    resolve_method,
+    worker_library,
+)
 from station.truth.outcome import pick_outcome
 
 log = logging.getLogger(__name__)
@@ -82,24 +87,6 @@ def add_grasp_source(builder: DiagramBuilder, station: Station, station_system, 
                                             station.scenario))
     connect_source_camera(builder, station_system, source)
     return source
-
-
-_LIBRARIES: dict[tuple[str, tuple], object] = {}
-
-
-def worker_library(root: str | Path):
-    """The template library at ``root``, loaded once per process (a batch worker runs many
-    episodes): reloaded only when a template's manifest changed on disk."""
-    from perception.templates import MANIFEST, TemplateLibrary
-
-    root = Path(root).resolve()
-    stamp = tuple(sorted((p.parent.name, p.stat().st_mtime_ns)
-                         for p in root.glob(f"*/{MANIFEST}")))
-    key = (str(root), stamp)
-    if key not in _LIBRARIES:
-        _LIBRARIES.clear()
-        _LIBRARIES[key] = TemplateLibrary.load(root)
-    return _LIBRARIES[key]
 
 
 def build_episode_diagram(station: Station, method: str, target: str,
