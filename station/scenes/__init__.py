@@ -183,9 +183,11 @@ def generate_scene(scenario: Scenario, seed: int, visible: tuple[float, float] |
         dropped, searched = dropped + was_dropped, searched + (not was_dropped)
         reasons.append(f"sub-seed {subseed}: {why}")
         if never is None:
-            log.warning("scene seed %d (%s, target %s): sub-seed %d could not reach visible "
-                        "fraction %.2f-%.2f: %s", seed, fam.name, comp.target.name, subseed,
-                        lo, hi, why)
+            # clear the table (in_view) has no target: its visible fraction is an anchor's
+            log.warning("scene seed %d (%s, %s %s): sub-seed %d could not reach visible "
+                        "fraction %.2f-%.2f: %s", seed, fam.name,
+                        "anchor" if in_view else "target", comp.target.name, subseed, lo, hi,
+                        why)
         subseed += 1
     raise SceneUnreachable(f"scene seed {seed} ({fam.name}): no composition reached visible "
                            f"fraction {lo:.2f}-{hi:.2f} within {search.tol} after {subseed} "
