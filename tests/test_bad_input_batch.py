@@ -208,3 +208,27 @@ def test_bench_skips_a_level_whose_first_seeds_have_no_scene(tmp_path, capsys, m
                                         methods=["sift"], progress=False)
     assert len(calls) == occlusion_bench.LEVEL_PROBE_SEEDS
     assert "level 0.3 skipped: none of its first 5 seeds has a scene" in capsys.readouterr().err
+
+
+@needs_ray
+@pytest.mark.slow
+def test_a_listening_port_that_is_no_ray_cluster_ends_in_bounded_time(tmp_path):
+    """Something answers TCP at the address but speaks no Ray: Ray's join would retry for
+    minutes (ignoring Ctrl-C); the watchdog ends it with exit 2 naming the address."""
+    import socket
+
+    server = socket.create_server(("127.0.0.1", 0))
+    server.listen(16)
+    address = f"127.0.0.1:{server.getsockname()[1]}"
+    out = tmp_path / "batch"
+    start = time.monotonic()
+    try:
+        proc = subprocess.run(_evaluate(out, "--backend", "ray", "--address", address),
+                              capture_output=True, text=True, timeout=120, cwd=ROOT,
+                              env={**_env(), "OCCGRASP_RAY_CONNECT_TIMEOUT_S": "15"})
+    finally:
+        server.close()
+    assert time.monotonic() - start < 60
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 2 and address in text, text[-2000:]
+    assert not out.exists()

@@ -118,6 +118,8 @@ def check_runtime_env(env: dict, where: str) -> dict:
 
 
 CONNECT_TIMEOUT_S = 60.0  # joining a cluster; past it the driver exits 2 naming the address
+UPLOAD_TIMEOUT_S = 600.0  # ... when a runtime_env (a working_dir to upload) comes along
+CONNECT_TIMEOUT_ENV = "OCCGRASP_RAY_CONNECT_TIMEOUT_S"  # overrides both (seconds)
 PROBE_TIMEOUT_S = 5.0  # the TCP probe of HOST:PORT before Ray is asked to join it
 
 
@@ -217,7 +219,8 @@ class RayPool:
     def connect(self) -> None:
         """Join the cluster (or start the local instance) and start the tracker actor: an
         unreachable address is InputError within ``PROBE_TIMEOUT_S``; a join that does not
-        finish within ``CONNECT_TIMEOUT_S`` ends the process with exit 2 naming the address
+        finish within ``CONNECT_TIMEOUT_S`` (``UPLOAD_TIMEOUT_S`` with a runtime_env to ship)
+        ends the process with exit 2 naming the address
         (Ray's join cannot be interrupted)."""
         if self.tracker is not None:
             return
@@ -225,7 +228,9 @@ class RayPool:
         if not ray.is_initialized():  # else: reuse this process's session (tests, notebooks)
             probe_address(self.address)
             local = {"num_cpus": self.config.workers, "include_dashboard": False}
-            watchdog = threading.Timer(CONNECT_TIMEOUT_S, _give_up, (self.address,))
+            limit = float(os.environ.get(CONNECT_TIMEOUT_ENV) or (
+                UPLOAD_TIMEOUT_S if self.runtime_env else CONNECT_TIMEOUT_S))
+            watchdog = threading.Timer(limit, _give_up, (self.address, limit))
             watchdog.daemon = True
             watchdog.start()
             try:
@@ -388,10 +393,10 @@ class RayPool:
             self.ray.shutdown()
 
 
-def _give_up(address: str | None) -> None:
+def _give_up(address: str | None, limit: float) -> None:
     """The connect watchdog: Ray's join is stuck in native code; say so and exit 2."""
     print(f"occgrasp evaluate: error: --address {address or 'local'}: no Ray cluster answered "
-          f"within {CONNECT_TIMEOUT_S:g} s", file=sys.stderr, flush=True)
+          f"within {limit:g} s", file=sys.stderr, flush=True)
     os._exit(2)
 
 
