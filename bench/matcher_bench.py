@@ -1,9 +1,10 @@
 """Real-photo matcher check: the Oxford boat pairs 1->2 .. 1->6 against their ground truth.
 
 ``python -m bench.matcher_bench [--scale S] [--repeats N] [--out FILE]`` matches img1 (the
-template, its features computed once as a template library would) to each img{k} with every
-matcher (``sift``, ``paper``, ``ours``, and ``xfeat``, ``xfeat+lg`` when the ``learned`` extra
-is installed), and prints the mean corner error (px, at the images' full 850x680 size unless
+template, its features computed once with ``extract_template`` as a template library would:
+xfeat's turned copies) to each img{k} with every matcher of ``perception.matching.MATCHERS``
+(``sift``, ``paper``, ``ours``, and ``xfeat``, ``xfeat+lg`` when the ``learned`` extra is
+installed), and prints the mean corner error (px, at the images' full 850x680 size unless
 ``--scale``) of each estimated homography, plus the time per scene on one thread
 (``torch.set_num_threads(1)``, ``cv2.setNumThreads(1)``): scene feature extraction + matching,
 best of ``--repeats``, and its ratio to ``sift`` measured in the same run. A failed match
@@ -22,9 +23,10 @@ import numpy as np
 
 from perception.atomic_io import atomic_write_json, check_output_file
 from perception.errors import InputError
+from perception.matching import MATCHERS
 
 BOAT = Path(__file__).resolve().parents[2] / "shared" / "data" / "homography" / "boat"
-METHODS = ("sift", "paper", "ours", "xfeat", "xfeat+lg")
+METHODS = tuple(MATCHERS)
 PAIRS = (2, 3, 4, 5, 6)
 
 
@@ -70,7 +72,7 @@ def run(scale: float = 1.0, repeats: int = 3, methods=METHODS, pairs=PAIRS) -> d
         except MissingExtraError as err:
             report["skipped"][name] = str(err)
             continue
-        ft = matcher.extract(template)
+        ft = matcher.extract_template(template)  # xfeat: its turned copies
         matcher.match(ft, matcher.extract(scenes[pairs[0]]))  # warm-up (lazy model loads)
         row: dict = {"template_features": len(ft), "corner_error_px": {}, "inliers": {},
                      "extract_ms": {}, "match_ms": {}}
