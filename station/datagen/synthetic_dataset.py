@@ -13,6 +13,7 @@ labelled on its compound geometry and named ``proc_<family>_<index>`` in ``z.txt
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import shutil
@@ -144,6 +145,11 @@ class _Subjects:
         return _Draw(obj.name, obj.family, obj.compound(), X_WO, X_WO.multiply(obj.centre()),
                      lambda X_WC: self.proc_renderer.render(obj, X_WO, X_WC), procedural=True)
 
+    def drop(self, name: str) -> bool:
+        """Leave catalog object ``name`` out; whether any catalog object is left."""
+        self.infos = [i for i in self.infos if i.name != name]
+        return bool(self.infos)
+
     def missed(self, draw: _Draw, misses: int) -> None:
         """A draw without positives (``misses`` in a row for its key)."""
         if draw.procedural and misses % PROC_REDRAW == 0:
@@ -242,8 +248,14 @@ def generate_dataset(out_dir: str | Path, n_images: int, seed: int,
             if not positives:  # pose/camera left nothing graspable in view: draw again
                 misses[draw.key] = misses.get(draw.key, 0) + 1
                 if misses[draw.key] > MAX_EMPTY_DRAWS:
-                    raise RuntimeError(f"the labeler found no graspable rectangle on "
-                                       f"{draw.key} in {MAX_EMPTY_DRAWS} random poses")
+                    why = (f"the labeler found no graspable rectangle on {draw.key} in "
+                           f"{MAX_EMPTY_DRAWS} random poses")
+                    if draw.procedural:
+                        raise RuntimeError(why)
+                    if not subjects.drop(draw.name):  # an object no top-down grasp can hold
+                        raise InputError(f"{why}; no other object is left to render")
+                    logging.getLogger(__name__).warning("%s: left out of the dataset", why)
+                    continue
                 subjects.missed(draw, misses[draw.key])
                 continue
             misses[draw.key] = 0
