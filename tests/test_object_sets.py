@@ -153,6 +153,8 @@ def test_ycb_model_ignores_point_spheres_and_its_template_has_artwork(tmp_path):
     assert pixels.std(axis=0).mean() > 15.0  # printed artwork, not a flat colour
     assert len(template.features) >= 60
     assert feature_warnings(lib, [info.name], few=60) == []
+    (warning,) = feature_warnings(lib, [info.name], few=1000)
+    assert f"has only {len(template.features)} SIFT features" in warning
 
 
 def _exit_2(capsys, object_set: Path, tmp_path: Path, *words: str) -> None:
