@@ -1,14 +1,17 @@
 """Summary of an evaluation directory: ``summary.json``, a printed table and the plots.
 
-Every record counts: an episode that raised, timed out or crashed is a failed pick -- except a
-seed that has no scene (status ``no_scene``: the generator could not compose it, the same for
-every method), counted apart and scored for no method. Detection
+An episode that timed out or crashed is a failed pick. One that raised (status ``error``: a
+fault of the run, not of the method) is counted as an error (``errors``) and kept out of the
+pick rate and the timings; so is a seed that has no scene (status ``no_scene``: the generator
+could not compose it, the same for every method), scored for no method. Detection
 success is averaged over the records that report it (failed episodes do not). Records are binned
 by the measured ``visible_fraction``, or by the requested ``visible_target`` when the episode did
 not measure one. ``episodes_per_min`` is ``60 * workers / mean wall_seconds``: the steady-state
-rate of the batch's worker count running that method alone. Clear-the-table batches
-(``station.tasks.clear``) get ``station.evaluation.clear_summary``'s summary, table and plot.
-``write_combined_report`` summarises several directories' batches in one folder.
+rate of the batch's worker count running that method alone. A directory's records are checked
+(``records.record_problem``) and two records of one (method, index) are refused.
+Clear-the-table batches (``station.tasks.clear``) get ``station.evaluation.clear_summary``'s
+summary, table and plot. ``write_combined_report`` summarises several directories' batches
+in one folder.
 """
 
 from __future__ import annotations
