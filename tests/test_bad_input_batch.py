@@ -232,3 +232,16 @@ def test_a_listening_port_that_is_no_ray_cluster_ends_in_bounded_time(tmp_path):
     text = proc.stdout + proc.stderr
     assert proc.returncode == 2 and address in text, text[-2000:]
     assert not out.exists()
+
+
+@needs_ray
+def test_ray_worker_warnings_go_to_the_batch_log_too(tmp_path):
+    out = tmp_path / "batch"
+    proc = subprocess.run(_evaluate(out, "--backend", "ray", "--workers", "2",
+                                    fn="episode_fixtures:warning"),
+                          capture_output=True, text=True, timeout=120, cwd=ROOT,
+                          env={**_env(), "RAY_USAGE_STATS_ENABLED": "0"})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "a scene-generation warning" not in proc.stdout + proc.stderr
+    assert f"2 warning line(s) of this run (scene generation, ...) are in {out}" in proc.stderr
+    assert len((out / "log.txt").read_text().splitlines()) == 2

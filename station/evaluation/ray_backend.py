@@ -40,6 +40,7 @@ from station.evaluation.jobs import (
     run_job,
     timeout_record,
 )
+from station.evaluation.progress import log_warnings_to
 from station.evaluation.records import failure_record, record_key
 from station.evaluation.seeds import Job
 
@@ -157,10 +158,19 @@ def _episode_fn(spec: str) -> tuple[Any, type]:
     return resolve_episode_fn(spec)  # once per worker process (Ray reuses workers)
 
 
+@functools.lru_cache(maxsize=8)
+def _log_warnings(path: str) -> None:
+    log_warnings_to(path)  # once per worker process (Ray reuses workers)
+
+
 def episode_task(spec: str, scenario: str | None, job: dict[str, Any], sys_path: list[str],
-                 tracker: Any, token: int) -> tuple[str, Any]:
-    """Body of one Ray task: ``("record", record)`` or ``("init_error", message)``."""
+                 tracker: Any, token: int,
+                 warnings_log: str | None = None) -> tuple[str, Any]:
+    """Body of one Ray task: ``("record", record)`` or ``("init_error", message)``. On the
+    driver's machine (where the batch folder is) log warnings go to ``warnings_log``."""
     limit_threads()
+    if warnings_log and os.path.isdir(os.path.dirname(warnings_log)):
+        _log_warnings(warnings_log)
     sys.path.extend(p for p in sys_path if p not in sys.path and os.path.isdir(p))
     try:
         fn, config_cls = _episode_fn(spec)
@@ -213,6 +223,7 @@ class RayPool:
         self.tasks: dict[Any, _Task] = {}
         self._sys_path = [os.path.abspath(p) for p in sys.path]  # '' is the driver's cwd
         self._owns_session = False
+        self.warnings_log: str | None = None  # set by run_batch: OUT/log.txt
         self._tokens = count()
         self._capacity, self._capacity_at, self._no_cpu_since = 0, -1e9, None
 
@@ -275,7 +286,7 @@ class RayPool:
     def _submit(self, job: dict[str, Any], attempt: int, retried: str | None) -> None:
         task = _Task(job, attempt, next(self._tokens), retried)
         ref = self._remote.remote(self.config.episode_fn, self.config.scenario, job,
-                                  self._sys_path, self.tracker, task.token)
+                                  self._sys_path, self.tracker, task.token, self.warnings_log)
         self.tasks[ref] = task
 
     def _slots(self) -> int:

@@ -357,7 +357,7 @@ def _run_locked(config: EvaluationConfig, out: Path, jobs: list[Job], pool: Back
              if (j.method, j.index) in finished}
     todo = [j for j in jobs if (j.method, j.index) not in batch]
     warnings_log = out / WARNINGS_LOG
-    if isinstance(pool, _Pool):
+    if isinstance(pool, _Pool | RayPool):
         pool.warnings_log = str(warnings_log)
     logged = count_lines(warnings_log)
     bar = Progress(len(jobs), list(batch.values()), progress)
