@@ -77,6 +77,10 @@ def test_lighterglue_from_the_wheel_weights_matches_offline(xfeat):
     assert len(pairs) > len(xfeat.initial_matches(f1, f2)) // 2
     r = lg.match(f1, f2, pairs)
     assert r.ok and corner_error(r.M, H, img1.shape) < 1.5, r.diagnostics
+    turned = lg.extract_template(img1)  # a library's copies: LighterGlue on the best one
+    r = lg.match(turned, f2)
+    assert r.ok and r.diagnostics["template_turn_deg"] == 0.0, r.diagnostics
+    assert corner_error(r.M, H, img1.shape) < 1.5
 
 
 @needs_boat
@@ -96,6 +100,24 @@ def test_xfeat_finds_occluded_target_and_marks_the_occluder(xfeat):
     s = fs.pts[r.pairs[:, 1]]
     inside = (s[:, 0] >= x0) & (s[:, 0] < x1) & (s[:, 1] >= y0) & (s[:, 1] < y1)
     assert inside.sum() <= 0.02 * len(s), f"{inside.sum()} of {len(s)} inliers on the occluder"
+
+
+@needs_boat
+def test_turned_template_copies_find_a_turned_target(xfeat):
+    """XFeat is not rotation invariant: the boat turned 110 degrees in a scene is missed by
+    one unturned extraction and found through the template's turned copies (the one nearest
+    the turn is matched; inlier pairs index the full template features)."""
+    tmpl = _boat(1, (320, 256))
+    M = similarity_homography((160, 128), (320, 240), 110.0, 0.9)
+    fs = xfeat.extract(warp_into_scene(tmpl, M)[0])
+    plain = xfeat.match(xfeat.extract(tmpl), fs)
+    assert not plain.ok or corner_error(plain.M, M, tmpl.shape) > 10.0
+    turned = xfeat.extract_template(tmpl)
+    assert sorted(set(turned.angles.tolist())) == [45.0 * k for k in range(8)]
+    r = xfeat.match(turned, fs)
+    assert r.ok and corner_error(r.M, M, tmpl.shape) < 2.0, r.diagnostics
+    assert r.diagnostics["template_turn_deg"] in (225.0, 270.0)  # cv2 turns the other way
+    assert len(np.unique(turned.angles[r.pairs[:, 0]])) == 1  # one copy, full-set indices
 
 
 def test_xfeat_rejects_unrelated_scenes_and_wrong_feature_kinds(xfeat):

@@ -159,6 +159,17 @@ def extract_xfeat(image: np.ndarray, mask: np.ndarray | None = None, top_k: int 
                     gray.shape[:2], KIND)
 
 
+def turn_map(shape: tuple[int, int], deg: float) -> tuple[np.ndarray, tuple[int, int]]:
+    """(2x3 affine, (width, height)): ``shape`` (height, width) image pixels turned by ``deg``
+    degrees about the image centre onto a canvas that holds all of the turned image."""
+    h, w = shape[:2]
+    A = cv2.getRotationMatrix2D((w / 2.0, h / 2.0), float(deg), 1.0)
+    c, s = abs(A[0, 0]), abs(A[0, 1])
+    size = (int(math.ceil(h * s + w * c - 1e-9)), int(math.ceil(h * c + w * s - 1e-9)))
+    A[:, 2] += (size[0] - w) / 2.0, (size[1] - h) / 2.0
+    return A, size
+
+
 def extract_turned(image: np.ndarray, mask: np.ndarray | None = None,
                    rotations: int = ROTATIONS, top_k: int = 4096,
                    detection_threshold: float = 0.05) -> Features:
@@ -173,10 +184,7 @@ def extract_turned(image: np.ndarray, mask: np.ndarray | None = None,
     copies = []
     for k in range(max(1, int(rotations))):
         deg = 360.0 * k / max(1, int(rotations))
-        A = cv2.getRotationMatrix2D((w / 2.0, h / 2.0), deg, 1.0)
-        c, s_ = abs(A[0, 0]), abs(A[0, 1])
-        size = (int(math.ceil(h * s_ + w * c - 1e-9)), int(math.ceil(h * c + w * s_ - 1e-9)))
-        A[:, 2] += (size[0] - w) / 2.0, (size[1] - h) / 2.0
+        A, size = turn_map((h, w), deg)
         turned = cv2.warpAffine(gray, A, size, flags=cv2.INTER_LINEAR)
         turned_mask = cv2.warpAffine(keep, A, size, flags=cv2.INTER_NEAREST)
         f = extract_xfeat(turned, turned_mask, top_k, detection_threshold)
@@ -333,18 +341,17 @@ class LighterGlueMatcher(XFeatMatcher):
         torch, _ = _require()
         net = _lighterglue_model()
 
-        def side(f: Features, pts: np.ndarray) -> dict:
-            h, w = f.image_shape
+        def side(f: Features, pts: np.ndarray, size: tuple[int, int]) -> dict:
             return {"keypoints": torch.from_numpy(np.ascontiguousarray(pts, np.float32))[None],
                     "descriptors": torch.from_numpy(f.descriptors)[None],
-                    "image_size": torch.tensor([[w, h]], dtype=torch.float32)}
+                    "image_size": torch.tensor([size], dtype=torch.float32)}
 
         # LighterGlue also reads the keypoints' layout: give it the copy's, as turned
-        h, w = a.image_shape
-        A = cv2.getRotationMatrix2D((w / 2.0, h / 2.0), float(a.angles[0]), 1.0)
+        A, size = turn_map(a.image_shape, float(a.angles[0]))
+        h, w = b.image_shape
         with torch.inference_mode():
-            out = net({"image0": side(a, a.pts @ A[:, :2].T + A[:, 2]),
-                       "image1": side(b, b.pts)})
+            out = net({"image0": side(a, a.pts @ A[:, :2].T + A[:, 2], size),
+                       "image1": side(b, b.pts, (w, h))})
         pairs = out["matches"][0].cpu().numpy().astype(np.int64).reshape(-1, 2)
         scores = out["scores"][0].float().cpu().numpy().reshape(-1)
         return pairs[scores > self.min_conf]
