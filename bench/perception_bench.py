@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 SCENE_CACHE = Path("out/bench/occlusion/scenes")  # shared with ``occgrasp bench occlusion``
+MATCHERS = ("sift", "paper", "ours")  # the SIFT matchers (bench.matcher_bench times xfeat)
 
 
 def bench_matching(seeds=range(5), level: float = 0.5, repeats: int = 2) -> dict:
@@ -14,7 +15,7 @@ def bench_matching(seeds=range(5), level: float = 0.5, repeats: int = 2) -> dict
     and ``ours`` with 1 and 10 templates on seeded 640x480 station scenes, and the
     ``ours``/``sift`` time ratio measured in the same run (best of ``repeats``)."""
     from perception.templates import TemplateLibrary
-    from station.evaluation.occlusion_bench import MATCHERS, score_scene
+    from station.evaluation.occlusion_bench import score_scene
     from station.scenes.bench_scenes import get_scene
     from station.sim.paths import DEFAULT_LIBRARY
     from station.sim.scenario import load_scenario
