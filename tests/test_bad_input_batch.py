@@ -235,6 +235,7 @@ def test_a_listening_port_that_is_no_ray_cluster_ends_in_bounded_time(tmp_path):
 
 
 @needs_ray
+@pytest.mark.slow  # starts a local Ray instance (~10-20 s)
 def test_ray_worker_warnings_go_to_the_batch_log_too(tmp_path):
     out = tmp_path / "batch"
     proc = subprocess.run(_evaluate(out, "--backend", "ray", "--workers", "2",
