@@ -63,9 +63,10 @@ def test_every_end_a_round_writes_has_its_kind():
         assert not book.go_on(left)
         return end_kind({"status": "ok", "end_reason": book.end})
 
-    missed = {"success": False, "executed": True, "target": "o1"}
+    missed = {"success": False, "placed": False, "executed": True, "target": "o1"}
     assert ended([], []) == "table clear"
     assert ended([missed, missed], ["o1"]) == "failed grasps in a row"
-    assert ended([missed, {**missed, "success": True}] * 3, ["o1"]) == "attempt limit"
+    assert ended([missed, {**missed, "success": True, "placed": True}] * 3, ["o1"]) == \
+        "attempt limit"
     refused = f"{GRASPS_REFUSED}: the planner refused every grasp of o1 (none on the rest)"
     assert end_kind({"end_reason": refused}) == "grasps refused"

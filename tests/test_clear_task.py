@@ -401,3 +401,17 @@ def test_retries_and_pushes_are_config_fields_and_old_names_still_resume():
     assert (picked["max_retries"], picked["max_pushes"]) == (2, 1)
     with pytest.raises(InputError, match="--pushes takes 0..3"):
         clear.task_params(5, 0, 4)
+
+
+def test_a_round_end_is_typed_and_the_summary_counts_the_type():
+    """``end_kind`` (``RoundEnd``) is what the summary counts, whatever the message says."""
+    from station.evaluation.clear_summary import END_KINDS, end_kind
+    from station.tasks.clear import EpisodeConfig, RoundEnd, _Round
+
+    assert {k.value for k in RoundEnd} == {kind for kind, _ in END_KINDS}
+    book = _Round(EpisodeConfig(objects=1))
+    assert not book.go_on([]) and book.end_kind is RoundEnd.TABLE_CLEAR
+    assert end_kind({"status": "ok", "end_kind": "diverged", "end_reason": "reworded"}) == \
+        "diverged"
+    assert end_kind({"status": "ok", "end_reason": "2 consecutive failed attempts"}) == \
+        "failed grasps in a row"  # records of before: by their text

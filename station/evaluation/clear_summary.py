@@ -41,6 +41,8 @@ def end_kind(record: Mapping[str, Any]) -> str:
     timed out or crashed, ``other`` for an end reason of no known kind)."""
     if record.get("status") not in (None, "ok"):
         return "failed"
+    if record.get("end_kind"):  # typed (station.tasks.clear.RoundEnd); older records: text
+        return str(record["end_kind"])
     reason = str(record.get("end_reason") or "")
     return next((kind for kind, text in END_KINDS if text in reason), "other")
 

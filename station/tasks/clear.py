@@ -48,6 +48,7 @@ import logging
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 
@@ -155,8 +156,19 @@ def round_scene(config: EpisodeConfig, scenario: Scenario, seed: int) -> SceneSp
                           None, family, in_view=True)
 
 
+class RoundEnd(str, Enum):
+    """How a round ended (the record's ``end_kind``; ``end_reason`` is the message)."""
+
+    TABLE_CLEAR = "table clear"
+    FAILURES = "failed grasps in a row"
+    REFUSED = "grasps refused"
+    NOTHING = "nothing detected"
+    LIMIT = "attempt limit"
+    DIVERGED = "diverged"
+
+
 def _diverged(book: _Round, err: SimulationDiverged) -> None:
-    book.end = f"simulation diverged ({err})"
+    book.finish(RoundEnd.DIVERGED, f"simulation diverged ({err})")
     log.error("clear-the-table round: %s; the round ends after %d attempts", book.end,
               len(book.attempts))
 
@@ -173,6 +185,7 @@ class _Round:
         self.attempts: list[dict] = []
         self.failures = 0
         self.end: str | None = None
+        self.end_kind: RoundEnd | None = None
         self.limit = config.max_attempts or 3 * config.objects
         self.final: dict[str, np.ndarray] = {}  # object positions after the last attempt
         self.skip: list[str] = []
@@ -189,14 +202,18 @@ class _Round:
             if name and name not in self.skip:
                 self.skip.append(name)
 
+    def finish(self, kind: RoundEnd, message: str) -> None:
+        """End the round: its kind and the message for the record."""
+        self.end_kind, self.end = kind, message
+
     def go_on(self, left: list[str]) -> bool:
         """Whether to attempt again (sets ``end`` when not)."""
         if not left:
-            self.end = "table clear"
+            self.finish(RoundEnd.TABLE_CLEAR, "table clear")
         elif self.failures >= self.config.max_failures:
-            self.end = f"{self.failures} consecutive failed attempts"
+            self.finish(RoundEnd.FAILURES, f"{self.failures} consecutive failed attempts")
         elif len(self.attempts) >= self.limit:
-            self.end = f"attempt limit ({self.limit})"
+            self.finish(RoundEnd.LIMIT, f"attempt limit ({self.limit})")
         return self.end is None
 
 
@@ -257,9 +274,11 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
             _diverged(book, err)
             break
         if nothing_detected(status):
-            book.end = (f"{GRASPS_REFUSED}: the planner refused every grasp of "
-                        f"{', '.join(book.skip)} ({status.reason} on the rest)" if book.skip
-                        else f"nothing detected ({status.reason})")
+            if book.skip:
+                book.finish(RoundEnd.REFUSED, f"{GRASPS_REFUSED}: the planner refused every "
+                            f"grasp of {', '.join(book.skip)} ({status.reason} on the rest)")
+            else:
+                book.finish(RoundEnd.NOTHING, f"nothing detected ({status.reason})")
             break
         book.final = object_positions(station, plant_ctx)
         judged = judge_attempt(start, book.final, box)
@@ -321,7 +340,8 @@ def _oracle_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
         start = object_positions(station, station.plant.GetMyContextFromRoot(default))
         choice = oracle_choice(station, default, failed, book.skip)
         if choice is None:
-            book.end = "nothing detected (no object has a ground-truth grasp)"
+            book.finish(RoundEnd.NOTHING, "nothing detected (no object has a ground-truth "
+                        "grasp)")
             break
         target = choice[0]
         try:
@@ -373,6 +393,7 @@ def run_round(config: EpisodeConfig, seed: int) -> dict:
         "grasp_success_rate": picks / grasps if grasps else None,
         "executed": executed, "grasps": grasps, "skipped": len(attempts) - executed,
         "pick_success": cleared, "table_clear": cleared, "end_reason": book.end,
+        "end_kind": None if book.end_kind is None else book.end_kind.value,
         "reason": None if cleared else book.end, "target": None, "visible_fraction": None,
         "retries": sum(a["retries"] for a in attempts),
         "scene": {"subseed": scene.subseed, "graspable": scene.graspable,

@@ -89,6 +89,7 @@ class _Retrieval:
         self.near: list | None = None  # the target's last seen outline (scene pixels)
         self.remove_next = False
         self.end: str | None = None
+        self.picked = False  # the judge: the target went into the bin by its own grasp
         self.first: tuple | None = None  # (status, station) of the first look
         self.limit = 2 * config.declutter + 2 * config.max_failures + 2
 
@@ -98,7 +99,8 @@ class _Retrieval:
         attempt["role"] = role
         self.attempts.append(attempt)
         if self.target in binned:
-            self.end = "target picked" if attempt["success"] and role == "target" else \
+            self.picked = bool(attempt["success"] and role == "target")
+            self.end = "target picked" if self.picked else \
                 f"target went into the bin with a {role} grasp: {attempt['reason']}"
             return
         if attempt["executed"]:  # the cycle's verdict decides; the judge's only scores
@@ -271,7 +273,7 @@ def run_retrieval(config: EpisodeConfig, seed: int) -> dict:
     last = next((a for a in reversed(attempts) if a["role"] == "target"), attempts[-1] if
                 attempts else None)
     box = bin_box(station.plant, station.scene_graph)
-    success = book.end == "target picked"
+    success = book.picked
     perceive = sum(a["perceive_wall_s"] for a in attempts)
     plan = sum(a["plan_wall_s"] for a in attempts)
     sim_wall = sum(a["wall_s"] for a in attempts)
