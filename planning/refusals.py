@@ -21,7 +21,6 @@ class Refusal(str, Enum):
     PALM = "palm"  # the palm would hit sensed points
     BETWEEN_JAWS = "between_jaws"  # something foreign lies between the jaws
     JAW_ON_NEIGHBOUR = "jaw_on_neighbour"  # a jaw lands on sensed points: a push may help
-    CHORD = "chord"  # the jaws would close on a narrow chord of a round target
     NO_OPENING = "no_opening"  # no opening fits
     OUT_OF_REACH = "out_of_reach"  # no IK for the pregrasp, grasp or lift: leaning may help
     GRIPPER_BLOCKED = "gripper_blocked"  # the gripper is inside something at a stage pose

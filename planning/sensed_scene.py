@@ -227,7 +227,7 @@ class SensedPlanningScene(PlanningScene):
             checked, why = self._jaws(candidate, X, width)
             if checked is not None and centred is not None and X is not centred[0]:
                 chord = self._chord(checked, centred[0])
-                if chord:  # the widest part's refusal decides (a push may free it)
+                if chord:  # the widest part's refusal code decides (a push may free it)
                     return None, Refused(first_why.code,
                                          f"{first_why}; as perceived, {chord}")
             if checked is not None:
