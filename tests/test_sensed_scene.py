@@ -20,6 +20,7 @@ from planning.cell_model import bin_box
 from planning.grasp_planner import GraspPlan, plan_grasp
 from planning.ik import solve_pose_ik
 from planning.pick_modes import Mode
+from planning.refusals import Refusal
 from planning.run_pick import station_workspace
 from planning.sensed_scene import SensedPlanningScene
 from station.sim.builder import build_station
@@ -193,6 +194,7 @@ def test_a_chord_beside_a_cans_blocked_axis_is_refused():
     _, scene, _ = _sensed(scenario, [can, beside], "tuna_can")
     checked, why = scene.grasp_check(chord)
     assert checked is None
+    assert why.code is Refusal.JAW_ON_NEIGHBOUR  # the widest part's: a push may free it
     assert why.startswith("a jaw lands on sensed points") and "as perceived, its jaws would " \
         "close on a chord" in why, why
     _, scene, _ = _sensed(scenario, [can, beside], "tuna_can", max_chord_shortfall=0.02)
