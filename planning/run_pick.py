@@ -71,9 +71,7 @@ def add_pick_cycle(builder: DiagramBuilder, station, target_name: str | None = N
                           planner=planner)
         inputs = {"body_poses": "body_poses"}
     else:  # plans in the static cell's contexts: no free body's true pose is in them
-        from station.sim.cell import build_cell
-
-        cell = build_cell(station.scenario)
+        cell = station.static_cell()
         cycle = PickCycle(cell.plant, cell.scene_graph, cell.diagram, config,
                           intrinsics=station.intrinsics(), workspace=station_workspace(station),
                           planner=planner)

@@ -25,7 +25,6 @@ from pydrake.manipulation import (
 )
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import (
-    LoadModelDirectives,
     ModelDirectives,
     Parser,
     ProcessModelDirectives,
@@ -38,7 +37,8 @@ from pydrake.systems.sensors import RgbdSensor
 
 from perception.errors import InputError
 from perception.gripper_model import default_gripper
-from station.sim.paths import register_packages, resolve_package_url
+from station.sim.cell import build_cell, station_directives
+from station.sim.paths import register_packages
 from station.sim.plant_camera import add_plant_with_camera
 from station.sim.scenario import Scenario
 from station.sim.scene_spec import SceneSpec
@@ -96,13 +96,10 @@ class Station:
         """X_WC of the camera (it is welded to the world)."""
         return self.camera.default_X_PB()
 
-
-def _directives(scenario: Scenario) -> ModelDirectives:
-    url = scenario.directives if scenario.robot == "bundled" else scenario.real_directives
-    path = resolve_package_url(url)
-    if not path.exists():
-        raise InputError(f"model directives not found: {path}")
-    return LoadModelDirectives(str(path))
+    def static_cell(self):
+        """The static cell of this station's scenario (robot, table, bin; no scene object):
+        what the camera-only planner plans in (``station.sim.cell.build_cell``)."""
+        return build_cell(self.scenario)
 
 
 def _arm_url(directives: ModelDirectives) -> str:
@@ -161,7 +158,7 @@ def build_station(scenario: Scenario, scene: SceneSpec | None = None, meshcat=No
     ``body_poses``, ``plant_state``, ``query_object``, ``contact_results``.
     """
     builder = DiagramBuilder()
-    directives = _directives(scenario)
+    directives = station_directives(scenario)
 
     def populate(parser: Parser, plant: MultibodyPlant) -> dict:
         ProcessModelDirectives(directives, plant, parser)

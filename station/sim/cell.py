@@ -9,11 +9,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pydrake.multibody.parsing import Parser, ProcessModelDirectives
+from pydrake.multibody.parsing import (
+    LoadModelDirectives,
+    ModelDirectives,
+    Parser,
+    ProcessModelDirectives,
+)
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
-from station.sim.paths import register_packages
+from perception.errors import InputError
+from station.sim.paths import register_packages, resolve_package_url
 from station.sim.scenario import Scenario
 
 
@@ -26,12 +32,20 @@ class Cell:
     scene_graph: object
 
 
+def station_directives(scenario: Scenario) -> ModelDirectives:
+    """The model directives of the scenario's robot (``bundled`` or ``drake_models``)."""
+    url = scenario.directives if scenario.robot == "bundled" else scenario.real_directives
+    path = resolve_package_url(url)
+    if not path.exists():
+        raise InputError(f"model directives not found: {path}")
+    return LoadModelDirectives(str(path))
+
+
 _CELLS: dict[int, tuple[Scenario, Cell]] = {}
 
 
 def build_cell(scenario: Scenario) -> Cell:
     """The cell of ``scenario`` (its directives and plant config; no scene objects)."""
-    from station.sim.builder import _directives
     from station.sim.object_sets import scenario_packages
 
     cached = _CELLS.get(id(scenario))
@@ -41,7 +55,7 @@ def build_cell(scenario: Scenario) -> Cell:
     plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
     parser = Parser(plant)
     register_packages(parser.package_map(), scenario_packages(scenario))
-    ProcessModelDirectives(_directives(scenario), plant, parser)
+    ProcessModelDirectives(station_directives(scenario), plant, parser)
     plant.Finalize()
     diagram = builder.Build()
     diagram.set_name("occgrasp_cell")
