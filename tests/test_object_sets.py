@@ -311,3 +311,16 @@ def test_report_gives_pick_success_per_object():
     assert summary["a"]["n"] == 2 and summary["a"]["pick_success"] == 0.5
     assert summary["b"] == {"n": 1, "pick_success": 0.0, "ci95": summary["b"]["ci95"],
                             "graspable": 0}
+
+
+def test_a_target_without_template_is_refused_before_any_episode(tmp_path, capsys):
+    write_sdf_object(tmp_path / "models", "lonely_box")
+    object_set = write_set(tmp_path / "set.yaml", ["models/lonely_box.sdf", BOOK])
+    for argv in (["demo", "--headless", "--out", str(tmp_path / "demo")],
+                 ["evaluate", "--methods", "oracle,ours", "--episodes", "1",
+                  "--out", str(tmp_path / "batch")]):
+        code = main([*argv, "--object-set", str(object_set)])
+        err = capsys.readouterr().err
+        assert code == 2, err
+        assert "no template for lonely_box" in err and "occgrasp templates build" in err
+    assert not (tmp_path / "batch" / "episodes.jsonl").exists()
