@@ -233,8 +233,9 @@ def run_cli(argv: list[str], capsys, as_subprocess: bool) -> tuple[int, str]:
     return code, captured.out + captured.err
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
-def test_bad_input(case: Case, workspace, capsys):
+def check_case(case: Case, workspace: dict, capsys) -> None:
+    """Run one table row: its exit code, a message matching it, no traceback, and the
+    workspace byte for byte as it was (nothing of the user's lost or half-written)."""
     before = tree_digest(Path(workspace["ws"]))
     argv = [a.format(**workspace) for a in case.argv.split(" ")]
     code, output = run_cli(argv, capsys, case.subprocess)
@@ -244,6 +245,11 @@ def test_bad_input(case: Case, workspace, capsys):
     assert tree_digest(Path(workspace["ws"])) == before
     if case.absent:
         assert not Path(case.absent.format(**workspace)).exists()
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+def test_bad_input(case: Case, workspace, capsys):
+    check_case(case, workspace, capsys)
 
 
 def test_atomic_writes_keep_the_old_file_on_error(tmp_path):

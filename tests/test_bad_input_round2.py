@@ -10,7 +10,6 @@ to it, a weights file, a combined report and a symlink loop.
 from __future__ import annotations
 
 import json
-import re
 import shutil
 from pathlib import Path
 
@@ -27,6 +26,7 @@ from test_bad_input import (  # noqa: F401 (inputs and workspace are fixtures)
     TEMPLATES,
     WEIGHTS,
     Case,
+    check_case,
     inputs,
     run_cli,
     tree_digest,
@@ -189,15 +189,7 @@ def _batches(ws: Path) -> None:
 
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_bad_input_round2(case: Case, ws2, capsys):
-    before = tree_digest(Path(ws2["ws"]))
-    argv = [a.format(**ws2) for a in case.argv.split(" ")]
-    code, output = run_cli(argv, capsys, case.subprocess)
-    assert code == case.code, output
-    assert "Traceback" not in output
-    assert re.search(case.match, output, re.S), output
-    assert tree_digest(Path(ws2["ws"])) == before
-    if case.absent:
-        assert not Path(case.absent.format(**ws2)).exists()
+    check_case(case, ws2, capsys)
 
 
 @pytest.mark.parametrize("field, value", [("status", None), ("visible_fraction", "0.5"),
