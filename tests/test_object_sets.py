@@ -68,7 +68,8 @@ def _box_obj(path: Path, size: tuple[float, float, float], texture: str) -> None
 
 
 def write_sdf_object(folder: Path, name: str = "my_box", size=SIZE,
-                     collision: str | None = None, texture: bool = True) -> Path:
+                     collision: str | None = None, texture: bool = True,
+                     surface: str = "") -> Path:
     """An SDFormat object: a textured box mesh visual and a box collision (or ``collision``,
     the inner XML of a <geometry>)."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -88,7 +89,7 @@ def write_sdf_object(folder: Path, name: str = "my_box", size=SIZE,
         <izz>{mass * (x * x + y * y) / 12}</izz><ixy>0</ixy><ixz>0</ixz><iyz>0</iyz>
       </inertia></inertial>
       <visual name="visual"><geometry><mesh><uri>{name}.obj</uri></mesh></geometry></visual>
-      <collision name="collision"><geometry>{geometry}</geometry></collision>
+      <collision name="collision"><geometry>{geometry}</geometry>{surface}</collision>
     </link>
   </model>
 </sdf>
@@ -324,3 +325,25 @@ def test_a_target_without_template_is_refused_before_any_episode(tmp_path, capsy
         assert code == 2, err
         assert "no template for lonely_box" in err and "occgrasp templates build" in err
     assert not (tmp_path / "batch" / "episodes.jsonl").exists()
+
+
+def test_a_model_without_contact_properties_gets_the_station_defaults(tmp_path):
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.framework import DiagramBuilder
+
+    from station.sim.model_reader import STATION_CONTACT, add_object
+
+    plain = read_model(str(write_sdf_object(tmp_path / "p", "plain_box")))
+    rough = read_model(str(write_sdf_object(
+        tmp_path / "r", "rough_box",
+        surface="<surface><friction><ode><mu>0.9</mu><mu2>0.8</mu2></ode></friction></surface>")))
+    assert plain.contact_defaults and not plain.own_friction and rough.own_friction
+    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(), DiagramBuilder())
+    parser = Parser(plant)
+    inspector = scene_graph.model_inspector()
+    for info, mu in ((plain, STATION_CONTACT["mu_dynamic"]), (rough, 0.8)):
+        (gid,) = plant.GetCollisionGeometriesForBody(add_object(parser, info))
+        props = inspector.GetProximityProperties(gid)
+        assert props.GetProperty("material", "coulomb_friction").dynamic_friction() == mu
+        assert props.HasGroup("hydroelastic")

@@ -55,6 +55,7 @@ class ObjectInfo:
     visual: str = ""  # the visual mesh file ("" = a primitive or the bundled OBJ)
     texture: str = ""  # its texture image ("" = none: flat colour)
     contact_defaults: bool = False  # the station's default contact properties were applied
+    own_friction: bool = False  # ... except the friction the model file gives
     notes: tuple[str, ...] = field(default=(), compare=False)  # what the reader ignored
 
     @property

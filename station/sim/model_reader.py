@@ -27,6 +27,7 @@ POINT_CONTACT_RADIUS = 0.002  # m: a collision sphere smaller than this is a con
 STATION_CONTACT = {"mu_static": 0.6, "mu_dynamic": 0.5, "dissipation": 5.0,
                    "stiffness": 1e5, "hydroelastic_modulus": 5e6}
 CONTACT_KEYS = ("point_contact_stiffness", "hunt_crossley_dissipation")
+FRICTION_TAGS = re.compile(r"mu_static|mu_dynamic|<mu>|<mu2>")  # friction the file gives
 
 
 def _matrix(X) -> Matrix:
@@ -51,8 +52,9 @@ def _parse(parser, model: str):
     return parser.AddModels(file_name=model)
 
 
-def _check_source(model: str, package_map, where: str) -> None:
-    """InputError for a missing file or an unknown package, before Drake parses."""
+def _check_source(model: str, package_map, where: str) -> Path:
+    """The model's file; InputError for a missing file or an unknown package, before Drake
+    parses."""
     if model.startswith("package://"):
         package = model[len("package://"):].split("/", 1)[0]
         if not package_map.Contains(package):
@@ -70,6 +72,7 @@ def _check_source(model: str, package_map, where: str) -> None:
         path = Path(model)
     if not path.is_file():
         raise InputError(f"{where}: model file not found: {path}")
+    return path
 
 
 def _texture_of(mesh: Path) -> str:
@@ -191,7 +194,7 @@ def read_model(model: str, packages: tuple[tuple[str, str], ...] = (),
     plant.RegisterAsSourceForSceneGraph(scene_graph)
     parser = Parser(plant)
     _add_packages(parser.package_map(), packages)
-    _check_source(model, parser.package_map(), where)
+    path = _check_source(model, parser.package_map(), where)
     try:
         instances = _parse(parser, model)
     except RuntimeError as err:
@@ -221,12 +224,14 @@ def read_model(model: str, packages: tuple[tuple[str, str], ...] = (),
         body=body.name(), X_BO=None if _is_identity(X_BO) else _matrix(X_BO), parts=inside,
         packages=tuple(packages), inertia=tuple(float(v) for v in (
             *inertia.get_moments(), *inertia.get_products())),
-        visual=visual, texture=texture, contact_defaults=not has_contact, notes=notes)
+        visual=visual, texture=texture, contact_defaults=not has_contact,
+        own_friction=bool(FRICTION_TAGS.search(path.read_text(errors="replace"))), notes=notes)
 
 
-def station_contact(shape):
-    """The station's default ``ProximityProperties`` for a collision ``shape``: friction,
-    dissipation and stiffness; compliant hydroelastic unless it is a point-contact sphere."""
+def station_contact(shape, friction=None):
+    """The station's default ``ProximityProperties`` for a collision ``shape``: friction
+    (``friction``, a ``CoulombFriction``, when the model gives its own), dissipation and
+    stiffness; compliant hydroelastic unless it is a point-contact sphere."""
     from pydrake.geometry import (
         AddCompliantHydroelasticProperties,
         AddContactMaterial,
@@ -238,7 +243,7 @@ def station_contact(shape):
     c = STATION_CONTACT
     props = ProximityProperties()
     AddContactMaterial(c["dissipation"], c["stiffness"],
-                       CoulombFriction(c["mu_static"], c["mu_dynamic"]), props)
+                       friction or CoulombFriction(c["mu_static"], c["mu_dynamic"]), props)
     if isinstance(shape, Sphere) and shape.radius() < POINT_CONTACT_RADIUS:
         return props
     radius = getattr(shape, "radius", lambda: 0.02)()
@@ -250,7 +255,7 @@ def station_contact(shape):
 def add_object(parser, info: ObjectInfo):
     """Add ``info``'s model to ``parser``'s plant (its packages registered); returns its
     body. A model without contact properties gets ``station_contact`` on every collision
-    geometry."""
+    geometry (keeping the friction it gives, if any)."""
     from pydrake.geometry import RoleAssign
 
     _add_packages(parser.package_map(), info.packages)
@@ -261,6 +266,8 @@ def add_object(parser, info: ObjectInfo):
         scene_graph = parser.scene_graph()
         inspector = scene_graph.model_inspector()
         for gid in plant.GetCollisionGeometriesForBody(body):
-            scene_graph.AssignRole(plant.get_source_id(), gid,
-                                   station_contact(inspector.GetShape(gid)), RoleAssign.kReplace)
+            friction = (inspector.GetProximityProperties(gid).GetProperty(
+                "material", "coulomb_friction") if info.own_friction else None)
+            scene_graph.AssignRole(plant.get_source_id(), gid, station_contact(
+                inspector.GetShape(gid), friction), RoleAssign.kReplace)
     return body
