@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,7 +49,7 @@ def _episodes_title(settings: dict[str, Any], task: str) -> str:
     scenes = settings.get("scenes") or "lean"
     lo, hi = settings.get("visible") or (None, None)
     if task == "clear":
-        objects = settings.get("objects")
+        objects = (settings.get("params") or {}).get("objects") or settings.get("objects")
         return f"clear the table, `{scenes}`" + (f", {objects} objects" if objects else "")
     what = "retrieve the target" if task == "retrieve" else "single target"
     return f"{what}, `{scenes}`, {lo:g}-{hi:g} visible" if lo is not None else what
@@ -57,6 +58,16 @@ def _episodes_title(settings: dict[str, Any], task: str) -> str:
 def _relative(command: str) -> str:
     """``command`` with this checkout's absolute path left out (runs write absolute paths)."""
     return command.replace(f"{REPO}/", "")
+
+
+def _typed_command(config: dict[str, Any]) -> str:
+    """The ``occgrasp`` command as it was typed (``config.json``'s argv: flags such as
+    ``--object-set`` or ``--library`` stand as given, not as the scenario file they make),
+    else the canonical one."""
+    argv = config.get("command")
+    if isinstance(argv, list) and len(argv) > 1:
+        return shlex.join(["occgrasp", *map(str, argv[1:])])
+    return config.get("canonical_command") or ""
 
 
 def load_result(folder: str | Path) -> Result:
@@ -73,9 +84,10 @@ def load_result(folder: str | Path) -> Result:
                          "batch) and no occlusion.json (an `occgrasp bench occlusion` run)")
     s, config = _read_json(folder / "summary.json"), _read_json(folder / "config.json")
     settings = config.get("settings", {})
-    task = s.get("task") or settings.get("task") or "single"
+    episode_fn = str(settings.get("episode_fn") or "")
+    task = s.get("task") or ("retrieve" if "tasks.retrieve" in episode_fn else "single")
     kind = "clear" if s.get("task") == "clear" else "episodes"
-    command = config.get("canonical_command") or config.get("command_line", "")
+    command = _typed_command(config)
     return Result(folder.name, folder, kind, _episodes_title(settings, task), _relative(command),
                   settings.get("split") or "?", s)
 
