@@ -70,3 +70,17 @@ def test_replace_headline_refuses_a_readme_without_the_markers():
 
     with pytest.raises(InputError, match="headline block"):
         markdown.replace_headline("# no markers\n", "| a |")
+
+
+def test_a_folder_that_holds_no_run_summary_is_refused_by_name(tmp_path):
+    from perception.errors import InputError
+
+    with pytest.raises(InputError, match=str(tmp_path)):
+        markdown.load_result(tmp_path)
+
+
+def test_results_name_the_object_set_or_scenario_they_ran_on():
+    results = markdown.load_results(sorted(p for p in RESULTS.iterdir() if p.is_dir()))
+    for r in results:
+        if "--scenario " in r.command or "--object-set " in r.command:
+            assert "scenario `" in r.title or "object set `" in r.title, r.title

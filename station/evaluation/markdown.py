@@ -70,15 +70,24 @@ def _typed_command(config: dict[str, Any]) -> str:
     return config.get("canonical_command") or ""
 
 
+def _setting_note(command: str) -> str:
+    """What the typed command changed about the cell: its object set or scenario file."""
+    argv = shlex.split(command)
+    notes = [f"{flag[2:].replace('-', ' ')} `{argv[i + 1]}`"
+             for i, flag in enumerate(argv[:-1]) if flag in ("--object-set", "--scenario")]
+    return f" ({', '.join(notes)})" if notes else ""
+
+
 def load_result(folder: str | Path) -> Result:
     """The result in ``folder`` (see the module docstring); InputError names what is missing."""
     folder = Path(folder)
     if (folder / "occlusion.json").is_file():
         s = _read_json(folder / "occlusion.json")
         family = s.get("family", "lean")
-        return Result(folder.name, folder, "occlusion", f"occlusion benchmark, `{family}` scenes",
-                      _relative(s.get("command", "occgrasp bench occlusion")),
-                      s.get("split", "?"), s)
+        command = _relative(s.get("command", "occgrasp bench occlusion"))
+        return Result(folder.name, folder, "occlusion",
+                      f"occlusion benchmark, `{family}` scenes{_setting_note(command)}",
+                      command, s.get("split", "?"), s)
     if not (folder / "summary.json").is_file() or not (folder / "config.json").is_file():
         raise InputError(f"{folder}: no summary.json + config.json (an `occgrasp evaluate` "
                          "batch) and no occlusion.json (an `occgrasp bench occlusion` run)")
@@ -87,8 +96,9 @@ def load_result(folder: str | Path) -> Result:
     episode_fn = str(settings.get("episode_fn") or "")
     task = s.get("task") or ("retrieve" if "tasks.retrieve" in episode_fn else "single")
     kind = "clear" if s.get("task") == "clear" else "episodes"
-    command = _typed_command(config)
-    return Result(folder.name, folder, kind, _episodes_title(settings, task), _relative(command),
+    command = _relative(_typed_command(config))
+    return Result(folder.name, folder, kind,
+                  _episodes_title(settings, task) + _setting_note(command), command,
                   settings.get("split") or "?", s)
 
 
