@@ -64,8 +64,6 @@ from planning.refusals import Failure
 from planning.sensed_scene import SensedPlanningScene
 from planning.trajectory import joint_trajectory
 
-DEFAULT_WORKSPACE = Workspace((0.30, -0.30, 0.004), (0.90, 0.30, 0.60))
-
 
 class PickCycle(LeafSystem):
     """Pick the detected target with the best feasible candidate and drop it into the bin."""
@@ -98,10 +96,11 @@ class PickCycle(LeafSystem):
             self._poses_in = self.DeclareAbstractInputPort(
                 "body_poses", plant.get_body_poses_output_port().Allocate())
         else:
-            if intrinsics is None:
-                raise ValueError("a sensed PickCycle needs the camera intrinsics")
+            if intrinsics is None or workspace is None:
+                raise ValueError("a sensed PickCycle needs the camera intrinsics and the "
+                                 "cloud's crop box (planning.run_pick.station_workspace)")
             self._K = np.asarray(intrinsics, float).reshape(3, 3)
-            self._workspace = workspace or DEFAULT_WORKSPACE
+            self._workspace = workspace
             self._depth_in = self.DeclareAbstractInputPort("depth_image",
                                                            AbstractValue.Make(ImageDepth32F()))
             self._camera_in = self.DeclareAbstractInputPort("X_WC",
