@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shlex
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -56,8 +57,11 @@ def _episodes_title(settings: dict[str, Any], task: str) -> str:
 
 
 def _relative(command: str) -> str:
-    """``command`` with this checkout's absolute path left out (runs write absolute paths)."""
-    return command.replace(f"{REPO}/", "")
+    """``command`` with absolute paths into a checkout left out (runs record the paths they
+    were given): this checkout's prefix, and any prefix before an ``out/`` folder, so the
+    page reads the same on every machine."""
+    command = command.replace(f"{REPO}/", "")
+    return re.sub(r"(^|\s|=)/\S*?/(out/)", r"\1\2", command)
 
 
 def _typed_command(config: dict[str, Any]) -> str:
@@ -157,6 +161,29 @@ def _table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return "\n".join(lines)
 
 
+def _by_object_table(r: Result) -> str:
+    """Pick success per target object (rate (episodes, graspable scenes)), every method."""
+    methods = r.summary["methods"]
+    objects = sorted({o for m in methods.values() for o in m.get("by_object") or {}})
+    if not objects:
+        return ""
+    rows = []
+    for obj in objects:
+        cells = []
+        for m in methods.values():
+            v = (m.get("by_object") or {}).get(obj)
+            cells.append("-" if not v or v.get("pick_success") is None else
+                         f"{v['pick_success']:.2f} ({v['n']}, {v.get('graspable', '-')})")
+        rows.append([f"`{obj}`", *cells])
+    return _table(["target", *(f"`{m}`" for m in methods)], rows)
+
+
+def _clear_ends_line(r: Result) -> str:
+    """How the rounds ended, per method."""
+    return "; ".join(f"`{m}`: " + ", ".join(f"{n} {end}" for end, n in sorted(v["ends"].items()))
+                     for m, v in r.summary["methods"].items() if v.get("ends"))
+
+
 def result_table(r: Result) -> str:
     """The Markdown table of one result."""
     if r.kind == "occlusion":
@@ -164,10 +191,15 @@ def result_table(r: Result) -> str:
                 "matching ms"]
         return _table(head, _occlusion_rows(r))
     if r.kind == "clear":
-        return _table(["method", "rounds", "picks/grasps", "grasp success [95 % CI]",
-                       "cleared", "failed rounds", "wall s/round"], _clear_rows(r))
-    return _table(["method", "episodes", "pick success [95 % CI]", "graspable", "errors",
-                   "wall s/episode"], _episodes_rows(r))
+        table = _table(["method", "rounds", "picks/grasps", "grasp success [95 % CI]",
+                        "cleared", "failed rounds", "wall s/round"], _clear_rows(r))
+        ends = _clear_ends_line(r)
+        return table + (f"\n\nRounds ended: {ends}." if ends else "")
+    table = _table(["method", "episodes", "pick success [95 % CI]", "graspable", "errors",
+                    "wall s/episode"], _episodes_rows(r))
+    per_object = _by_object_table(r)
+    return table + (f"\n\nPer target object, rate (episodes, graspable scenes):\n\n"
+                    f"{per_object}" if per_object else "")
 
 
 def load_results(folders: Sequence[str | Path]) -> list[Result]:
