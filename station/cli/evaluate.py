@@ -121,15 +121,9 @@ def _params(text: str | None) -> dict | None:
     """``--params``: a JSON object (None when not given)."""
     if text is None:
         return None
-    import json
+    from station.evaluation.jobs import json_object
 
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise InputError(f"--params must be a JSON object, got {text!r}: {err}") from None
-    if not isinstance(value, dict):
-        raise InputError(f"--params must be a JSON object, got {text!r}")
-    return value or None
+    return json_object(text, "--params") or None
 
 
 def _check_counts(args: argparse.Namespace) -> None:

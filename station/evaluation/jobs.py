@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import json
 import os
 import time
 import traceback
@@ -84,3 +85,14 @@ def limit_threads() -> None:
     share W cores); call before the episode module imports numpy/torch."""
     for name in _THREAD_ENV:
         os.environ.setdefault(name, "1")
+
+
+def json_object(text: str, where: str) -> dict:
+    """``text`` parsed as a JSON object; InputError naming ``where`` (a flag or a file)."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise InputError(f"{where} must be a JSON object, got {text!r}: {err}") from None
+    if not isinstance(value, dict):
+        raise InputError(f"{where} must be a JSON object, got {type(value).__name__}")
+    return value

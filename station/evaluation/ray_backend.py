@@ -17,7 +17,6 @@ Without Ray installed, ``RayPool`` raises ``InputError`` naming the extra to ins
 from __future__ import annotations
 
 import functools
-import json
 import logging
 import os
 import socket
@@ -35,6 +34,7 @@ from perception.errors import InputError
 from station.evaluation.config import EvaluationConfig
 from station.evaluation.jobs import (
     STARTUP_TIMEOUT_S,
+    json_object,
     limit_threads,
     resolve_episode_fn,
     run_job,
@@ -77,13 +77,7 @@ def parse_runtime_env(value: str | dict | None) -> dict | None:
             text = Path(value).read_text()
         except (OSError, UnicodeDecodeError) as err:
             raise InputError(f"{where}: cannot read it ({err})") from None
-    try:
-        env = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise InputError(f"{where} must be a JSON object (text or a file): {err}") from None
-    if not isinstance(env, dict):
-        raise InputError(f"{where} must be a JSON object, got {type(env).__name__}")
-    return check_runtime_env(env, where)
+    return check_runtime_env(json_object(text, where), where)
 
 
 # the runtime_env fields Ray 2.x knows (ray.runtime_env.RuntimeEnv.known_fields, public ones)
