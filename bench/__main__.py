@@ -7,7 +7,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from perception.atomic_io import atomic_write_json
+from core.atomic_io import atomic_write_json
 
 BENCHMARKS = [
     ("station_bench", "bench_render"),

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.atomic_io import atomic_write_json, check_output_file
-from perception.errors import InputError
+from core.atomic_io import atomic_write_json, check_output_file
+from core.errors import InputError
 from perception.matching import MATCHERS
 
 BOAT = Path(__file__).resolve().parents[2] / "shared" / "data" / "homography" / "boat"

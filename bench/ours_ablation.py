@@ -13,7 +13,7 @@ import functools
 import sys
 from pathlib import Path
 
-from perception.atomic_io import atomic_write_json
+from core.atomic_io import atomic_write_json
 
 CACHE = Path("out/bench/occlusion/scenes")
 

@@ -22,8 +22,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.atomic_io import atomic_write_text, write_image
-from perception.errors import InputError
+from core.atomic_io import atomic_write_text, write_image
+from core.errors import InputError
 from perception.grasp import Grasp
 
 MAPPING_FILE = "z.txt"

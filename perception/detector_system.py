@@ -32,9 +32,9 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import CameraConfig, ImageDepth32F, ImageRgba8U
 
+from core.errors import InputError
 from perception.detect_any import detect_any
 from perception.detection import DEPTH_INVALID, NO_TEMPLATE, detect_candidates
-from perception.errors import InputError
 from perception.grasp import GraspDetections
 from perception.matching import MATCHERS, make_matcher
 from perception.observation import GraspObservation

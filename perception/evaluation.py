@@ -12,9 +12,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.atomic_io import output_folder, write_image
+from core.atomic_io import output_folder, write_image
+from core.errors import InputError
 from perception.cornell import sample_stem, split
-from perception.errors import InputError
 from perception.grasp import Grasp
 from perception.metric import evaluate
 from perception.network.grasp_net import GraspNet

@@ -13,7 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.atomic_io import write_image
+from core.atomic_io import write_image
 from perception.grasp import Grasp
 from perception.matching.geometry import apply_h
 

@@ -17,7 +17,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
-from perception.errors import InputError
+from core.errors import InputError
 
 DEFAULT_GRIPPER_SDF = Path(__file__).resolve().parents[1] / "models" / "gripper" / "wsg50.sdf"
 OPEN_MARGIN = 0.003  # m: the commanded "open" stays this far inside the stroke

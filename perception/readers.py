@@ -16,8 +16,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from core.errors import InputError
 from perception.cornell import read_rectangles
-from perception.errors import InputError
 from perception.grasp import Grasp
 
 # Errors a corrupt .npy / .npz raises in numpy's readers (truncated, CRC, pickled objects).

@@ -30,14 +30,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.atomic_io import (
+from core.atomic_io import (
     STAGING_PREFIX,
     atomic_folder,
     atomic_output,
     atomic_write_json,
     output_folder,
 )
-from perception.errors import InputError
+from core.errors import InputError
 from perception.features import Features, FeatureSource, extract
 from perception.grasp import Grasp
 from perception.readers import (  # noqa: F401  (re-exported: the template API reads these)

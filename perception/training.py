@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from core.errors import InputError
 from perception.cornell import CornellSample, split
-from perception.errors import InputError
 from perception.grasp import Grasp
 from perception.network.augment import EXTEND, NO_AUGMENT, AugmentConfig, augmented
 from perception.network.fcgn import config_for, to_tensor

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from perception.errors import InputError
+from core.errors import InputError
 
 BIN_MODEL = "bin"
 

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 import pytest
 
-from perception.atomic_io import atomic_folder, atomic_output, atomic_write_text
+from core.atomic_io import atomic_folder, atomic_output, atomic_write_text
 from station.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]

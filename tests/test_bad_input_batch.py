@@ -144,7 +144,7 @@ def test_workers_are_capped_at_the_cpus_unless_forced(tmp_path, capsys):
 @pytest.mark.parametrize("error", [OSError(28, "No space left on device"),
                                    PermissionError(13, "Permission denied", "TMP")])
 def test_write_errors_name_the_output_not_its_temporary_file(tmp_path, error):
-    from perception.atomic_io import atomic_output
+    from core.atomic_io import atomic_output
 
     target = tmp_path / "d.json"
     with pytest.raises(OSError) as caught, atomic_output(target) as tmp:

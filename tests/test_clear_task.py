@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from perception.errors import InputError
+from core.errors import InputError
 
 
 def _box():

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from core.errors import InputError
 from perception.cornell import (
     CornellDataset,
     CornellSample,
@@ -17,7 +18,6 @@ from perception.cornell import (
     write_mapping,
     write_sample,
 )
-from perception.errors import InputError
 from perception.grasp import Grasp
 
 CORNELL = Path(__file__).resolve().parents[2] / "shared" / "data" / "cornell_samples"

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from perception.errors import InputError
+from core.errors import InputError
 from perception.grasp import Grasp
 from perception.grasp3d import (
     FINGERTIP_BELOW,

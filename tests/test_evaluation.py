@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.cli import main
 from station.evaluation.config import EvaluationConfig
 from station.evaluation.records import read_records, record_key, strip_timings

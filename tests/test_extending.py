@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from perception.errors import InputError
+from core.errors import InputError
 from perception.grasp import GraspDetections
 from perception.observation import GraspObservation, as_observation, target_region
 from station.testing import capture_frame, place, run_cycle, source_output, staged_station

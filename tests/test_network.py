@@ -79,7 +79,7 @@ def test_backbones(name, feat, head):
 
 
 def test_predict_save_load_and_bad_input(tmp_path):
-    from perception.errors import InputError
+    from core.errors import InputError
 
     net = GraspNet(config_for("small"))
     rng = np.random.default_rng(0)
@@ -180,7 +180,7 @@ def test_select_grasps_per_class_nms_and_distinct():
 
 
 def test_sources_select_ids_and_objects(tmp_path):
-    from perception.errors import InputError
+    from core.errors import InputError
     from perception.network.sources import open_source, parse_ids
 
     assert parse_ids("3-5,9") == {3, 4, 5, 9}

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.cli import main
 from station.sim.model_reader import read_model
 from station.sim.object_sets import LOCAL_DRAKE_MODELS, load_object_set

@@ -66,14 +66,14 @@ def test_the_headline_table_and_results_page_are_generated_from_the_summaries():
 
 
 def test_replace_headline_refuses_a_readme_without_the_markers():
-    from perception.errors import InputError
+    from core.errors import InputError
 
     with pytest.raises(InputError, match="headline block"):
         markdown.replace_headline("# no markers\n", "| a |")
 
 
 def test_a_folder_that_holds_no_run_summary_is_refused_by_name(tmp_path):
-    from perception.errors import InputError
+    from core.errors import InputError
 
     with pytest.raises(InputError, match=str(tmp_path)):
         markdown.load_result(tmp_path)

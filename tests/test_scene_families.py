@@ -7,7 +7,7 @@ from functools import cache
 import numpy as np
 import pytest
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.sim.scenario import load_scenario, replace_scene
 
 WIDE = (0.3, 1.0)  # a visible range every family reaches on the first settle

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.evaluation.seeds import SPLITS, episode_seed, job_list, split_of, split_seed
 
 

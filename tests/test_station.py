@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.sim.builder import build_station
 from station.sim.camera_io import capture
 from station.sim.scenario import load_scenario

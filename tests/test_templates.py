@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from perception.errors import InputError
+from core.errors import InputError
 from perception.grasp import Grasp
 from perception.matching.synthetic import textured_image
 from perception.templates import (

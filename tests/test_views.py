@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from perception.errors import InputError
+from core.errors import InputError
 from perception.features import extract
 from perception.grasp import Grasp
 from perception.matching import corner_error, make_matcher

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 import pytest
 
-from perception.errors import InputError
+from core.errors import InputError
 from perception.features import to_gray
 from perception.grasp import Grasp
 from perception.matching import MissingExtraError, corner_error, make_matcher

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 from pydrake.math import RigidTransform
 
-from perception.atomic_io import write_image
+from core.atomic_io import write_image
 from perception.grasp import GraspCandidate
 from perception.grasp3d import grasp_point_height
 from perception.labeler import project

@@ -24,7 +24,7 @@ from episode_hooks import route_attempts
 
 import planning.pick_cycle as pick_cycle
 import station.tasks.clear as clear_task
-from perception.atomic_io import atomic_write_text
+from core.atomic_io import atomic_write_text
 from planning.push_planner import main_axis
 from station.evaluation.seeds import episode_seed
 from station.sim.catalog import get_object

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
-from perception.atomic_io import write_image
+from core.atomic_io import write_image
 from perception.detector_system import GraspDetector
 from perception.figures import draw_grasp
 from perception.on_top import covering_blob

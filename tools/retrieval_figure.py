@@ -14,7 +14,7 @@ import argparse
 import numpy as np
 from episode_hooks import route_attempts
 
-from perception.atomic_io import write_image
+from core.atomic_io import write_image
 from perception.figures import captioned_panel
 from station.sim.camera_io import capture
 from station.tasks import retrieve as retrieve_task

@@ -45,7 +45,7 @@ from importlib import metadata
 import cv2
 import numpy as np
 
-from perception.errors import InputError
+from core.errors import InputError
 from perception.features import Features, to_gray
 from perception.matching.base import MatchResult
 from perception.matching.matchers import OursMatcher

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from perception.atomic_io import atomic_output
-from perception.errors import InputError
+from core.atomic_io import atomic_output
+from core.errors import InputError
 from perception.grasp import Grasp
 from perception.network.anchors import STRIDE
 from perception.network.fcgn import FCGN, FCGNConfig, select_grasps, to_tensor

@@ -13,8 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from core.errors import InputError
 from perception.cornell import CornellDataset
-from perception.errors import InputError
 
 SHARED_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 REAL_VALIDATION = (f"{SHARED_DATA / 'cornell_samples'}",

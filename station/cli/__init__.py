@@ -18,7 +18,7 @@ import os
 import sys
 import zipfile
 
-from perception.errors import InputError
+from core.errors import InputError
 
 COMMAND_MODULES = (
     "station.cli.demo",

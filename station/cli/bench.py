@@ -9,7 +9,7 @@ from station.cli import verb_group
 
 
 def _floats(text: str) -> list[float]:
-    from perception.errors import InputError
+    from core.errors import InputError
 
     try:
         values = [float(v) for v in text.split(",") if v.strip()]
@@ -60,8 +60,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def occlusion(args: argparse.Namespace) -> int:
     """Run the occlusion benchmark; returns the exit code."""
-    from perception.atomic_io import refuse_other_kind, refuse_overwriting_inputs
-    from perception.errors import InputError
+    from core.atomic_io import refuse_other_kind, refuse_overwriting_inputs
+    from core.errors import InputError
     from station.cli.objects import check_library, scenario_from
     from station.evaluation.occlusion_bench import METHODS, format_table, run_occlusion_bench
     from station.sim.catalog import base_objects

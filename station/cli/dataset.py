@@ -42,7 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _synth(args: argparse.Namespace) -> int:
-    from perception.atomic_io import refuse_other_kind
+    from core.atomic_io import refuse_other_kind
     from station.cli.objects import scenario_from
     from station.datagen.synthetic_dataset import generate_dataset, prepare_output
     from station.datagen.template_builder import object_names

@@ -38,13 +38,13 @@ DEMO_FILES = ("recording.html", "camera_*.png", "camera_*.tiff", "perception.png
 def _demo(args: argparse.Namespace) -> int:
     import logging
 
-    from perception.atomic_io import (
+    from core.atomic_io import (
         atomic_write_json,
         output_folder,
         refuse_other_kind,
         refuse_overwriting_inputs,
     )
-    from perception.errors import InputError
+    from core.errors import InputError
     from station.cli.objects import check_library, scenario_path
     from station.sim.recording import make_meshcat
     from station.sim.scenario import load_scenario

@@ -39,12 +39,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run detection; returns the exit code."""
-    from perception.atomic_io import (
+    from core.atomic_io import (
         atomic_write_json,
         check_output_file,
         refuse_overwriting_inputs,
     )
-    from perception.errors import InputError
+    from core.errors import InputError
     from perception.figures import (
         detection_figure,
         detection_record,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.evaluation.config import DEFAULT_EPISODE_FN, KNOWN_METHODS
 
 
@@ -228,7 +228,7 @@ def _report(args: argparse.Namespace) -> int:
 
 def _markdown(args: argparse.Namespace) -> int:
     """``report --markdown FILE [--headline README] DIR...``: the measured-figures page."""
-    from perception.atomic_io import atomic_write_text
+    from core.atomic_io import atomic_write_text
     from station.evaluation import markdown
 
     results = markdown.load_results(args.dir)

@@ -73,7 +73,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _source_weights(text: str | None, n: int) -> list[float] | None:
-    from perception.errors import InputError
+    from core.errors import InputError
 
     if text is None:
         return None
@@ -102,8 +102,8 @@ def run_train(args: argparse.Namespace) -> int:
     """Train; exit 0 when weights were written."""
     import torch
 
-    from perception.atomic_io import check_output_file, refuse_overwriting_inputs
-    from perception.errors import InputError
+    from core.atomic_io import check_output_file, refuse_overwriting_inputs
+    from core.errors import InputError
     from perception.network.sources import REAL_VALIDATION
     from perception.training import best_path, check_settings, train
 
@@ -132,12 +132,12 @@ def run_eval(args: argparse.Namespace) -> int:
     """Evaluate; exit 0 after printing/writing the result."""
     import torch
 
-    from perception.atomic_io import (
+    from core.atomic_io import (
         atomic_write_json,
         check_output_file,
         refuse_overwriting_inputs,
     )
-    from perception.errors import InputError
+    from core.errors import InputError
     from perception.evaluation import evaluate_dataset, format_table
     from perception.network.grasp_net import GraspNet
     from perception.network.sources import REAL_VALIDATION

@@ -45,7 +45,7 @@ def parse_targets(text: str | None, scenario) -> list[str]:
     """``--targets A,B`` -> names of the scenario's object set (InputError for others)."""
     if not text:
         return []
-    from perception.errors import InputError
+    from core.errors import InputError
     from station.sim.object_sets import scenario_objects
 
     names = [n.strip() for n in text.split(",") if n.strip()]

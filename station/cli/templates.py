@@ -67,8 +67,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def build(args: argparse.Namespace) -> int:
     """Build station templates; returns the exit code."""
-    from perception.atomic_io import refuse_other_kind
-    from perception.errors import InputError
+    from core.atomic_io import refuse_other_kind
+    from core.errors import InputError
     from station.cli.objects import scenario_from
     from station.datagen.template_builder import (
         CYLINDER_ROLLS,
@@ -106,8 +106,8 @@ def add(args: argparse.Namespace) -> int:
     """Add one template; returns the exit code."""
     import numpy as np
 
-    from perception.atomic_io import refuse_other_kind
-    from perception.errors import InputError
+    from core.atomic_io import refuse_other_kind
+    from core.errors import InputError
     from perception.templates import (
         TemplateLibrary,
         check_name,

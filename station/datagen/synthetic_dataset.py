@@ -26,7 +26,8 @@ import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from tqdm import tqdm
 
-from perception.atomic_io import output_folder
+from core.atomic_io import output_folder
+from core.errors import InputError
 from perception.compound_primitive import CompoundPrimitive
 from perception.cornell import (
     MAPPING_FILE,
@@ -37,7 +38,6 @@ from perception.cornell import (
     write_mapping,
     write_sample,
 )
-from perception.errors import InputError
 from perception.labeler import AntipodalLabeler, Primitive
 from station.datagen.domain_randomization import look_at_camera, randomize_frame
 from station.sim.catalog import ObjectInfo, get_object, load_catalog

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.errors import InputError
+from core.errors import InputError
 from perception.grasp import Grasp
 from perception.templates import Template, TemplateLibrary
 from station.sim.catalog import get_object, load_catalog

@@ -4,7 +4,7 @@ A second ``occgrasp evaluate --out DIR`` (or a ``run_batch`` in another process)
 with ``BatchLocked`` (an ``InputError``: exit 2) naming the process that holds the folder. The
 kernel drops a ``flock`` when its process dies (even by ``kill -9``), so the lock of a dead
 process is simply taken over; the PID it left in the file is named in a note. The lock file is
-the one file not written through ``perception.atomic_io``: a lock must keep its inode (a
+the one file not written through ``core.atomic_io``: a lock must keep its inode (a
 renamed-over file would be a different lock).
 """
 
@@ -19,7 +19,7 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-from perception.errors import InputError
+from core.errors import InputError
 
 LOCK_NAME = ".lock"
 

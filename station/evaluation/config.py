@@ -24,13 +24,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from perception.atomic_io import atomic_write_json, refuse_other_kind
-from perception.errors import InputError
+from core.atomic_io import atomic_write_json, refuse_other_kind
+from core.errors import InputError
 
 KNOWN_METHODS = ("oracle", "sift", "paper", "ours")
 DEFAULT_EPISODE_FN = "station.tasks.single:run_episode"
 CONFIG_NAME = "config.json"
-BATCH_KIND = "an evaluation batch"  # perception.atomic_io.folder_kind of a batch folder
+BATCH_KIND = "an evaluation batch"  # core.atomic_io.folder_kind of a batch folder
 EPISODES_NAME = "episodes.jsonl"
 # Settings that must match when resuming (they change what an episode produces).
 IDENTITY_FIELDS = ("seed", "visible", "timeout_s", "episode_fn", "scenario_sha256", "split",

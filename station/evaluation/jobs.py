@@ -17,7 +17,7 @@ import traceback
 from collections.abc import Callable
 from typing import Any
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.evaluation.config import EpisodeRequest
 from station.evaluation.records import UNSCORED, episode_record, failure_record
 

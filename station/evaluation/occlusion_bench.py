@@ -31,7 +31,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.atomic_io import atomic_output, atomic_write_json, output_folder
+from core.atomic_io import atomic_output, atomic_write_json, output_folder
 from perception.detection import detect_candidates
 from perception.features import SceneFeatureCache
 from perception.matching import MATCHERS as MATCHER_CLASSES

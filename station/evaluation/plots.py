@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from perception.atomic_io import atomic_output
+from core.atomic_io import atomic_output
 
 SUCCESS_PLOT = "pick_success_vs_visible.png"
 STAGES_PLOT = "stage_times.png"

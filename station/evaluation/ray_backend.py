@@ -30,7 +30,7 @@ from itertools import count
 from pathlib import Path
 from typing import Any
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.evaluation.config import EvaluationConfig
 from station.evaluation.jobs import (
     STARTUP_TIMEOUT_S,

@@ -14,7 +14,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from perception.errors import InputError
+from core.errors import InputError
 
 STATUSES = ("ok", "error", "timeout", "crashed", "no_scene")
 # An episode function's exception with ``record_status = "no_scene"`` (e.g.

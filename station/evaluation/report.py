@@ -22,14 +22,14 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from perception.atomic_io import (
+from core.atomic_io import (
     atomic_folder,
     atomic_write_json,
     refuse_other_kind,
     refuse_overwriting_inputs,
     resolved,
 )
-from perception.errors import InputError
+from core.errors import InputError
 from station.evaluation.config import CONFIG_NAME, EPISODES_NAME, load_config
 from station.evaluation.records import (
     STAGES,

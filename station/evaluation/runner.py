@@ -29,7 +29,7 @@ from multiprocessing.connection import wait as wait_for
 from pathlib import Path
 from typing import Any, Protocol
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.evaluation.batch_lock import batch_lock
 from station.evaluation.config import (
     EPISODES_NAME,

@@ -49,7 +49,7 @@ class Job:
 def check_split(split: str) -> str:
     """``split`` if it is known; InputError naming the choices otherwise."""
     if split not in SPLITS:
-        from perception.errors import InputError
+        from core.errors import InputError
 
         raise InputError(f"unknown split {split!r}; choose from {', '.join(SPLITS)}")
     return split
@@ -59,7 +59,7 @@ def split_seed(split: str, k: int) -> int:
     """The ``k``-th seed (k >= 0) of ``split``: dev ``k`` (k < 10000), test ``1_000_000 + k``."""
     first, size = SPLITS[check_split(split)]
     if not 0 <= k < size:
-        from perception.errors import InputError
+        from core.errors import InputError
 
         raise InputError(f"split {split}: index {k} outside 0..{size - 1}")
     return first + int(k)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.scenes.geometry import on_table
 from station.scenes.lean import Lean
 from station.scenes.pile import Packed, Pile

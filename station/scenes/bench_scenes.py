@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from perception.atomic_io import atomic_output, atomic_write_json, write_image
+from core.atomic_io import atomic_output, atomic_write_json, write_image
 from perception.grasp import Grasp
 from station.sim.scene_spec import SceneSpec
 

@@ -17,7 +17,7 @@ import logging
 from functools import cache
 from pathlib import Path
 
-from perception.atomic_io import atomic_write_json
+from core.atomic_io import atomic_write_json
 from station.sim.code_version import code_hash
 from station.sim.scene_spec import SceneSpec
 

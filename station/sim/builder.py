@@ -35,7 +35,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 from pydrake.systems.sensors import RgbdSensor
 
-from perception.errors import InputError
+from core.errors import InputError
 from perception.gripper_model import default_gripper
 from station.sim.cell import build_cell, station_directives
 from station.sim.paths import register_packages

@@ -57,7 +57,7 @@ def save_frame(frame: CameraFrame, out_dir, prefix: str = "camera") -> dict[str,
     import cv2
     import tifffile
 
-    from perception.atomic_io import atomic_output, write_image
+    from core.atomic_io import atomic_output, write_image
 
     out = Path(out_dir)
     paths = {k: str(out / f"{prefix}_{k}.png") for k in ("color", "depth", "label")}

@@ -19,7 +19,7 @@ from functools import lru_cache
 import numpy as np
 import yaml
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.sim.paths import MODELS_DIR
 
 CATALOG_FILE = MODELS_DIR / "objects" / "catalog.yaml"

@@ -18,7 +18,7 @@ from pydrake.multibody.parsing import (
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.sim.paths import register_packages, resolve_package_url
 from station.sim.scenario import Scenario
 

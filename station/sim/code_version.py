@@ -15,7 +15,7 @@ from collections.abc import Iterable
 from functools import cache
 from pathlib import Path
 
-PROJECT_PACKAGES = ("station", "perception", "planning")
+PROJECT_PACKAGES = ("core", "station", "perception", "planning")
 
 
 def _module_file(name: str) -> Path | None:

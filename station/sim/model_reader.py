@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.sim.catalog import Matrix, ObjectInfo, Part
 
 POINT_CONTACT_RADIUS = 0.002  # m: a collision sphere smaller than this is a contact point

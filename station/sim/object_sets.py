@@ -28,7 +28,7 @@ from pathlib import Path
 
 import yaml
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.sim.catalog import ObjectInfo, load_catalog, register_objects
 from station.sim.paths import REPO_ROOT
 
@@ -201,7 +201,7 @@ def scenario_file(scenario) -> Path:
     ``$XDG_CACHE_HOME/occgrasp/scenarios`` (default ``~/.cache``), written atomically."""
     from pydrake.common.yaml import yaml_dump_typed
 
-    from perception.atomic_io import atomic_write_text
+    from core.atomic_io import atomic_write_text
 
     text = yaml_dump_typed(scenario)
     root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from perception.errors import InputError
+from core.errors import InputError
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 MODELS_DIR = REPO_ROOT / "models"

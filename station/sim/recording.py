@@ -6,7 +6,7 @@ from pathlib import Path
 
 from pydrake.geometry import Meshcat, MeshcatParams
 
-from perception.atomic_io import atomic_write_text
+from core.atomic_io import atomic_write_text
 
 
 def make_meshcat(headless: bool) -> Meshcat:

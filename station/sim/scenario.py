@@ -18,7 +18,7 @@ from pydrake.multibody.plant import MultibodyPlantConfig
 from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.sensors import CameraConfig
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.sim.paths import DEFAULT_SCENARIO
 
 # The scene families a scenario may name (``station.scenes.FAMILIES`` implements each; a test

@@ -52,7 +52,7 @@ from enum import Enum
 
 import numpy as np
 
-from perception.errors import InputError, is_count
+from core.errors import InputError, is_count
 from planning.cell_model import bin_box
 from station.scenes import generate_scene
 from station.sim.builder import Station, build_station

@@ -30,7 +30,7 @@ def check_params(episode_fn: str, params: dict | None) -> dict | None:
     the unknown ones; an episode function that does not import is left to the runner)."""
     import dataclasses
 
-    from perception.errors import InputError
+    from core.errors import InputError
     from station.evaluation.jobs import resolve_episode_fn
 
     if not params:

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from perception.errors import InputError
+from core.errors import InputError
 
 ORACLE = "oracle"
 

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.errors import InputError, is_count
 from perception.detector_system import NEAR_PX
-from perception.errors import InputError, is_count
 from perception.scene_cloud import grown_mask
 from planning.cell_model import bin_box
 from station.sim.builder import Station, build_station

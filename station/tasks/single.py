@@ -15,7 +15,7 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from perception.errors import InputError
+from core.errors import InputError
 from station.scenes import generate_scene
 from station.scenes.cache import cached_scene
 from station.sim.builder import Station, build_station
@@ -238,6 +238,6 @@ def save_camera_images(station: Station, out_dir: str | Path, method: str = "ora
 
 def save_record(record: dict, path: str | Path) -> None:
     """Write a record as pretty JSON (atomically)."""
-    from perception.atomic_io import atomic_write_json
+    from core.atomic_io import atomic_write_json
 
     atomic_write_json(path, record, indent=2, default=float)

@@ -20,7 +20,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from perception.errors import InputError
+from core.errors import InputError
 
 STAGING_PREFIX = "."  # temporary files and folders are hidden: ``.NAME.tmp-XXXX``
 
