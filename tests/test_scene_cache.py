@@ -59,14 +59,28 @@ def test_the_key_names_everything_the_scene_depends_on(scenario):
                 scene_key(replace_scene(scenario, max_objects=3), SEED, VISIBLE, None, None)}) == 6
 
 
-def test_an_episode_from_the_cache_has_the_same_record(tmp_path):
-    from station.tasks.single import EpisodeConfig, run_episode
+def test_an_episode_from_the_cache_has_the_same_record(tmp_path, monkeypatch):
+    import station.scenes
+    import station.tasks.single as single
 
-    config = EpisodeConfig(method="oracle", visible_fraction=0.5)
-    cached = EpisodeConfig(method="oracle", visible_fraction=0.5, scene_cache=str(tmp_path))
-    plain, first, second = (run_episode(c, SEED) for c in (config, cached, cached))
+    calls = []
+
+    def counting(*args, **kw):
+        calls.append(args[1])
+        return station.scenes.generate_scene.__wrapped__(*args, **kw)
+
+    counting.__wrapped__ = station.scenes.generate_scene
+    monkeypatch.setattr(station.scenes, "generate_scene", counting)  # the cache's lookup
+    monkeypatch.setattr(single, "generate_scene", counting)  # the episode without a cache
+    config = single.EpisodeConfig(method="oracle", visible_fraction=0.5)
+    cached = single.EpisodeConfig(method="oracle", visible_fraction=0.5,
+                                  scene_cache=str(tmp_path))
+    plain = single.run_episode(config, SEED)
+    first = single.run_episode(cached, SEED)
+    assert len(calls) == 2  # generated without a cache, and once into it
+    second = single.run_episode(cached, SEED)
+    assert len(calls) == 2  # read back: the generator is not called again
     timing = ("stages", "wall_seconds", "cpu_seconds")
     for record in (first, second):
         assert {k: v for k, v in record.items() if k not in timing} == \
             {k: v for k, v in plain.items() if k not in timing}
-    assert second["stages"]["scene"]["wall_s"] < 0.2 < plain["stages"]["scene"]["wall_s"]
