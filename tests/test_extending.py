@@ -131,3 +131,35 @@ def test_params_name_fields_of_the_episode_config(tmp_path, capsys):
     assert main(["evaluate", "--episodes", "1", "--methods", "ours", "--out", str(out),
                  "--params", "[1]"]) == 2
     assert "--params must be a JSON object" in capsys.readouterr().err
+
+
+def test_an_episode_plans_with_the_planner_its_config_names(monkeypatch):
+    """``--planner module:factory`` reaches the cycle: run_episode builds the planner from
+    the config's spec and PLAN calls it (a probe subclass of the example counts)."""
+    import examples.custom_planner as custom
+    from station.tasks.single import EpisodeConfig, run_episode
+
+    calls = []
+
+    class Probe(custom.CentreFirst):
+        def __call__(self, *args, **kw):
+            calls.append(1)
+            return super().__call__(*args, **kw)
+
+    monkeypatch.setattr(custom, "Probe", Probe, raising=False)
+    record = run_episode(EpisodeConfig(method="ours", visible_fraction=0.5,
+                                       planner="examples.custom_planner:Probe"), 1)
+    assert calls, record.get("reason")
+    assert record["final_mode"] in ("DONE", "FAILED")
+
+
+def test_evaluate_and_demo_refuse_a_planner_that_does_not_load(tmp_path, capsys):
+    from station.cli import main
+
+    out = tmp_path / "out"
+    assert main(["evaluate", "--episodes", "1", "--planner", "examples.custom_planner:Nope",
+                 "--out", str(out)]) == 2
+    assert "planner 'examples.custom_planner:Nope'" in capsys.readouterr().err
+    assert not out.exists()
+    assert main(["demo", "--headless", "--planner", "plan_pick", "--out", str(out)]) == 2
+    assert "module:factory" in capsys.readouterr().err and not out.exists()

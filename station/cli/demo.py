@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from station.cli import seed_int
+from station.tasks.methods import PLANNER_HELP
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -15,6 +16,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--method", default="ours",
                    help="oracle, a matcher (sift, paper, ours, ...) or module:factory, a "
                         "grasp-source factory (station.tasks.methods); default ours")
+    p.add_argument("--planner", default=None,
+                   help=PLANNER_HELP)
     p.add_argument("--seed", type=seed_int, default=1)
     p.add_argument("--visible", type=float, default=0.5,
                    help="requested visible fraction of the target (+-0.05)")
@@ -54,13 +57,14 @@ def _demo(args: argparse.Namespace) -> int:
     refuse_other_kind(args.out, "--out", "a demo folder")
     refuse_overwriting_inputs([("--out", args.out)], [("--scenario", args.scenario)],
                               [("--library", args.library)])
-    from station.tasks.methods import resolve_method
+    from station.tasks.methods import resolve_method, resolve_planner
 
     resolve_method(args.method)  # exit 2 naming a bad method before any output
+    resolve_planner(args.planner)  # ... and a bad planner
     out = output_folder(args.out, "--out", create=False)  # made when the first file is written
     config = EpisodeConfig(method=args.method, visible_fraction=args.visible,
                            scenario=scenario_path(args), target=args.target,
-                           library=args.library)
+                           library=args.library, planner=args.planner)
     scenario = load_scenario(config.scenario)
     visible_range(config, scenario)  # bad input fails before any output
     check_library(args, scenario, [args.target] if args.target else None, args.method)

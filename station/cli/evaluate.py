@@ -7,6 +7,7 @@ from pathlib import Path
 
 from core.errors import InputError
 from station.evaluation.config import DEFAULT_EPISODE_FN, KNOWN_METHODS
+from station.tasks.methods import PLANNER_HELP
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -51,6 +52,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--params", default=None,
                    help="JSON object of fields of the episode function's config, e.g. "
                         "'{\"objects\": 4}' (--task clear/retrieve set their own)")
+    p.add_argument("--planner", default=None,
+                   help=PLANNER_HELP)
     p.add_argument("--scenario", default=None, help="scenario YAML passed to every episode")
     p.add_argument("--library", default=None,
                    help="template library of the perception methods (default: the scenario's "
@@ -184,9 +187,12 @@ def _evaluate(args: argparse.Namespace) -> int:
     from station.evaluation.runner import run_batch
     from station.sim.scenario import load_scenario
     from station.tasks.config import check_params
-    from station.tasks.methods import check_methods
+    from station.tasks.methods import check_methods, resolve_planner
 
     episodes, episode_fn, scenes, timeout, params = _task_settings(args)
+    if args.planner is not None:
+        resolve_planner(args.planner)  # exit 2 naming a bad planner before any episode
+        params = {**(params or {}), "planner": args.planner}
     params = check_params(episode_fn, params)  # exit 2 naming an unknown field
     config = EvaluationConfig(
         episodes=_number(episodes, "episodes"),

@@ -28,11 +28,12 @@ class SimulationDiverged(RuntimeError):
     the attempts before it (what they put in the bin still counts)."""
 
 
-def sensed_simulator(scenario, station, detector, pick: dict | None = None):
+def sensed_simulator(scenario, station, detector, pick: dict | None = None, planner=None):
     """(initialized simulator, cycle) of ``station`` with ``detector`` (a grasp source not
     yet in a diagram, fed by the station camera) and a sensed ``PickCycle`` on its
-    ``observation`` (``pick``: ``PickConfig`` overrides): the one simulator of a
-    multi-attempt task's perception methods."""
+    ``observation`` (``pick``: ``PickConfig`` overrides, ``planner``: the cycle's
+    ``GraspPlanner``, None for ``plan_pick``): the one simulator of a multi-attempt task's
+    perception methods."""
     from planning.pick_modes import pick_config
     from planning.run_pick import add_pick_cycle
     from station.tasks.methods import connect_source_camera
@@ -42,7 +43,7 @@ def sensed_simulator(scenario, station, detector, pick: dict | None = None):
     builder.AddSystem(detector)
     connect_source_camera(builder, station_system, detector)
     cycle = add_pick_cycle(builder, station, station_system=station_system,
-                           config=pick_config(pick))
+                           config=pick_config(pick), planner=planner)
     builder.Connect(detector.GetOutputPort("observation"), cycle.GetInputPort("observation"))
     simulator = Simulator(builder.Build())
     ApplySimulatorConfig(scenario.simulator_config, simulator)

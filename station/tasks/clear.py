@@ -68,7 +68,7 @@ from station.tasks.attempts import (
     truth_attempt,
 )
 from station.tasks.config import TaskConfig
-from station.tasks.methods import build_source, resolve_method
+from station.tasks.methods import build_source, resolve_method, resolve_planner
 from station.tasks.single import worker_library
 from station.truth.clear_judge import in_bin, judge_attempt, object_positions, on_table
 
@@ -254,7 +254,8 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
     """Every attempt in one simulator: reset the cycle, look, pick, judge."""
     station = build_station(scenario, scene)
     detector = round_detector(config, scenario, station)
-    simulator, cycle = sensed_simulator(scenario, station, detector, attempt_pick(config))
+    simulator, cycle = sensed_simulator(scenario, station, detector, attempt_pick(config),
+                                        resolve_planner(config.planner))
     context = simulator.get_mutable_context()
     plant_ctx = station.plant.GetMyContextFromRoot(context)
     box = bin_box(station.plant, station.scene_graph, plant_ctx)

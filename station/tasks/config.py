@@ -23,6 +23,8 @@ class TaskConfig:
     library: str | None = None  # template library folder (None: the scenario's / shipped)
     max_sim_seconds: float = 45.0  # per pick attempt
     pick: dict | None = None  # PickConfig field overrides ("planner": PlannerConfig fields)
+    planner: str | None = None  # module:factory of a planning.planner.GraspPlanner (None:
+    #                             plan_pick); factory() returns the planner
 
 
 def check_params(episode_fn: str, params: dict | None) -> dict | None:

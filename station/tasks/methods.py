@@ -92,7 +92,7 @@ def _detector_factory(matcher: str) -> Factory:
     return make
 
 
-def _import_factory(spec: str) -> Factory:
+def _import_factory(spec: str, what: str = "method") -> Factory:
     module_name, _, attr = spec.partition(":")
     cwd = os.getcwd()
     if cwd not in sys.path:  # like ``python -m``: modules of the current directory import
@@ -100,10 +100,10 @@ def _import_factory(spec: str) -> Factory:
     try:
         factory = getattr(importlib.import_module(module_name), attr)
     except Exception as err:  # any failure to import the user's module is bad input
-        raise InputError(f"method {spec!r}: cannot load {attr!r} from {module_name!r} "
+        raise InputError(f"{what} {spec!r}: cannot load {attr!r} from {module_name!r} "
                          f"({type(err).__name__}: {err})") from err
     if not callable(factory):
-        raise InputError(f"method {spec!r}: {attr!r} is not callable")
+        raise InputError(f"{what} {spec!r}: {attr!r} is not callable")
     return factory
 
 
@@ -122,6 +122,26 @@ def resolve_method(spec: str) -> Method:
         return Method(spec, _import_factory(spec))
     raise InputError(f"unknown method {spec!r}; choose from {', '.join(builtin_methods())} "
                      "or give module:factory")
+
+
+PLANNER_HELP = ("module:factory of your grasp planner (factory() returns a "
+                "planning.planner.GraspPlanner, e.g. examples.custom_planner:CentreFirst); "
+                "default plan_pick")
+
+
+def resolve_planner(spec: str | None):
+    """The ``planning.planner.GraspPlanner`` that ``spec`` (``module:factory``, called with no
+    arguments) builds, or None for the default ``plan_pick``; ``InputError`` naming it."""
+    if spec is None:
+        return None
+    if ":" not in str(spec):
+        raise InputError(f"planner {spec!r}: give module:factory, e.g. "
+                         "examples.custom_planner:CentreFirst")
+    planner = _import_factory(str(spec).strip(), "planner")()
+    if not callable(planner):
+        raise InputError(f"planner {spec!r}: its factory returned {type(planner).__name__}, "
+                         "not a callable planner(scene, candidates, q_start, config)")
+    return planner
 
 
 def check_methods(specs: Iterable[str]) -> tuple[str, ...]:

@@ -53,7 +53,7 @@ from station.tasks.attempts import (
     sensed_simulator,
     truth_attempt,
 )
-from station.tasks.methods import build_source, resolve_method
+from station.tasks.methods import build_source, resolve_method, resolve_planner
 from station.truth.clear_judge import in_bin, judge_attempt, object_positions
 
 MAX_DECLUTTER = 8
@@ -149,7 +149,8 @@ def _perception_retrieval(config: EpisodeConfig, scenario: Scenario, scene: Scen
     inputs say what to look for. Returns the station and the final object positions."""
     station = build_station(scenario, scene)
     detector = retrieval_detector(config, scenario, station)
-    simulator, cycle = sensed_simulator(scenario, station, detector, config.pick)
+    simulator, cycle = sensed_simulator(scenario, station, detector, config.pick,
+                                        resolve_planner(config.planner))
     context = simulator.get_mutable_context()
     plant_ctx = station.plant.GetMyContextFromRoot(context)
     detector_ctx = detector.GetMyContextFromRoot(context)

@@ -27,6 +27,7 @@ from station.tasks.methods import (  # noqa: F401  (worker_library: imported fro
     build_source,
     connect_source_camera,
     resolve_method,
+    resolve_planner,
     worker_library,
 )
 from station.truth.outcome import pick_outcome
@@ -141,9 +142,9 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
     scene_wall = time.perf_counter() - wall0
     station = build_station(scenario, scene, meshcat=meshcat)
     library = config.library or scenario.templates or None
-    diagram, station_system, _, cycle = build_episode_diagram(station, config.method,
-                                                              scene.target, library,
-                                                              config.pick)
+    diagram, station_system, _, cycle = build_episode_diagram(
+        station, config.method, scene.target, library, config.pick,
+        planner=resolve_planner(config.planner))
     visualizer = start_recording(diagram) if (meshcat is not None and out_dir) else None
     if out_dir:
         save_camera_images(station, out_dir, config.method, scene.target, library)
