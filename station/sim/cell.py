@@ -12,14 +12,14 @@ from dataclasses import dataclass
 from pydrake.multibody.parsing import (
     LoadModelDirectives,
     ModelDirectives,
-    Parser,
     ProcessModelDirectives,
 )
-from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder
 
 from core.errors import InputError
-from station.sim.paths import register_packages, resolve_package_url
+from station.sim.paths import resolve_package_url
+from station.sim.plant_camera import add_plant
 from station.sim.scenario import Scenario
 
 
@@ -46,17 +46,13 @@ _CELLS: dict[int, tuple[Scenario, Cell]] = {}
 
 def build_cell(scenario: Scenario) -> Cell:
     """The cell of ``scenario`` (its directives and plant config; no scene objects)."""
-    from station.sim.object_sets import scenario_packages
-
     cached = _CELLS.get(id(scenario))
     if cached is not None and cached[0] is scenario:
         return cached[1]
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(scenario.plant_config, builder)
-    parser = Parser(plant)
-    register_packages(parser.package_map(), scenario_packages(scenario))
-    ProcessModelDirectives(station_directives(scenario), plant, parser)
-    plant.Finalize()
+    directives = station_directives(scenario)
+    plant, scene_graph, _ = add_plant(
+        builder, scenario, lambda parser, plant: ProcessModelDirectives(directives, plant, parser))
     diagram = builder.Build()
     diagram.set_name("occgrasp_cell")
     cell = Cell(diagram, plant, scene_graph)

@@ -65,18 +65,27 @@ def add_table(parser: Parser, plant: MultibodyPlant) -> ModelInstanceIndex:
     return table
 
 
-def add_plant_with_camera(builder: DiagramBuilder, scenario: Scenario,
-                          populate: Callable[[Parser, MultibodyPlant], Any],
-                          plant_config: MultibodyPlantConfig | None = None) -> PlantWithCamera:
-    """Add the plant (``plant_config``, default the scenario's), let ``populate(parser,
-    plant)`` add its models, finalize it, then add the camera and export its ports."""
-    plant, scene_graph = AddMultibodyPlant(plant_config or scenario.plant_config, builder)
-    parser = Parser(plant)
+def add_plant(builder: DiagramBuilder, scenario: Scenario,
+              populate: Callable[[Parser, MultibodyPlant], Any],
+              plant_config: MultibodyPlantConfig | None = None) -> tuple[MultibodyPlant, Any, Any]:
+    """(plant, scene_graph, what ``populate`` returned): the plant (``plant_config``, default
+    the scenario's) with a Parser that resolves the scenario's packages, the models
+    ``populate(parser, plant)`` adds, finalized."""
     from station.sim.object_sets import scenario_packages
 
+    plant, scene_graph = AddMultibodyPlant(plant_config or scenario.plant_config, builder)
+    parser = Parser(plant)
     register_packages(parser.package_map(), scenario_packages(scenario))
     models = populate(parser, plant)
     plant.Finalize()
+    return plant, scene_graph, models
+
+
+def add_plant_with_camera(builder: DiagramBuilder, scenario: Scenario,
+                          populate: Callable[[Parser, MultibodyPlant], Any],
+                          plant_config: MultibodyPlantConfig | None = None) -> PlantWithCamera:
+    """``add_plant``, then the camera with its ports exported."""
+    plant, scene_graph, models = add_plant(builder, scenario, populate, plant_config)
     camera = add_camera(builder, scene_graph, scenario)
     builder.ExportOutput(camera.color_image_output_port(), "camera.color_image")
     builder.ExportOutput(camera.depth_image_32F_output_port(), "camera.depth_image")
