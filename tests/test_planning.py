@@ -37,7 +37,7 @@ from station.sim.camera_io import capture
 from station.sim.catalog import get_object
 from station.sim.scenario import load_scenario
 from station.sim.scene_spec import SceneSpec
-from station.testing import in_bin, place, run_cycle
+from station.testing import place, run_cycle
 from station.truth.oracle import oracle_candidates, top_down_rotation
 
 TARGET = "mustard_bottle"  # lies with its 8 cm side along world y
@@ -250,7 +250,7 @@ def test_cycle_picks_target_into_bin(scenario, cycle_scene):
     status, positions = out.status, out.positions
     assert status.mode == Mode.DONE.value, status.reason
     assert status.retries == 0 and status.reason is None and status.failure is None
-    assert in_bin(positions[spec.target]), positions[spec.target]
+    assert spec.target in out.in_bin, positions[spec.target]
     _assert_occluders_on_table(spec, positions)
     order = [m for m, _ in status.history]
     assert order == ["PERCEIVE", "PLAN", "APPROACH", "CLOSE", "LIFT", "PLACE", "OPEN", "HOME",
@@ -279,7 +279,7 @@ def test_forced_miss_is_detected_and_retried(scenario, cycle_scene):
     assert modes.index("RESET") < len(modes) - 1 - modes[::-1].index("PERCEIVE")
     assert status.candidate_rank == 1  # the missed grasp is not repeated: the next one is
     assert status.mode == Mode.DONE.value, status.reason
-    assert in_bin(positions[spec.target])
+    assert spec.target in out.in_bin
     _assert_occluders_on_table(spec, positions)
     # a new pick (the next attempt of a round) may keep remembering the grasp that missed
     cycle, ctx = out.cycle, out.cycle.GetMyContextFromRoot(out.context)
@@ -334,10 +334,10 @@ def test_slipping_grasp_is_caught_in_lift_and_retries_are_bounded(scenario, cycl
     spec, candidates = cycle_scene
     weak = dataclasses.replace(scenario, gripper_force_limit=1.0)  # 1 N cannot hold it
     out = _run_cycle(weak, spec, candidates)
-    status, positions = out.status, out.positions
+    status = out.status
     assert status.mode == Mode.FAILED.value and status.retries == PickConfig().max_retries
     assert status.failure is Failure.MISSED
     assert len(status.misses) == status.retries + 1
     assert all("during LIFT" in m for m in status.misses)
     assert "missed grasp" in status.reason and "retries used" in status.reason
-    assert not in_bin(positions[spec.target])
+    assert spec.target not in out.in_bin

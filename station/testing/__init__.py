@@ -29,13 +29,12 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 
 from perception.observation import GraspObservation, as_observation
+from planning.cell_model import bin_box
 from station.sim.builder import Station, build_station
 from station.sim.camera_io import CameraFrame, capture
 from station.sim.catalog import get_object
 from station.sim.scenario import Scenario, load_scenario
 from station.sim.scene_spec import PlacedObject, SceneSpec
-
-BIN_CENTRE, BIN_HALF, BIN_WALL = np.array([0.10, -0.60]), np.array([0.175, 0.225]), 0.12
 
 
 def place(name: str, xy: Sequence[float], yaw: float = 0.0, lift: float = 0.0) -> PlacedObject:
@@ -139,12 +138,6 @@ class CycleOutcome:
         return self.status.reason
 
 
-def in_bin(position: np.ndarray) -> bool:
-    """Whether a world position lies inside the station's bin."""
-    p = np.asarray(position, float)
-    return bool(np.all(np.abs(p[:2] - BIN_CENTRE) < BIN_HALF) and p[2] < BIN_WALL)
-
-
 def _add_source(builder, station, station_system, source, target):
     from station.tasks.methods import connect_source_camera
     from station.tasks.single import add_grasp_source
@@ -200,10 +193,11 @@ def run_cycle(station: Station, source=None, *, target: str | None = None, plann
         simulator.AdvanceTo(min(timeout, context.get_time() + chunk))
         status = cycle.GetOutputPort("status").Eval(cycle_ctx)
     plant_ctx = station.plant.GetMyContextFromRoot(context)
+    box = bin_box(station.plant, station.scene_graph)  # inside the walls, below the rim
     positions = {n: np.asarray(station.object_body(n).EvalPoseInWorld(plant_ctx).translation())
                  for n in station.objects}
     return CycleOutcome(status, positions, station, diagram, cycle, system, context,
-                        sorted(n for n, p in positions.items() if in_bin(p)))
+                        sorted(n for n, p in positions.items() if box.contains(p, 0.0)))
 
 
 try:  # the fixtures need pytest (a dev dependency); the functions above do not
