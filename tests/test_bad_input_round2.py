@@ -263,6 +263,7 @@ def test_demo_warns_off_target_visibility_and_clears_its_old_files(tmp_path, cap
         stages = {s: {"wall_s": 0.1} for s in ("perceive", "plan", "execute")}
         return {"method": config.method, "seed": seed, "target": "soda_can",
                 "visible_fraction": 0.49, "pick_success": True, "reason": None, "retries": 0,
+                "failure": None, "looks": 1,
                 "detection_success": True, "stages": stages, "sim_seconds": 1.0,
                 "wall_seconds": 1.0}
 

@@ -83,14 +83,16 @@ def _demo(args: argparse.Namespace) -> int:
     result = {"method": record["method"], "seed": record["seed"], "target": record["target"],
               "visible_fraction": round(record["visible_fraction"], 4),
               "pick_success": record["pick_success"], "reason": record["reason"],
-              "retries": record["retries"], "detection_success": record["detection_success"],
+              "failure": record["failure"], "retries": record["retries"],
+              "looks": record["looks"], "detection_success": record["detection_success"],
               "stages": record["stages"], "sim_seconds": record["sim_seconds"],
               "wall_seconds": record["wall_seconds"]}
     atomic_write_json(out / "result.json", result, indent=2)
     for stage, info in record["stages"].items():
         extra = "".join(f" {k}={v}" for k, v in info.items() if k != "wall_s")
         print(f"  {stage:9s} {info['wall_s']:7.2f} s{extra}")
-    verdict = "picked" if result["pick_success"] else f"FAILED ({result['reason']})"
+    verdict = ("picked" if result["pick_success"] else
+               f"FAILED at look {result['looks']} ({result['failure']}: {result['reason']})")
     print(f"{verdict}: {result['target']} at visible fraction {result['visible_fraction']:.2f}, "
           f"{result['sim_seconds']:.1f} s simulated in {result['wall_seconds']:.1f} s wall")
     print(f"wrote {out}/recording.html, camera_*.png, perception.png (perception methods), "

@@ -23,8 +23,8 @@ UNSCORED = ("no_scene",)
 STAGES = ("perceive", "plan", "execute")
 RUNNER_FIELDS = ("method", "index", "seed", "visible_target", "status", "wall_seconds")
 EPISODE_FIELDS = ("target", "visible_fraction", "detection_success", "pick_success",
-                  "occluder_disturbed", "occluder_lifted", "retries", "reason", "stages",
-                  "sim_seconds")
+                  "occluder_disturbed", "occluder_lifted", "retries", "looks", "reason",
+                  "failure", "stages", "sim_seconds")
 RECORD_ORDER = ("method", "index", "seed", "visible_target", *EPISODE_FIELDS, "wall_seconds",
                 "status")
 TIMING_FIELDS = ("wall_seconds",)
@@ -134,7 +134,7 @@ NUMBER_FIELDS = ("visible_target", "visible_fraction", "wall_seconds", "sim_seco
                  "cpu_seconds", "retries", "removal_grasps")
 FLAG_FIELDS = ("pick_success", "detection_success", "occluder_disturbed", "occluder_lifted",
                "graspable", "table_clear")
-COUNT_FIELDS = ("n_objects",)
+COUNT_FIELDS = ("n_objects", "looks")
 
 
 def _is_number(value: Any) -> bool:

@@ -168,6 +168,7 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
         "occluder_disturbed": outcome["occluder_disturbed"],
         "occluder_lifted": outcome["occluder_lifted"],
         "retries": int(status.retries), "reason": status.reason,
+        "looks": int(status.perceptions),
         "final_mode": status.mode, "grasp_source": status.grasp_source,
         "stages": {"scene": {"wall_s": scene_wall},
                    "perceive": {"wall_s": perceive_wall,
@@ -179,11 +180,33 @@ def run_episode(config: EpisodeConfig, seed: int, meshcat=None,
     }
     if not record["pick_success"] and (record["reason"] is None or status.mode == "DONE"):
         record["reason"] = outcome["reason"]
+    record["failure"] = episode_failure(record["pick_success"], status, outcome)
     return record
 
 
+def episode_failure(picked: bool, status, outcome: dict) -> str | None:
+    """The typed code of how a failed episode ended (None when it picked).
+
+    The cycle's ``Failure`` when it ended FAILED (at its last look: ``looks`` in the record);
+    ``timeout`` when it never ended; the judge's ``target_not_in_bin`` or ``collateral`` when
+    the cycle ended DONE but the pick does not count.
+    """
+    if picked:
+        return None
+    if status.mode == "FAILED":
+        return status.failure.value if status.failure is not None else "other"
+    if status.mode != "DONE":
+        return "timeout"
+    return "target_not_in_bin" if not outcome["in_bin"] else "collateral"
+
+
 def detection_success(station: Station, status, scene: SceneSpec) -> bool | None:
-    """Cornell metric of the best perceived grasp vs the scene's visible ground truth."""
+    """Cornell metric of the first look's best grasp vs the scene's visible ground truth.
+
+    The first look sees the scene as generated, whose ground truth is known; a re-look after a
+    miss sees a disturbed scene, so it is not scored (the record's ``looks`` counts them, and
+    ``reason``/``failure`` describe how the last one ended).
+    """
     from perception.metric import is_correct
     from station.sim.catalog import get_object
     from station.truth.ground_truth import candidate_image_grasp, visible_ground_truth
