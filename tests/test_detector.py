@@ -261,3 +261,23 @@ def test_bench_occlusion_workers_cache_the_serial_scenes(tmp_path, capsys):
         assert np.array_equal(cached.depth, serial.depth)
     code, err = _run_cli(["bench", "occlusion", "--workers", "0", "--out", out], capsys)
     assert code == 2 and "--workers" in err
+
+
+def test_bench_occlusion_targets_restrict_the_scenes_and_need_their_templates(tmp_path,
+                                                                             capsys):
+    """``--targets`` draws every scene's target from those objects, in turn; a library
+    without one of them is refused before any scene is made."""
+    out = tmp_path / "only"
+    code, _ = _run_cli(["bench", "occlusion", "--scenes", "2", "--levels", "0.7",
+                        "--methods", "sift", "--targets", "soda_can,sponge", "--out", out,
+                        "--no-progress"], capsys)
+    assert code == 0
+    details = json.loads((out / "occlusion_details.json").read_text())
+    assert sorted(row["target"] for row in details["scenes"]) == ["soda_can", "sponge"]
+    lib = tmp_path / "lib"
+    assert _run_cli(["templates", "build", "--objects", "soda_can", "--out", lib],
+                    capsys)[0] == 0
+    code, err = _run_cli(["bench", "occlusion", "--library", lib, "--targets",
+                          "soda_can,sponge", "--out", tmp_path / "refused"], capsys)
+    assert code == 2 and "no template for sponge" in err
+    assert not (tmp_path / "refused").exists()

@@ -43,6 +43,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     add_arguments(o)
     o.add_argument("--weights", default=None, help="grasp network weights (default: shipped)")
+    o.add_argument("--targets", default=None, metavar="A,B",
+                   help="the targets, in turn (default: every object of the set that the "
+                        "library holds)")
     o.add_argument("--out", default="out/bench/occlusion", help="output folder")
     o.add_argument("--cache", default=None, help="scene cache folder (default OUT/scenes)")
     o.add_argument("--split", choices=("dev", "test"), default="test",
@@ -85,7 +88,9 @@ def occlusion(args: argparse.Namespace) -> int:
                              "there is nothing to score; run without --cached-only to "
                              "generate the scenes (or point --cache at a filled cache)")
     scenario = scenario_from(args)
-    if scenario.object_set != BUNDLED:  # every object of the set is a target: templates first
+    if scenario.scene.targets:  # the named targets: their templates first
+        check_library(args, scenario, list(scenario.scene.targets))
+    elif scenario.object_set != BUNDLED:  # every object of the set is a target
         check_library(args, scenario, base_objects(list(scenario_objects(scenario).names)))
     from station.evaluation.progress import WARNINGS_LOG, warnings_to_file
 

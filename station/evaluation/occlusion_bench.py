@@ -3,8 +3,8 @@
 For each visible fraction, N scenes of a scene family (default ``lean``) from the seeds of a
 split (``test``: ``1_000_000, 1_000_001, ...``, held out; ``dev``: ``0, 1, ...``, the seeds
 the parameters were tuned on; ``station.evaluation.seeds``) are cached
-(``station.scenes.bench_scenes``); the targets are the library's objects that are not look-alikes,
-in turn, and a seed whose scene cannot be generated is replaced by the next one after the
+(``station.scenes.bench_scenes``); the targets are the library's objects that are not look-alikes
+(or the scenario's ``targets``: ``--targets``), in turn, and a seed whose scene cannot be generated is replaced by the next one after the
 range. Every method scores each scene: each matcher of ``perception.matching.MATCHERS``
 (``sift``, ``paper``, ``ours``, ``xfeat``, ...: template matching + transfer,
 ``perception.detection``) and ``network`` (the grasp network on the whole scene).
@@ -212,6 +212,8 @@ def run_occlusion_bench(out_dir: str | Path, scenes: int = 30,
     check_split(split)
     get_family(family)
     pool = base_objects(list(scenario_objects(scenario).names))
+    if scenario.scene.targets:  # --targets: those, in turn
+        pool = [n for n in pool if n in scenario.scene.targets]
     names = [n for n in lib.names() if n in pool] or lib.names()
     notes = [f"{n_templates} template(s) matched per scene; library {lib.root}; "
              f"split {split}, family {family}"]
