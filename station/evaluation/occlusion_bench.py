@@ -4,7 +4,8 @@ For each visible fraction, N scenes of a scene family (default ``lean``) from th
 split (``test``: ``1_000_000, 1_000_001, ...``, held out; ``dev``: ``0, 1, ...``, the seeds
 the parameters were tuned on; ``station.evaluation.seeds``) are cached
 (``station.scenes.bench_scenes``); the targets are the library's objects that are not look-alikes
-(or the scenario's ``targets``: ``--targets``), in turn, and a seed whose scene cannot be generated is replaced by the next one after the
+(or the scenario's ``targets``: ``--targets``), in turn,
+and a seed whose scene cannot be generated is replaced by the next one after the
 range. Every method scores each scene: each matcher of ``perception.matching.MATCHERS``
 (``sift``, ``paper``, ``ours``, ``xfeat``, ...: template matching + transfer,
 ``perception.detection``) and ``network`` (the grasp network on the whole scene).
