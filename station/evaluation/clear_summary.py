@@ -6,6 +6,10 @@ Per method and per scene family (VGN / GIGA clutter-removal metrics):
   attempt whose plan failed executes no grasp: ``skipped``; an attempt that retried a
   missed grasp executed several: its ``grasps``; records without it count one);
 * ``percent_cleared``: 100 x objects in the bin at the end / objects, over all rounds;
+* ``percent_cleared_graspable``: the same over the objects some top-down grasp can hold in
+  the pose they rest in at the start (a record's ``ungraspable`` are left out of it);
+  ``by_object``: per object, the rounds it was in, how often it ended in the bin and how
+  often it was ``ungraspable``: nothing is dropped silently;
 * ``picks_per_min``: 60 x successful picks / wall seconds of the rounds (one worker's rate);
 * ``mean_round_wall_s`` and ``mean_round_cpu_s`` (the round's process CPU time: its wall
   time on an idle machine);
@@ -69,6 +73,11 @@ def summarize_rounds(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     binned = sum(len(r.get("in_bin") or []) for r in records)
     wall = sum(float(r.get("wall_seconds") or 0.0) for r in records)
     ci = wilson_interval(picks, grasps)
+    by_object = _by_object(records)
+    judged = [r for r in records if r.get("ungraspable") is not None]
+    graspable = sum(len(r.get("objects") or []) - len(r["ungraspable"]) for r in judged)
+    binned_graspable = sum(len(set(r.get("in_bin") or []) - set(r["ungraspable"]))
+                           for r in judged)
     return {
         "rounds": len(records), "attempts": len(attempts), "grasps": grasps, "picks": picks,
         "skipped": len(tried) - len(attempts),
@@ -76,13 +85,29 @@ def summarize_rounds(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         "grasp_success_rate": round(picks / grasps, _DIGITS) if grasps else None,
         "grasp_success_ci95": None if ci is None else [round(v, _DIGITS) for v in ci],
         "percent_cleared": round(100.0 * binned / objects, 2) if objects else None,
+        "percent_cleared_graspable": round(100.0 * binned_graspable / graspable, 2)
+        if graspable and len(judged) == len(records) else None,
+        "ungraspable": sum(len(r["ungraspable"]) for r in judged) if judged else None,
         "rounds_cleared": sum(r.get("table_clear") is True for r in records),
         "picks_per_min": round(60.0 * picks / wall, 3) if wall > 0 else None,
         "mean_round_wall_s": round(wall / len(records), 2) if records else None,
         "mean_round_cpu_s": _mean(r.get("cpu_seconds") for r in records),
         "failed": sum(r.get("status") not in (None, "ok") for r in records),
         "ends": dict(Counter(end_kind(r) for r in records).most_common()),
+        "by_object": by_object,
     }
+
+
+def _by_object(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, int]]:
+    """``{object: {rounds, in_bin, ungraspable}}`` over the rounds that name their objects."""
+    out: dict[str, dict[str, int]] = {}
+    for r in records:
+        for name in r.get("objects") or []:
+            row = out.setdefault(name, {"rounds": 0, "in_bin": 0, "ungraspable": 0})
+            row["rounds"] += 1
+            row["in_bin"] += name in (r.get("in_bin") or [])
+            row["ungraspable"] += name in (r.get("ungraspable") or [])
+    return dict(sorted(out.items()))
 
 
 def summarize_clear(records: Iterable[Mapping[str, Any]],
@@ -128,7 +153,17 @@ def format_clear_table(summary: Mapping[str, Any]) -> str:
     for name, m in summary["methods"].items():
         ends = ", ".join(f"{n} {kind}" for kind, n in (m.get("ends") or {}).items())
         lines.append(f"{name} rounds ended: {ends or '-'}")
+        if m.get("ungraspable"):
+            lines.append(f"{name}: {ungraspable_line(m)}")
     return "\n".join(lines)
+
+
+def ungraspable_line(m: Mapping[str, Any]) -> str:
+    """``P % of the graspable objects cleared; ungraspable at rest: NAME k/n, ...``."""
+    names = ", ".join(f"{name} {row['ungraspable']}/{row['rounds']}"
+                      for name, row in m["by_object"].items() if row["ungraspable"])
+    return (f"{_fmt(m.get('percent_cleared_graspable'), '.1f')} % of the graspable objects "
+            f"cleared; ungraspable at rest (rounds): {names}")
 
 
 def plot_clear(summary: Mapping[str, Any], path: str | os.PathLike) -> Path:

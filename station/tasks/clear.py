@@ -70,7 +70,13 @@ from station.tasks.attempts import (
 from station.tasks.config import TaskConfig
 from station.tasks.methods import build_source, resolve_method, resolve_planner
 from station.tasks.single import worker_library
-from station.truth.clear_judge import in_bin, judge_attempt, object_positions, on_table
+from station.truth.clear_judge import (
+    in_bin,
+    judge_attempt,
+    object_positions,
+    on_table,
+    ungraspable_at_rest,
+)
 
 log = logging.getLogger(__name__)
 FAMILIES = ("pile", "packed")
@@ -391,6 +397,7 @@ def run_round(config: EpisodeConfig, seed: int) -> dict:
         "attempts": attempts, "picks": picks, "in_bin": binned,
         "left_on_table": {n: [round(float(v), 4) for v in book.final[n]] for n in left},
         "cleared": len(binned) / len(scene.objects),
+        "ungraspable": ungraspable_at_rest(scene.objects),
         "grasp_success_rate": picks / grasps if grasps else None,
         "executed": executed, "grasps": grasps, "skipped": len(attempts) - executed,
         "pick_success": cleared, "table_clear": cleared, "end_reason": book.end,

@@ -80,6 +80,13 @@ def _closing_options(info: ObjectInfo, X_WO: RigidTransform) -> list[tuple[np.nd
     return options
 
 
+def top_down_graspable(info: ObjectInfo, X_WO: RigidTransform) -> bool:
+    """Whether a top-down grasp can hold the object resting in ``X_WO`` at all, whatever lies
+    around it: a horizontal axis (or an upright cylinder's diameter) the gripper opens over."""
+    return any(width <= MAX_OPENING - FIT_MARGIN for _, width, _, _ in
+               _closing_options(info, X_WO))
+
+
 def oracle_candidates(info: ObjectInfo, X_WO: RigidTransform, label: np.ndarray,
                       target_label: int, obstacle_labels: list[int], K: np.ndarray,
                       X_WC: np.ndarray,
