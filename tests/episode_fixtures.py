@@ -89,3 +89,13 @@ def warning(config: Any, seed: int) -> dict[str, Any]:
 
     logging.getLogger("station.scenes").warning("seed %d: a scene-generation warning", seed)
     return deterministic(config, seed)
+
+
+def scenario_echo(config: Any, seed: int) -> dict[str, Any]:
+    """``deterministic``, with the scenario file the worker loaded and its text."""
+    from pathlib import Path
+
+    record = deterministic(config, seed)
+    record["scenario_path"] = config.scenario
+    record["scenario_text"] = Path(config.scenario).read_text()
+    return record

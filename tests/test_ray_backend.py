@@ -274,3 +274,36 @@ def test_batch_survives_a_killed_worker_node(tmp_path, two_node_cluster, ray_env
     assert all(r["status"] == "ok" for r in records), [r["reason"] for r in records]
     retried = [r for r in records if r.get("retried_after")]
     assert retried and all(r["retried_after"].startswith("crashed") for r in retried)
+
+
+class _StartNotes:
+    """What ``episode_task`` tells the driver's tracker actor (``tracker.started.remote``)."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+        self.started = self
+
+    def remote(self, *args) -> None:
+        self.calls.append(args)
+
+
+def test_a_worker_without_the_drivers_scenario_file_loads_its_text(tmp_path, monkeypatch):
+    """An object set's scenario is a file in the driver's cache; a worker on another
+    machine (here: another cache folder, the driver's path gone) writes the same text into
+    its own cache and loads that."""
+    from station.evaluation.ray_backend import episode_task
+    from station.sim.object_sets import scenario_text_file
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "driver"))
+    text = (TESTS.parent / "station" / "scenarios" / "ycb.yaml").read_text()
+    driver_path = scenario_text_file(text)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "worker"))
+    shutil.rmtree(tmp_path / "driver")
+    job = {"method": "ours", "index": 0, "seed": 3, "visible_target": 0.5}
+    notes = _StartNotes()
+    kind, record = episode_task(FN + "scenario_echo", str(driver_path), job, [str(TESTS)],
+                                notes, 7, None, text)
+    assert kind == "record" and record["status"] == "ok", record
+    assert record["scenario_text"] == text
+    assert record["scenario_path"].startswith(str(tmp_path / "worker"))
+    assert notes.calls and notes.calls[0][0] == 7

@@ -158,11 +158,17 @@ def _log_warnings(path: str) -> None:
 
 
 def episode_task(spec: str, scenario: str | None, job: dict[str, Any], sys_path: list[str],
-                 tracker: Any, token: int,
-                 warnings_log: str | None = None) -> tuple[str, Any]:
+                 tracker: Any, token: int, warnings_log: str | None = None,
+                 scenario_text: str | None = None) -> tuple[str, Any]:
     """Body of one Ray task: ``("record", record)`` or ``("init_error", message)``. On the
-    driver's machine (where the batch folder is) log warnings go to ``warnings_log``."""
+    driver's machine (where the batch folder is) log warnings go to ``warnings_log``. A
+    worker on a machine without the driver's ``scenario`` file (an object set's scenario
+    lives in the driver's cache) loads the same ``scenario_text`` from its own cache."""
     limit_threads()
+    if scenario and scenario_text is not None and not os.path.isfile(scenario):
+        from station.sim.object_sets import scenario_text_file
+
+        scenario = str(scenario_text_file(scenario_text))
     if warnings_log and os.path.isdir(os.path.dirname(warnings_log)):
         _log_warnings(warnings_log)
     sys.path.extend(p for p in sys_path if p not in sys.path and os.path.isdir(p))
@@ -216,6 +222,9 @@ class RayPool:
         self.tracker: Any = None
         self.tasks: dict[Any, _Task] = {}
         self._sys_path = [os.path.abspath(p) for p in sys.path]  # '' is the driver's cwd
+        scenario = self.config.scenario  # its text travels with every task (remote workers)
+        self._scenario_text = (Path(scenario).read_text() if scenario and
+                               Path(scenario).is_file() else None)
         self._owns_session = False
         self.warnings_log: str | None = None  # set by run_batch: OUT/log.txt
         self._tokens = count()
@@ -280,7 +289,8 @@ class RayPool:
     def _submit(self, job: dict[str, Any], attempt: int, retried: str | None) -> None:
         task = _Task(job, attempt, next(self._tokens), retried)
         ref = self._remote.remote(self.config.episode_fn, self.config.scenario, job,
-                                  self._sys_path, self.tracker, task.token, self.warnings_log)
+                                  self._sys_path, self.tracker, task.token, self.warnings_log,
+                                  self._scenario_text)
         self.tasks[ref] = task
 
     def _slots(self) -> int:

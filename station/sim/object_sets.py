@@ -201,9 +201,15 @@ def scenario_file(scenario) -> Path:
     ``$XDG_CACHE_HOME/occgrasp/scenarios`` (default ``~/.cache``), written atomically."""
     from pydrake.common.yaml import yaml_dump_typed
 
+    return scenario_text_file(yaml_dump_typed(scenario))
+
+
+def scenario_text_file(text: str) -> Path:
+    """The content-addressed scenario file holding ``text`` (``scenario_file``), written
+    atomically when this machine lacks it: how a Ray worker on another machine gets the
+    driver's scenario."""
     from core.atomic_io import atomic_write_text
 
-    text = yaml_dump_typed(scenario)
     root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     digest = hashlib.sha256(text.encode()).hexdigest()[:16]
     path = root / "occgrasp" / "scenarios" / f"{digest}.yaml"
