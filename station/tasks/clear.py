@@ -73,6 +73,7 @@ from station.tasks.single import worker_library
 from station.truth.clear_judge import (
     in_bin,
     judge_attempt,
+    object_poses,
     object_positions,
     on_table,
     ungraspable_at_rest,
@@ -194,7 +195,13 @@ class _Round:
         self.end_kind: RoundEnd | None = None
         self.limit = config.max_attempts or 3 * config.objects
         self.final: dict[str, np.ndarray] = {}  # object positions after the last attempt
+        self.poses: dict = {}  # ... and their poses (RigidTransform)
         self.skip: list[str] = []
+
+    def observe(self, station: Station, plant_context) -> None:
+        """Where the objects are now (``final``, ``poses``)."""
+        self.final = object_positions(station, plant_context)
+        self.poses = object_poses(station, plant_context)
 
     def add(self, attempt: dict) -> None:
         self.attempts.append(attempt)
@@ -265,7 +272,7 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
     context = simulator.get_mutable_context()
     plant_ctx = station.plant.GetMyContextFromRoot(context)
     box = bin_box(station.plant, station.scene_graph, plant_ctx)
-    book.final = object_positions(station, plant_ctx)
+    book.observe(station, plant_ctx)
     while book.go_on(on_table(book.final, box)):
         if book.attempts:  # grasps that missed are not repeated until the cycle places one
             cycle.reset(cycle.GetMyContextFromRoot(context),
@@ -287,7 +294,7 @@ def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpe
             else:
                 book.finish(RoundEnd.NOTHING, f"nothing detected ({status.reason})")
             break
-        book.final = object_positions(station, plant_ctx)
+        book.observe(station, plant_ctx)
         judged = judge_attempt(start, book.final, box)
         target = status.observation.target if status.observation is not None else None
         book.add(attempt_entry(judged, status, target, time.perf_counter() - wall0,
@@ -336,7 +343,7 @@ def _oracle_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
     """Per attempt: a station from the current poses, the oracle's choice, the truth cycle."""
     station = build_station(scenario, scene)
     box = bin_box(station.plant, station.scene_graph)
-    book.final = object_positions(station, station.plant.CreateDefaultContext())
+    book.observe(station, station.plant.CreateDefaultContext())
     failed: dict[str, int] = {}
     placed = list(scene.objects)
     while book.go_on(on_table(book.final, box)):
@@ -358,7 +365,7 @@ def _oracle_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
             _diverged(book, err)
             break
         plant_ctx = station.plant.GetMyContextFromRoot(context)
-        book.final = object_positions(station, plant_ctx)
+        book.observe(station, plant_ctx)
         placed = placed_objects(station, plant_ctx)
         judged = judge_attempt(start, book.final, box)
         entry = attempt_entry(judged, status, target, time.perf_counter() - wall0,
@@ -397,7 +404,7 @@ def run_round(config: EpisodeConfig, seed: int) -> dict:
         "attempts": attempts, "picks": picks, "in_bin": binned,
         "left_on_table": {n: [round(float(v), 4) for v in book.final[n]] for n in left},
         "cleared": len(binned) / len(scene.objects),
-        "ungraspable": ungraspable_at_rest(scene.objects),
+        "ungraspable": ungraspable_at_rest({n: book.poses[n] for n in left}),
         "grasp_success_rate": picks / grasps if grasps else None,
         "executed": executed, "grasps": grasps, "skipped": len(attempts) - executed,
         "pick_success": cleared, "table_clear": cleared, "end_reason": book.end,

@@ -5,20 +5,20 @@ An attempt succeeds when exactly one object that was not in the bin before is in
 and no other object was lifted. ``collateral`` lists what else the attempt did: objects
 moved, lifted, or carried into the bin beside the one picked. An object is off the table
 once it is in the bin or has fallen below the table top; the table is clear when every
-object is off it. An object that no top-down grasp can hold in the pose it rests in at the
-start (``ungraspable_at_rest``: the cracker box lying flat is wider than the WSG opens) is
-counted per round, so that what was left can be told from what could not be taken.
+object is off it. An object left on the table in a pose no top-down grasp can hold
+(``ungraspable_at_rest``: the cracker box lying flat is wider than the WSG opens) is counted
+per round, so that what was left can be told from what could not be taken.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 
 import numpy as np
+from pydrake.math import RigidTransform
 
 from planning.cell_model import BinBox
 from station.sim.catalog import get_object
-from station.sim.scene_spec import PlacedObject
 from station.truth.oracle import top_down_graspable
 from station.truth.outcome import DISTURB_M, LIFT_M
 
@@ -27,10 +27,15 @@ PILED_ABOVE_RIM = 0.15  # m: an object this far above the bin's rim, within its 
 # on what is already in the bin (the arm's home pose is far from the bin: nothing held there)
 
 
-def ungraspable_at_rest(objects: Sequence[PlacedObject]) -> list[str]:
-    """Those of ``objects`` that no top-down grasp can hold in the pose they rest in, sorted."""
-    return sorted(o.name for o in objects if not top_down_graspable(get_object(o.name),
-                                                                    o.pose()))
+def ungraspable_at_rest(poses: Mapping[str, RigidTransform]) -> list[str]:
+    """Those of ``poses`` (object name -> pose) that no top-down grasp can hold in the pose
+    they rest in, sorted."""
+    return sorted(n for n, X in poses.items() if not top_down_graspable(get_object(n), X))
+
+
+def object_poses(station, plant_context) -> dict[str, RigidTransform]:
+    """World poses of the station's scene objects in ``plant_context``."""
+    return {n: station.object_pose(plant_context, n) for n in station.objects}
 
 
 def object_positions(station, plant_context) -> dict[str, np.ndarray]:

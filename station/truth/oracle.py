@@ -82,7 +82,10 @@ def _closing_options(info: ObjectInfo, X_WO: RigidTransform) -> list[tuple[np.nd
 
 def top_down_graspable(info: ObjectInfo, X_WO: RigidTransform) -> bool:
     """Whether a top-down grasp can hold the object resting in ``X_WO`` at all, whatever lies
-    around it: a horizontal axis (or an upright cylinder's diameter) the gripper opens over."""
+    around it: a horizontal box axis, or a cylinder's diameter (horizontal in any pose: across
+    its axis), that the gripper opens over."""
+    if info.shape == "cylinder":
+        return info.extents()[0] <= MAX_OPENING - FIT_MARGIN
     return any(width <= MAX_OPENING - FIT_MARGIN for _, width, _, _ in
                _closing_options(info, X_WO))
 
