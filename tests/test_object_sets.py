@@ -347,3 +347,40 @@ def test_a_model_without_contact_properties_gets_the_station_defaults(tmp_path):
         props = inspector.GetProximityProperties(gid)
         assert props.GetProperty("material", "coulomb_friction").dynamic_friction() == mu
         assert props.HasGroup("hydroelastic")
+
+
+def test_top_down_graspable_in_the_pose_an_object_rests_in(tmp_path):
+    """A box wider than the WSG opens on both horizontal axes (the cracker box lying flat)
+    cannot be held top-down; on its side it can; a can's diameter fits in any pose."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from station.sim.catalog import get_object
+    from station.sim.scenario import load_scenario, with_object_set
+    from station.truth.clear_judge import ungraspable_at_rest
+    from station.truth.oracle import top_down_graspable
+
+    write_sdf_object(tmp_path / "models", "wide_box", size=(0.21, 0.16, 0.06))
+    with_object_set(load_scenario(), str(write_set(tmp_path / "set.yaml",
+                                                   ["models/wide_box.sdf"])))
+    flat, on_side = RigidTransform([0.6, 0, 0.03]), RigidTransform(
+        RollPitchYaw(np.pi / 2, 0, 0), [0.6, 0, 0.08])
+    assert not top_down_graspable(get_object("wide_box"), flat)
+    assert top_down_graspable(get_object("wide_box"), on_side)
+    rolled = RigidTransform(RollPitchYaw(np.pi / 2, np.pi / 4, 0.3), [0.5, 0, 0.05])
+    assert top_down_graspable(get_object("soup_can"), rolled)
+    assert ungraspable_at_rest({"wide_box": flat, "soup_can": rolled}) == ["wide_box"]
+
+
+def test_clear_summary_counts_what_could_not_be_taken_per_object():
+    from station.evaluation.clear_summary import summarize_rounds, ungraspable_line
+
+    rounds = [{"objects": ["a", "b", "c", "d"], "n_objects": 4, "in_bin": ["a", "b", "c"],
+               "ungraspable": ["d"], "attempts": []},
+              {"objects": ["a", "b", "c", "d"], "n_objects": 4, "in_bin": ["a", "c"],
+               "ungraspable": ["d"], "attempts": []}]
+    m = summarize_rounds(rounds)
+    assert m["percent_cleared"] == 62.5 and m["percent_cleared_graspable"] == 83.33
+    assert m["ungraspable"] == 2
+    assert m["by_object"]["d"] == {"rounds": 2, "in_bin": 0, "ungraspable": 2}
+    assert m["by_object"]["b"] == {"rounds": 2, "in_bin": 1, "ungraspable": 0}
+    assert "d 2/2" in ungraspable_line(m)
