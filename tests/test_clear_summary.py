@@ -51,13 +51,13 @@ def test_clear_summary(tmp_path):
 
 
 def test_every_end_a_round_writes_has_its_kind():
-    """The end reasons ``clear_task._Round`` writes map onto ``END_KINDS``: the two modules
+    """The end reasons ``clear_task.Round`` writes map onto ``END_KINDS``: the two modules
     spell the texts apart, and a reworded end would otherwise count as ``other``."""
     from station.evaluation.clear_summary import end_kind
-    from station.tasks.clear import GRASPS_REFUSED, EpisodeConfig, _Round
+    from station.tasks.clear import GRASPS_REFUSED, EpisodeConfig, Round
 
     def ended(attempts: list[dict], left: list[str]) -> str:
-        book = _Round(EpisodeConfig(objects=2))
+        book = Round(EpisodeConfig(objects=2))
         for attempt in attempts:
             book.add(attempt)
         assert not book.go_on(left)

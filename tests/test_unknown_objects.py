@@ -187,17 +187,17 @@ def test_an_object_under_one_that_cannot_be_grasped_is_left_for_another(scenario
 
 @pytest.mark.slow  # ~30 s: a whole simulated round
 def test_clear_round_picks_an_object_no_template_explains(scenario):
-    from station.tasks.clear import EpisodeConfig, _perception_round, _Round
+    from station.tasks.clear import EpisodeConfig, Round, _perception_round
 
     spec = SceneSpec(0, ON_SIDE[0], [_on_side(*ON_SIDE)])
     config = EpisodeConfig(method="ours", objects=1)
-    book = _Round(config)
+    book = Round(config)
     _perception_round(config, scenario, spec, book)
     assert book.attempts and book.attempts[0]["target"] == "unknown", book.attempts
     assert book.attempts[0]["success"], book.attempts[0]["reason"]
     assert book.end == "table clear"
     without = dataclasses.replace(config, unknown_objects=False)
-    off = _Round(without)
+    off = Round(without)
     _perception_round(without, scenario, spec, off)
     assert not off.attempts and off.end.startswith("nothing detected")
 
@@ -217,10 +217,10 @@ def test_a_round_whose_objects_left_are_all_refused_says_so(scenario):
     lands on the other (raised onto its top, a pad would overlap too little of its own box),
     and their merged depth blob is wider than the gripper opens. The round ends naming what
     the planner refused, not as if nothing had been seen."""
-    from station.tasks.clear import GRASPS_REFUSED, EpisodeConfig, _perception_round, _Round
+    from station.tasks.clear import GRASPS_REFUSED, EpisodeConfig, Round, _perception_round
 
     config = EpisodeConfig(method="ours", objects=2, pushes=0)
-    book = _Round(config)
+    book = Round(config)
     _perception_round(config, scenario, _tea_boxes_side_by_side(), book)
     assert not any(a["executed"] for a in book.attempts), book.attempts
     assert book.end.startswith(GRASPS_REFUSED), book.end
@@ -232,10 +232,10 @@ def test_a_boxed_in_object_is_pushed_out_of_its_row_then_both_are_picked(scenari
     are all blocked by the neighbour, so the closed gripper slides the box along its long
     axis (``planning.push_planner``, from the sensed scene only), the camera looks again and
     the box is picked; then the other one. Real Drake physics and renders."""
-    from station.tasks.clear import EpisodeConfig, _perception_round, _Round
+    from station.tasks.clear import EpisodeConfig, Round, _perception_round
 
     config = EpisodeConfig(method="ours", objects=2)
-    book = _Round(config)
+    book = Round(config)
     _perception_round(config, scenario, _tea_boxes_side_by_side(), book)
     assert book.end == "table clear", (book.end, book.attempts)
     first = book.attempts[0]

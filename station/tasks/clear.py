@@ -48,7 +48,6 @@ import logging
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from enum import Enum
 
 import numpy as np
 
@@ -67,13 +66,13 @@ from station.tasks.attempts import (
     sensed_simulator,
     truth_attempt,
 )
+from station.tasks.clear_round import Round, RoundEnd
 from station.tasks.config import TaskConfig
 from station.tasks.methods import build_source, resolve_method, resolve_planner
 from station.tasks.single import worker_library
 from station.truth.clear_judge import (
     in_bin,
     judge_attempt,
-    object_poses,
     object_positions,
     on_table,
     ungraspable_at_rest,
@@ -163,71 +162,10 @@ def round_scene(config: EpisodeConfig, scenario: Scenario, seed: int) -> SceneSp
                           None, family, in_view=True)
 
 
-class RoundEnd(str, Enum):
-    """How a round ended (the record's ``end_kind``; ``end_reason`` is the message)."""
-
-    TABLE_CLEAR = "table clear"
-    FAILURES = "failed grasps in a row"
-    REFUSED = "grasps refused"
-    NOTHING = "nothing detected"
-    LIMIT = "attempt limit"
-    DIVERGED = "diverged"
-
-
-def _diverged(book: _Round, err: SimulationDiverged) -> None:
+def _diverged(book: Round, err: SimulationDiverged) -> None:
     book.finish(RoundEnd.DIVERGED, f"simulation diverged ({err})")
     log.error("clear-the-table round: %s; the round ends after %d attempts", book.end,
               len(book.attempts))
-
-
-class _Round:
-    """Bookkeeping of one round: attempts, the stop rule, the end reason, all from the
-    cycle's outcome (``placed``), never the judge's. An attempt that executed no grasp (its
-    plan failed) is no failed grasp: its object is skipped by the next looks until the
-    cycle places an object (``skip``); so is the object of a retry's look (after a missed
-    grasp) whose every grasp the planner refused."""
-
-    def __init__(self, config: EpisodeConfig) -> None:
-        self.config = config
-        self.attempts: list[dict] = []
-        self.failures = 0
-        self.end: str | None = None
-        self.end_kind: RoundEnd | None = None
-        self.limit = config.max_attempts or 3 * config.objects
-        self.final: dict[str, np.ndarray] = {}  # object positions after the last attempt
-        self.poses: dict = {}  # ... and their poses (RigidTransform)
-        self.skip: list[str] = []
-
-    def observe(self, station: Station, plant_context) -> None:
-        """Where the objects are now (``final``, ``poses``)."""
-        self.final = object_positions(station, plant_context)
-        self.poses = object_poses(station, plant_context)
-
-    def add(self, attempt: dict) -> None:
-        self.attempts.append(attempt)
-        if attempt["placed"]:
-            self.failures, self.skip = 0, []
-            return
-        if attempt["executed"]:
-            self.failures += 1
-        for name in (attempt["target"] if not attempt["executed"] else None,
-                     attempt.get("blocked")):
-            if name and name not in self.skip:
-                self.skip.append(name)
-
-    def finish(self, kind: RoundEnd, message: str) -> None:
-        """End the round: its kind and the message for the record."""
-        self.end_kind, self.end = kind, message
-
-    def go_on(self, left: list[str]) -> bool:
-        """Whether to attempt again (sets ``end`` when not)."""
-        if not left:
-            self.finish(RoundEnd.TABLE_CLEAR, "table clear")
-        elif self.failures >= self.config.max_failures:
-            self.finish(RoundEnd.FAILURES, f"{self.failures} consecutive failed attempts")
-        elif len(self.attempts) >= self.limit:
-            self.finish(RoundEnd.LIMIT, f"attempt limit ({self.limit})")
-        return self.end is None
 
 
 def unknown_grasper(scenario: Scenario):
@@ -263,7 +201,7 @@ def round_detector(config: EpisodeConfig, scenario: Scenario, station: Station):
 
 
 def _perception_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
-                      book: _Round) -> Station:
+                      book: Round) -> Station:
     """Every attempt in one simulator: reset the cycle, look, pick, judge."""
     station = build_station(scenario, scene)
     detector = round_detector(config, scenario, station)
@@ -339,7 +277,7 @@ def oracle_choice(station: Station, context, failures: dict[str, int],
 
 
 def _oracle_round(config: EpisodeConfig, scenario: Scenario, scene: SceneSpec,
-                  book: _Round) -> Station:
+                  book: Round) -> Station:
     """Per attempt: a station from the current poses, the oracle's choice, the truth cycle."""
     station = build_station(scenario, scene)
     box = bin_box(station.plant, station.scene_graph)
@@ -384,7 +322,7 @@ def run_round(config: EpisodeConfig, seed: int) -> dict:
     scenario = load_scenario(config.scenario)
     scene = round_scene(config, scenario, seed)
     scene_wall = time.perf_counter() - wall0
-    book = _Round(config)
+    book = Round(config)
     run = _oracle_round if method.truth else _perception_round
     station = run(config, scenario, scene, book)
     box = bin_box(station.plant, station.scene_graph)
