@@ -66,9 +66,9 @@ def test_round_settings(scenario):
 
 def test_round_stop_rule():
     """Two executed misses in a row end a round; a failed plan skips its object instead."""
-    from station.tasks.clear import EpisodeConfig, _Round
+    from station.tasks.clear import EpisodeConfig, Round
 
-    book = _Round(EpisodeConfig(objects=2))
+    book = Round(EpisodeConfig(objects=2))
     miss = {"success": False, "placed": False, "executed": True, "target": "a"}
     book.add(miss)
     book.add({"success": False, "placed": False, "executed": False, "target": "b"})  # refused
@@ -78,7 +78,7 @@ def test_round_stop_rule():
     book.add(miss)
     book.add(miss)
     assert not book.go_on(["b"]) and book.end == "2 consecutive failed attempts"
-    assert not _Round(EpisodeConfig(objects=2)).go_on([])
+    assert not Round(EpisodeConfig(objects=2)).go_on([])
 
 
 def test_an_attempt_is_one_grasp_by_default():
@@ -97,7 +97,7 @@ def test_a_retry_whose_grasps_were_all_refused_skips_its_object():
     grasp refused by the planner, is skipped by the next looks (cleared by a pick)."""
     from planning.pick_modes import PickStatus
     from station.tasks.attempts import attempt_entry, plan_failed
-    from station.tasks.clear import EpisodeConfig, _Round
+    from station.tasks.clear import EpisodeConfig, Round
 
     looks = ["HOME", "PERCEIVE", "PLAN", "APPROACH", "CLOSE", "RETREAT", "RESET", "PERCEIVE",
              "PLAN", "FAILED"]
@@ -119,7 +119,7 @@ def test_a_retry_whose_grasps_were_all_refused_skips_its_object():
     again = attempt_entry(judged, missed, "scissors", 1.0, 6.0)
     assert again["blocked"] is None and again["grasps"] == 2
     assert not entry["placed"] and not again["placed"]
-    book = _Round(EpisodeConfig(objects=3))
+    book = Round(EpisodeConfig(objects=3))
     book.add(entry)
     assert book.failures == 1 and book.skip == ["water_bottle"] and book.go_on(["a"])
     book.add({"success": True, "placed": True, "executed": True, "target": "scissors"})
@@ -130,9 +130,9 @@ def test_the_next_attempt_follows_the_cycle_not_the_judge():
     """The judge only scores: a grasp the cycle placed resets the skip list and the failure
     count even when the judge failed it (e.g. two objects went in together), and one the
     cycle did not place counts as a failure even when the judge found an object in the bin."""
-    from station.tasks.clear import EpisodeConfig, _Round
+    from station.tasks.clear import EpisodeConfig, Round
 
-    book = _Round(EpisodeConfig(objects=3))
+    book = Round(EpisodeConfig(objects=3))
     book.add({"success": False, "placed": False, "executed": False, "target": "b"})
     book.add({"success": False, "placed": True, "executed": True, "target": "a"})
     assert book.skip == [] and book.failures == 0
@@ -358,7 +358,7 @@ def test_a_diverging_simulation_ends_the_round_and_keeps_its_attempts(scenario):
     from pydrake.systems.analysis import Simulator
 
     from station.tasks.attempts import SimulationDiverged, advance_attempt
-    from station.tasks.clear import EpisodeConfig, _diverged, _Round
+    from station.tasks.clear import EpisodeConfig, _diverged, Round
     from station.tasks.single import build_episode_diagram
 
     station, _ = _rendered(scenario, [("cracker_box", (0.6, 0.0), 0.3),
@@ -372,7 +372,7 @@ def test_a_diverging_simulation_ends_the_round_and_keeps_its_attempts(scenario):
     state.SetAtIndex(body.floating_positions_start() + 4, float("nan"))  # the can's x
     with pytest.raises(SimulationDiverged, match="non-finite"):
         advance_attempt(simulator, cycle, 1.0)
-    book = _Round(EpisodeConfig(objects=2))
+    book = Round(EpisodeConfig(objects=2))
     book.add({"success": True, "placed": True, "executed": True, "target": "soda_can"})
     try:
         advance_attempt(simulator, cycle, 1.0)
@@ -406,10 +406,10 @@ def test_retries_and_pushes_are_config_fields_and_old_names_still_resume():
 def test_a_round_end_is_typed_and_the_summary_counts_the_type():
     """``end_kind`` (``RoundEnd``) is what the summary counts, whatever the message says."""
     from station.evaluation.clear_summary import END_KINDS, end_kind
-    from station.tasks.clear import EpisodeConfig, RoundEnd, _Round
+    from station.tasks.clear import EpisodeConfig, RoundEnd, Round
 
     assert {k.value for k in RoundEnd} == {kind for kind, _ in END_KINDS}
-    book = _Round(EpisodeConfig(objects=1))
+    book = Round(EpisodeConfig(objects=1))
     assert not book.go_on([]) and book.end_kind is RoundEnd.TABLE_CLEAR
     assert end_kind({"status": "ok", "end_kind": "diverged", "end_reason": "reworded"}) == \
         "diverged"
