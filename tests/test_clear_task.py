@@ -358,7 +358,7 @@ def test_a_diverging_simulation_ends_the_round_and_keeps_its_attempts(scenario):
     from pydrake.systems.analysis import Simulator
 
     from station.tasks.attempts import SimulationDiverged, advance_attempt
-    from station.tasks.clear import EpisodeConfig, _diverged, Round
+    from station.tasks.clear import EpisodeConfig, Round, _diverged
     from station.tasks.single import build_episode_diagram
 
     station, _ = _rendered(scenario, [("cracker_box", (0.6, 0.0), 0.3),
@@ -406,7 +406,7 @@ def test_retries_and_pushes_are_config_fields_and_old_names_still_resume():
 def test_a_round_end_is_typed_and_the_summary_counts_the_type():
     """``end_kind`` (``RoundEnd``) is what the summary counts, whatever the message says."""
     from station.evaluation.clear_summary import END_KINDS, end_kind
-    from station.tasks.clear import EpisodeConfig, RoundEnd, Round
+    from station.tasks.clear import EpisodeConfig, Round, RoundEnd
 
     assert {k.value for k in RoundEnd} == {kind for kind, _ in END_KINDS}
     book = Round(EpisodeConfig(objects=1))

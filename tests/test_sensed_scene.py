@@ -366,7 +366,7 @@ def test_the_tea_box_over_the_sponge_is_picked_at_the_first_grasp():
     """The whole camera-only attempt on dev round 5814's scene (real detector over every
     template, sensed planner, simulated grasp, judge): the first grasp takes the tea box
     into the bin (it slid out while the pad overlap was measured at the highest point)."""
-    from station.tasks.clear import EpisodeConfig, _perception_round, Round
+    from station.tasks.clear import EpisodeConfig, Round, _perception_round
 
     book = Round(EpisodeConfig(method="ours", objects=5, max_attempts=1))
     _perception_round(book.config, load_scenario(), _fixture_scene("scene_dev5814_clear.json"),
