@@ -6,8 +6,8 @@ Per method and per scene family (VGN / GIGA clutter-removal metrics):
   attempt whose plan failed executes no grasp: ``skipped``; an attempt that retried a
   missed grasp executed several: its ``grasps``; records without it count one);
 * ``percent_cleared``: 100 x objects in the bin at the end / objects, over all rounds;
-* ``percent_cleared_graspable``: the same over the objects some top-down grasp can hold in
-  the pose they rest in at the start (a record's ``ungraspable`` are left out of it);
+* ``percent_cleared_graspable``: the same without the objects a round left on the table in
+  a pose no top-down grasp can hold (its record's ``ungraspable``);
   ``by_object``: per object, the rounds it was in, how often it ended in the bin and how
   often it was ``ungraspable``: nothing is dropped silently;
 * ``picks_per_min``: 60 x successful picks / wall seconds of the rounds (one worker's rate);

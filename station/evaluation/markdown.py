@@ -241,7 +241,8 @@ def _headline_cells(r: Result) -> str:
     if r.kind == "clear":
         return "; ".join(f"`{m}` {v['grasp_success_rate']:.2f} per grasp, "
                          f"{v['percent_cleared']:.1f} % cleared" + (
-                             "" if not v.get("ungraspable") else
+                             "" if not v.get("ungraspable")
+                             or v.get("percent_cleared_graspable") is None else
                              f" ({v['percent_cleared_graspable']:.1f} % of the graspable; "
                              f"{v['ungraspable']} ungraspable at rest)")
                          for m, v in r.summary["methods"].items()

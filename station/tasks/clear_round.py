@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from station.truth.clear_judge import object_poses, object_positions
+from station.truth.clear_judge import object_poses, positions_of
 
 
 class RoundEnd(str, Enum):
@@ -42,8 +42,8 @@ class Round:
 
     def observe(self, station: Any, plant_context: Any) -> None:
         """Where the objects are now (``final``, ``poses``)."""
-        self.final = object_positions(station, plant_context)
         self.poses = object_poses(station, plant_context)
+        self.final = positions_of(self.poses)
 
     def add(self, attempt: dict) -> None:
         self.attempts.append(attempt)

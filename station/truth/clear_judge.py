@@ -40,8 +40,12 @@ def object_poses(station, plant_context) -> dict[str, RigidTransform]:
 
 def object_positions(station, plant_context) -> dict[str, np.ndarray]:
     """World positions of the station's scene objects in ``plant_context``."""
-    return {n: np.asarray(station.object_pose(plant_context, n).translation())
-            for n in station.objects}
+    return positions_of(object_poses(station, plant_context))
+
+
+def positions_of(poses: Mapping[str, RigidTransform]) -> dict[str, np.ndarray]:
+    """The translations of ``poses`` (object name -> pose)."""
+    return {n: np.asarray(X.translation()) for n, X in poses.items()}
 
 
 def in_bin(positions: Mapping[str, np.ndarray], box: BinBox) -> list[str]:
