@@ -33,6 +33,7 @@ from perception.gripper_model import GripperGeometry
 
 MAX_SHIFT = 0.03  # m across the fingers
 SHIFT_STEP = 0.002  # m between the offsets tried
+SLIDE_STEP = 0.01  # m between the alternative poses of ``widest_poses``
 WIDEST_TOL = 0.003  # m: offsets this close to the widest extent count as widest
 LINE_HALF = 0.004  # m: the points within this of a closing line measure its extent
 MIN_POINTS = 5
@@ -137,14 +138,26 @@ def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,
     the one nearest that point's offset unless the target narrows like a circle there (a
     can keeps its axis); then the closing axis is centred on the target's
     extent there. The width is at least ``width``."""
+    poses = widest_poses(X_WG, target_W, width, geometry, min_points, toward)
+    return poses[0] if poses else None
+
+
+def widest_poses(X_WG: np.ndarray, target_W: np.ndarray, width: float,
+                 geometry: GripperGeometry, min_points: int = MIN_POINTS,
+                 toward: np.ndarray | None = None,
+                 step: float = SLIDE_STEP) -> list[tuple[np.ndarray, float]]:
+    """``centre_on_target``'s pose first, then the other offsets of the same widest run
+    every ``step`` (m), nearest first: where a neighbour leans over the chosen place, the
+    jaws may still close on the target's widest part beside it (along a lying can's axis,
+    along a box). A target that narrows like a circle there (a standing can) keeps its axis:
+    no other pose. Empty when the target's points do not say."""
     X_WG = np.asarray(X_WG, float)
     pts = _above_tips(X_WG, target_W, geometry)
-    half = LINE_HALF
     offsets = np.arange(-MAX_SHIFT, MAX_SHIFT + 1e-9, SHIFT_STEP)
-    rows = [_extent(pts, float(dz), half, min_points) for dz in offsets]
+    rows = [_extent(pts, float(dz), LINE_HALF, min_points) for dz in offsets]
     known = [i for i, r in enumerate(rows) if r is not None]
     if not known or rows[len(offsets) // 2] is None:
-        return None
+        return []
     widest = max(rows[i][0] for i in known)
     best = max(known, key=lambda i: (rows[i][0], -abs(offsets[i])))
     lo = hi = best
@@ -154,15 +167,29 @@ def centre_on_target(X_WG: np.ndarray, target_W: np.ndarray, width: float,
             rows[hi + 1][0] >= widest - WIDEST_TOL:
         hi += 1
     dz = 0.5 * (offsets[lo] + offsets[hi])
-    row = _extent(pts, float(dz), half, min_points) or rows[best]
-    if toward is not None and not _narrows(pts - [0.0, 0.0, dz], row, min_points):
+    row = _extent(pts, float(dz), LINE_HALF, min_points) or rows[best]
+    round_here = _narrows(pts - [0.0, 0.0, dz], row, min_points)
+    if toward is not None and not round_here:
         aim = to_grasp_frame(X_WG, np.asarray(toward, float).reshape(1, 3))[0, 2]
         dz = float(offsets[lo + int(np.argmin(np.abs(offsets[lo:hi + 1] - aim)))])
-        row = _extent(pts, dz, half, min_points) or rows[best]
-    extent, middle = row
-    moved = X_WG.copy()
-    moved[:3, 3] = X_WG[:3, 3] + X_WG[:3, 0] * middle + X_WG[:3, 2] * dz
-    return moved, max(float(width), extent)
+    others = [] if round_here else sorted((float(o) for o in offsets[lo:hi + 1]),
+                                          key=lambda o: abs(o - dz))
+    out = []
+    for offset in _spaced([float(dz), *others], step):
+        extent, middle = _extent(pts, offset, LINE_HALF, min_points) or rows[best]
+        moved = X_WG.copy()
+        moved[:3, 3] = X_WG[:3, 3] + X_WG[:3, 0] * middle + X_WG[:3, 2] * offset
+        out.append((moved, max(float(width), extent)))
+    return out
+
+
+def _spaced(offsets: list[float], step: float) -> list[float]:
+    """``offsets`` in order, without those within ``step`` of one kept before them."""
+    kept: list[float] = []
+    for o in offsets:
+        if all(abs(o - k) >= step - 1e-9 for k in kept):
+            kept.append(o)
+    return kept
 
 
 def rounded_across(target_G: np.ndarray, geometry: GripperGeometry,

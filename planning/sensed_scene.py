@@ -25,7 +25,10 @@ centre, ``X_WO``, so that it does not pivot out of the pads), then the grasp as 
 unless the target narrows like a circle there (its chords centred on one axis) and the
 perceived jaws would close on a chord, also centred on it, more than
 ``max_chord_shortfall`` narrower than that widest part: where the axis is blocked, a can
-squeezed on a chord beside it turns out of the hand as it is lifted.
+squeezed on a chord beside it turns out of the hand as it is lifted. When both are refused,
+up to ``slides`` other places of that widest part 10 mm apart are tried, nearest first
+(``widest_poses``: beside a neighbour leaning over the chosen place; a standing can keeps
+its axis).
 """
 
 from __future__ import annotations
@@ -43,10 +46,10 @@ from perception.gripper_model import GripperGeometry, default_gripper
 from perception.scene_cloud import SceneCloud, voxel_downsample
 from planning.cloud_collision import HeightMap, ShapeSet, body_shapes, world_shapes
 from planning.grasp_centring import (
-    centre_on_target,
     chord_shortfall,
     rounded_across,
     to_grasp_frame,
+    widest_poses,
 )
 from planning.planning_scene import ARM, GRASP_FRAME, GRIPPER, KINDS, PlanningScene
 from planning.refusals import Refusal, Refused
@@ -65,6 +68,7 @@ class SensedSceneConfig:
     side_band: float = 0.25  # ... on each pad's side (its outer quarter of the width)
     centre: bool = True  # move each grasp onto the target's widest part first (fallback: as is)
     toward_centre: bool = True  # ... the widest offset nearest the target's estimated centre
+    slides: int = 6  # ... then (both refused) this many other widest offsets, nearest first
     max_chord_shortfall: float = 0.006  # m: the fallback's jaws close on at most this less
     raise_margin: float = 0.005  # m above the highest obstacle point under a jaw
     min_points: int = 5  # fewer foreign points than this in a volume are sensor noise
@@ -216,17 +220,15 @@ class SensedPlanningScene(PlanningScene):
                 f"{cfg.min_points}): it lies outside the cloud's crop box or its depth is "
                 "missing, so there is nothing to grasp or carry"))
         X_WG = np.asarray(candidate.X_WG, float)
-        poses = [(X_WG, float(candidate.width))]
         toward = self.X_WO.translation() if cfg.toward_centre else None
-        centred = centre_on_target(X_WG, self.cloud.target_points, candidate.width,
-                                   self.geometry, cfg.min_points, toward) if cfg.centre else None
-        if centred is not None:
-            poses.insert(0, centred)
+        widest = widest_poses(X_WG, self.cloud.target_points, candidate.width, self.geometry,
+                              cfg.min_points, toward) if cfg.centre else []
+        poses = [*widest[:1], (X_WG, float(candidate.width)), *widest[1:1 + cfg.slides]]
         first_why = None
-        for X, width in poses:
+        for k, (X, width) in enumerate(poses):
             checked, why = self._jaws(candidate, X, width)
-            if checked is not None and centred is not None and X is not centred[0]:
-                chord = self._chord(checked, centred[0])
+            if checked is not None and widest and k == 1:  # the pose as perceived
+                chord = self._chord(checked, widest[0][0])
                 if chord:  # the widest part's refusal code decides (a push may free it)
                     return None, Refused(first_why.code,
                                          f"{first_why}; as perceived, {chord}")

@@ -170,3 +170,21 @@ def test_a_chord_whose_end_is_hidden_is_taken_as_the_circles():
     hidden = can[(np.abs(can_G[:, 2] - 0.020) > 0.006) | (can_G[:, 0] < 0.005)]
     assert round_across(on, hidden, GRIPPER)
     assert 0.011 < chord_shortfall(on, beside, hidden, GRIPPER) < 0.016
+
+
+def test_widest_poses_slide_along_a_lying_can_nearest_first():
+    """Along a lying can every offset is as wide: ``centre_on_target``'s pose comes first,
+    then the others of the widest run 10 mm apart, nearest first, each on the can's axis
+    and as wide as its diameter; a standing can has no other widest offset."""
+    from planning.grasp_centring import SLIDE_STEP, widest_poses
+
+    X = top_down_frame(np.array([1.0, 0.0]), np.array([0.002, 0.0, 0.04]))
+    poses = widest_poses(X, lying_can(), 0.06, GRIPPER)
+    first, _ = centre_on_target(X, lying_can(), 0.06, GRIPPER)
+    assert np.array_equal(poses[0][0], first) and len(poses) >= 5
+    along = [p[1, 3] - first[1, 3] for p, _ in poses]
+    assert all(abs(b) >= abs(a) - 1e-9 for a, b in zip(along, along[1:], strict=False))
+    assert min(abs(a - b) for i, a in enumerate(along) for b in along[:i]) >= SLIDE_STEP - 1e-9
+    assert all(abs(p[0, 3]) < 0.003 and 0.062 < w < 0.07 for p, w in poses)
+    can = top_down_frame(np.array([1.0, 0.0]), np.array([0.004, 0.020, 0.095]))
+    assert len(widest_poses(can, standing_can(), 0.053, GRIPPER)) == 1
