@@ -16,6 +16,7 @@ end to end; otherwise the result lists the reason for each candidate.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -25,11 +26,19 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.trajectories import PiecewisePolynomial
 
 from perception.grasp import GraspCandidate
+from perception.gripper_model import default_gripper
 from planning.cell_model import bin_box
 from planning.ik import IkResult, cartesian_path, refine_pose_ik, solve_pose_ik
 from planning.planning_scene import PlanningScene
 from planning.refusals import Refusal, Refused, code_of
-from planning.tilted_grasps import arm_base_xy, lean_sign, leaned, out_of_reach
+from planning.tilted_grasps import (
+    arm_base_xy,
+    blocked,
+    lean_sign,
+    leaned,
+    out_of_reach,
+    tilted_sideways,
+)
 from planning.trajectory import joint_trajectory, path_trajectory, sample_configurations
 
 STAGES = ("pregrasp", "grasp", "lift", "place")
@@ -41,6 +50,7 @@ class PlannerConfig:
 
     pregrasp_offset: float = 0.10  # m back along the approach direction
     lift_height: float = 0.20  # m straight up (world z)
+    lift_along_approach: bool = False  # lift back along the approach instead (tilted grasps)
     drop_height: float = 0.25  # m: the object's bottom above the table when released
     bin_xy: tuple[float, float] | None = None  # None: the bin model's pose in the plant
     pos_tol: float = 0.003
@@ -62,6 +72,8 @@ class PlannerConfig:
     max_candidates: int = 8
     lean_angles: tuple[float, ...] = (math.radians(15.0), math.radians(25.0))  # see below
     max_leaned: int = 4  # candidates retried leaning when all failed top-down for reach
+    tilt_angles: tuple[float, ...] = (math.radians(20.0), math.radians(35.0))  # see below
+    max_tilted: int = 3  # candidates retried tilted sideways when blocked from above
 
 
 @dataclass
@@ -175,7 +187,9 @@ def grasp_poses(candidate: GraspCandidate, X_WO: RigidTransform, bin_xy: np.ndar
     R, p = X_WG.rotation(), X_WG.translation()
     approach = R.matrix()[:, 1]
     pregrasp = RigidTransform(R, p - config.pregrasp_offset * approach)
-    lift = RigidTransform(R, p + [0.0, 0.0, config.lift_height])
+    rise = (-config.lift_height * approach if config.lift_along_approach
+            else np.array([0.0, 0.0, config.lift_height]))
+    lift = RigidTransform(R, p + rise)
     turn = math.atan2(bin_xy[1], bin_xy[0]) - math.atan2(p[1], p[0]) + place_turn
     R_place = RotationMatrix.MakeZRotation(turn) @ R
     p_GO = (X_WG.inverse() @ X_WO).translation()
@@ -304,7 +318,10 @@ def plan_pick(scene: PlanningScene, candidates: list[GraspCandidate], q_start: n
     detector puts partly blocked "tight" grasps after all clear ones). First feasible wins;
     ranks in the result are indices into ``candidates``. When none is feasible, the first
     ``max_leaned`` that failed for reach are tried again leaning by each of ``lean_angles``
-    (``planning.tilted_grasps``).
+    (``planning.tilted_grasps``). Then the first ``max_tilted`` whose palm or gripper was
+    blocked are tried tilted sideways about their closing axis, both ways, by each of
+    ``tilt_angles``, lifted back out along their approach (the way they came in clear of
+    the neighbour) instead of straight up.
     """
     config = config or PlannerConfig()
     t0 = time.perf_counter()
@@ -327,4 +344,22 @@ def plan_pick(scene: PlanningScene, candidates: list[GraspCandidate], q_start: n
                     return PlanResult(outcome, failures, rank, time.perf_counter() - t0)
                 failures.append((rank, outcome.prefixed(
                     f"leaning {math.degrees(sign * angle):+.0f} deg: ")))
+    stuck = [(rank, candidates[rank]) for rank, why in failures if blocked(why)]
+    geometry = getattr(scene, "geometry", None) or default_gripper()
+    back_out = dataclasses.replace(config, lift_along_approach=True)
+    for rank, candidate in _unique_ranks(stuck)[:config.max_tilted]:
+        for angle in config.tilt_angles:
+            for signed in (angle, -angle):
+                outcome = plan_grasp(scene, tilted_sideways(candidate, signed, geometry),
+                                     q_start, back_out)
+                if isinstance(outcome, GraspPlan):
+                    return PlanResult(outcome, failures, rank, time.perf_counter() - t0)
+                failures.append((rank, outcome.prefixed(
+                    f"tilted {math.degrees(signed):+.0f} deg: ")))
     return PlanResult(None, failures, None, time.perf_counter() - t0)
+
+
+def _unique_ranks(pairs: list[tuple[int, GraspCandidate]]) -> list[tuple[int, GraspCandidate]]:
+    """``pairs`` without repeated ranks, in order."""
+    seen: set[int] = set()
+    return [p for p in pairs if not (p[0] in seen or seen.add(p[0]))]

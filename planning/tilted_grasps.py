@@ -8,6 +8,14 @@ to the direction from the base, through the grasp centre; where the closing axis
 radial component it tilts with it, and the grasp is raised so that the lower jaw's tip
 stays as high as it was. The planner tries leaning only after every candidate failed
 top-down for reach (``out_of_reach``), so a top-down grasp always wins.
+
+A grasp whose palm or gripper body meets a neighbour leaning over the target (``blocked``:
+the palm check, a blocked gripper at a stage pose, a collision on a path) can instead be
+tilted *sideways*: turned about its closing axis, so that the palm swings along the pads
+away from the neighbour. The pads keep their normal, so they close on the same two faces
+(a box's sides, a lying can's flanks), and the lift is still straight up; the grasp is
+raised so that the lowest fingertip corner stays as high as it was. Tried after every
+top-down and leaned candidate failed, both ways, by each of ``PlannerConfig.tilt_angles``.
 """
 
 from __future__ import annotations
@@ -20,10 +28,12 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RigidTransform, RotationMatrix
 
 from perception.grasp import GraspCandidate
+from perception.gripper_model import GripperGeometry
 from planning.refusals import Refusal, code_of
 
 MID_REACH = 0.6  # m from the base: lean outwards beyond it, inwards within it
 JAW_CLEARANCE = 0.01  # m on each side of the object across the jaws (for the raise)
+BLOCKED_ABOVE = (Refusal.PALM, Refusal.GRIPPER_BLOCKED, Refusal.COLLISION)
 
 
 def arm_base_xy(plant, plant_context, arm) -> np.ndarray:
@@ -59,3 +69,27 @@ def leaned(candidate: GraspCandidate, angle: float, base_xy: np.ndarray) -> Gras
     p = X.translation() + [0.0, 0.0, half * abs(closing[2])]
     return dataclasses.replace(candidate, X_WG=RigidTransform(R, p).GetAsMatrix4(),
                                source=f"{candidate.source}+lean{round(math.degrees(angle))}")
+
+
+def blocked(reason) -> bool:
+    """Whether a candidate's failure (a ``planning.refusals.Refused``) is the palm or the
+    gripper meeting something (``BLOCKED_ABOVE``): a sideways tilt may clear it. By code."""
+    return code_of(reason) in BLOCKED_ABOVE
+
+
+def tilted_sideways(candidate: GraspCandidate, angle: float,
+                    geometry: GripperGeometry) -> GraspCandidate:
+    """``candidate`` turned by ``angle`` (rad) about its closing axis (G.x) through the grasp
+    frame's origin, raised so that its lowest fingertip corner (``geometry``) is no lower
+    than before. The source gets a ``+tilt<deg>`` suffix."""
+    X = np.asarray(candidate.X_WG, dtype=float)
+    R = X[:3, :3] @ RotationMatrix.MakeXRotation(angle).matrix()
+    half = 0.5 * geometry.finger_width
+    corners = np.array([[0.0, geometry.fingertip_below, z] for z in (-half, half)])
+    lowest = float(np.min(corners @ X[:3, :3].T, axis=0)[2])
+    raise_by = max(0.0, lowest - float(np.min(corners @ R.T, axis=0)[2]))
+    out = X.copy()
+    out[:3, :3] = R
+    out[2, 3] += raise_by
+    return dataclasses.replace(candidate, X_WG=out,
+                               source=f"{candidate.source}+tilt{round(math.degrees(angle))}")
