@@ -1,4 +1,5 @@
-"""Leaning grasps beyond the top-down reach, on a real station and a simulated pick."""
+"""Leaning grasps beyond the top-down reach and grasps tilted sideways away from a neighbour,
+on a real station and a simulated pick."""
 
 from __future__ import annotations
 
@@ -9,14 +10,22 @@ import pytest
 from pydrake.math import RigidTransform
 
 from perception.grasp import GraspCandidate
+from perception.gripper_model import default_gripper
 from planning.grasp_planner import PlannerConfig, plan_grasp, plan_pick
 from planning.pick_modes import Mode
 from planning.planning_scene import PlanningScene
 from planning.refusals import Refusal, Refused
-from planning.tilted_grasps import arm_base_xy, lean_sign, leaned, out_of_reach
+from planning.tilted_grasps import (
+    arm_base_xy,
+    blocked,
+    lean_sign,
+    leaned,
+    out_of_reach,
+    tilted_sideways,
+)
 from station.sim.builder import build_station
 from station.sim.catalog import get_object
-from station.sim.scene_spec import SceneSpec
+from station.sim.scene_spec import PlacedObject, SceneSpec
 from station.testing import place, run_cycle, staged_scene
 from station.truth.oracle import top_down_rotation
 
@@ -93,3 +102,75 @@ def test_far_object_is_picked_leaning_into_the_bin(scenario):
     out = run_cycle(station, [_candidate(FAR)], target=TARGET, truth=True)
     assert out.mode == Mode.DONE.value, out.reason
     assert TARGET in out.in_bin, out.positions[TARGET]
+
+
+BOXED = "tea_box"  # 140 x 75 x 65 mm lying, its long side along world x
+WALL = "soda_can"  # standing beside the tea box's +x end: 122 mm tall
+BOX_XY = (0.6, 0.0)
+
+
+def _boxed_in():
+    """The tea box with the soda can standing 5 mm beyond its +x end."""
+    box = place(BOXED, BOX_XY)
+    half = 0.5 * get_object(BOXED).extents()
+    wall = get_object(WALL).extents()
+    stood = PlacedObject.from_pose(WALL, RigidTransform(
+        [BOX_XY[0] + half[0] + 0.005 + 0.5 * wall[0], BOX_XY[1], 0.5 * wall[2]]))
+    return staged_scene(box, stood)
+
+
+def _near_the_wall() -> GraspCandidate:
+    """A top-down grasp across the tea box 20 mm from its +x end: the fingers (25 mm wide)
+    clear the wall by 7 mm; the palm (73 mm across) would reach 11 mm into it."""
+    info = get_object(BOXED)
+    X = RigidTransform(top_down_rotation(np.array([0.0, 1.0])),
+                       [BOX_XY[0] + 0.5 * info.extents()[0] - 0.02, BOX_XY[1],
+                        info.resting_height()])
+    return GraspCandidate(X.GetAsMatrix4(), 1.0, float(info.extents()[1]), "test")
+
+
+def test_sideways_tilt_turns_about_the_closing_axis_and_keeps_the_fingertips_up():
+    geometry = default_gripper()
+    down = _near_the_wall()
+    out = tilted_sideways(down, math.radians(20), geometry)
+    assert np.allclose(out.X_WG[:3, 0], down.X_WG[:3, 0])  # the pads close the same way
+    assert out.X_WG[:3, 1] @ down.X_WG[:3, 1] == pytest.approx(math.cos(math.radians(20)))
+    half, tip = 0.5 * geometry.finger_width, geometry.fingertip_below
+
+    def lowest(X):
+        return min((X[:3, :3] @ [0.0, tip, z] + X[:3, 3])[2] for z in (-half, half))
+
+    assert lowest(out.X_WG) == pytest.approx(lowest(down.X_WG))
+    assert out.X_WG[2, 3] > down.X_WG[2, 3]  # raised: the turned finger's corner dips
+    assert out.source == "test+tilt20"
+    assert blocked(Refused(Refusal.PALM, "reworded")) and blocked(
+        Refused(Refusal.GRIPPER_BLOCKED, "x")) and blocked(Refused(Refusal.COLLISION, "x"))
+    assert not blocked(Refused(Refusal.JAW_ON_NEIGHBOUR, "x")) and not blocked("a plain str")
+
+
+def test_a_grasp_whose_palm_meets_a_standing_neighbour_is_planned_tilted_away(scenario):
+    station = build_station(scenario, _boxed_in())
+    scene = PlanningScene(station.diagram, station.plant, station.scene_graph,
+                          station.diagram.CreateDefaultContext(), station.object_body(BOXED))
+    q0 = scene.arm_positions()
+    top_down = plan_grasp(scene, _near_the_wall(), q0, PlannerConfig(restarts=2))
+    assert isinstance(top_down, str) and top_down.code is Refusal.GRIPPER_BLOCKED, top_down
+    assert WALL in top_down
+    assert not plan_pick(scene, [_near_the_wall()], q0,
+                         PlannerConfig(restarts=2, tilt_angles=())).success
+    result = plan_pick(scene, [_near_the_wall()], q0, PlannerConfig(restarts=2))
+    assert result.success, result.reason
+    assert "+tilt" in result.plan.candidate.source
+    approach = result.plan.poses.grasp.rotation().matrix()[:, 1]
+    assert approach[0] > 0.3  # tilted: the palm (up the approach) swung away from the wall
+    lift = result.plan.poses.lift.translation() - result.plan.poses.grasp.translation()
+    assert lift @ approach == pytest.approx(-PlannerConfig().lift_height)  # back out
+
+
+@pytest.mark.slow  # ~20 s: the whole simulated pick
+def test_a_tilted_grasp_picks_the_boxed_in_target_into_the_bin(scenario):
+    station = build_station(scenario, _boxed_in())
+    out = run_cycle(station, [_near_the_wall()], target=BOXED, truth=True)
+    assert out.mode == Mode.DONE.value, out.reason
+    assert BOXED in out.in_bin and WALL not in out.in_bin, out.positions
+    assert "+tilt" in out.status.grasp_source
