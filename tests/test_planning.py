@@ -137,11 +137,13 @@ def test_plan_pick_tries_candidates_in_rank_order_and_reports_reasons(bench):
     far = _top_down((2.0, 0.0), 0.3, score=0.9)
     blocked = dataclasses.replace(_target_grasp(), score=0.8)
     none = plan_pick(scene, [far, blocked], q0, config)
-    # top-down in rank order, then the one out of reach leaning (15 and 25 deg outwards)
-    assert not none.success and [r for r, _ in none.failures] == [0, 1, 0, 0]
+    # top-down in rank order, then the one out of reach leaning (15 and 25 deg outwards),
+    # then the blocked one tilted sideways (20 and 35 deg, both ways)
+    assert not none.success and [r for r, _ in none.failures] == [0, 1, 0, 0, 1, 1, 1, 1]
     assert "pregrasp" in none.failures[0][1] and "grasp" in none.failures[1][1]
-    assert [r.split(":")[0] for _, r in none.failures[2:]] == ["leaning +15 deg",
-                                                               "leaning +25 deg"]
+    assert [r.split(":")[0] for _, r in none.failures[2:]] == [
+        "leaning +15 deg", "leaning +25 deg", "tilted +20 deg", "tilted -20 deg",
+        "tilted +35 deg", "tilted -35 deg"]
     assert none.reason.startswith("no feasible grasp")
     free = _top_down(TARGET_XY, 0.25, score=0.1)
     found = plan_pick(scene, [far, blocked, free], q0, config)

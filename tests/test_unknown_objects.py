@@ -213,13 +213,15 @@ def _tea_boxes_side_by_side() -> SceneSpec:
 
 
 def test_a_round_whose_objects_left_are_all_refused_says_so(scenario):
-    """Two tea boxes side by side, touching, no pushes: a jaw of every grasp across either
-    lands on the other (raised onto its top, a pad would overlap too little of its own box),
-    and their merged depth blob is wider than the gripper opens. The round ends naming what
-    the planner refused, not as if nothing had been seen."""
+    """Two tea boxes side by side, touching, no pushes and no sideways tilts: a jaw of every
+    grasp across either lands on the other (raised onto its top, a pad would overlap too
+    little of its own box), and their merged depth blob is wider than the gripper opens. The
+    round ends naming what the planner refused, not as if nothing had been seen. (With the
+    default tilts a grasp of the merged blob tilted 20 deg plans and the round clears.)"""
     from station.tasks.clear import GRASPS_REFUSED, EpisodeConfig, Round, _perception_round
 
-    config = EpisodeConfig(method="ours", objects=2, pushes=0)
+    config = EpisodeConfig(method="ours", objects=2, pushes=0,
+                           pick={"planner": {"tilt_angles": ()}})
     book = Round(config)
     _perception_round(config, scenario, _tea_boxes_side_by_side(), book)
     assert not any(a["executed"] for a in book.attempts), book.attempts
