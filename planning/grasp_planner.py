@@ -344,10 +344,11 @@ def plan_pick(scene: PlanningScene, candidates: list[GraspCandidate], q_start: n
                     return PlanResult(outcome, failures, rank, time.perf_counter() - t0)
                 failures.append((rank, outcome.prefixed(
                     f"leaning {math.degrees(sign * angle):+.0f} deg: ")))
-    stuck = [(rank, candidates[rank]) for rank, why in failures if blocked(why)]
+    stuck = list(dict.fromkeys(rank for rank, why in failures if blocked(why)))  # in order
     geometry = getattr(scene, "geometry", None) or default_gripper()
     back_out = dataclasses.replace(config, lift_along_approach=True)
-    for rank, candidate in _unique_ranks(stuck)[:config.max_tilted]:
+    for rank in stuck[:config.max_tilted]:
+        candidate = candidates[rank]
         for angle in config.tilt_angles:
             for signed in (angle, -angle):
                 outcome = plan_grasp(scene, tilted_sideways(candidate, signed, geometry),
@@ -357,9 +358,3 @@ def plan_pick(scene: PlanningScene, candidates: list[GraspCandidate], q_start: n
                 failures.append((rank, outcome.prefixed(
                     f"tilted {math.degrees(signed):+.0f} deg: ")))
     return PlanResult(None, failures, None, time.perf_counter() - t0)
-
-
-def _unique_ranks(pairs: list[tuple[int, GraspCandidate]]) -> list[tuple[int, GraspCandidate]]:
-    """``pairs`` without repeated ranks, in order."""
-    seen: set[int] = set()
-    return [p for p in pairs if not (p[0] in seen or seen.add(p[0]))]

@@ -13,9 +13,11 @@ A grasp whose palm or gripper body meets a neighbour leaning over the target (``
 the palm check, a blocked gripper at a stage pose, a collision on a path) can instead be
 tilted *sideways*: turned about its closing axis, so that the palm swings along the pads
 away from the neighbour. The pads keep their normal, so they close on the same two faces
-(a box's sides, a lying can's flanks), and the lift is still straight up; the grasp is
-raised so that the lowest fingertip corner stays as high as it was. Tried after every
-top-down and leaned candidate failed, both ways, by each of ``PlannerConfig.tilt_angles``.
+(a box's sides, a lying can's flanks); the grasp is raised so that the lowest fingertip
+corner stays as high as it was, and the planner lifts it back out along its approach
+(``PlannerConfig.lift_along_approach``: straight up, the turned fingers graze the
+neighbour). Tried after every top-down and leaned candidate failed, both ways, by each of
+``PlannerConfig.tilt_angles``.
 """
 
 from __future__ import annotations
