@@ -39,3 +39,4 @@ scene:
   settle_seconds: 1.0
 arm_kp: [800.0, 800.0, 800.0, 800.0, 800.0, 800.0, 800.0]
 gripper_force_limit: 80.0
+gripper_kp: 200.0

@@ -181,7 +181,7 @@ def build_station(scenario: Scenario, scene: SceneSpec | None = None, meshcat=No
                                  desired_kp_gains=np.asarray(scenario.arm_kp)),
         controller_plant=controller_plant)
     wsg = builder.AddSystem(SchunkWsgPositionController(
-        default_force_limit=scenario.gripper_force_limit))
+        kp_command=scenario.gripper_kp, default_force_limit=scenario.gripper_force_limit))
     builder.Connect(plant.get_state_output_port(gripper), wsg.get_state_input_port())
     builder.Connect(wsg.get_generalized_force_output_port(),
                     plant.get_actuation_input_port(gripper))

@@ -82,6 +82,9 @@ class Scenario:
     seed: int = 7
     arm_kp: list[float] = field(default_factory=lambda: [800.0] * 7)
     gripper_force_limit: float = 80.0
+    # the WSG position controller's gain (N/m) on the opening error: closing on an object
+    # with the fingers commanded shut presses with min(gain x opening, force limit)
+    gripper_kp: float = 200.0
     visualization_publish_period: float = 1.0 / 32.0
     templates: str = ""  # template library folder for the perception methods ("": shipped)
     # the objects of its scenes: bundled | ycb | an object set file (station.sim.object_sets);
