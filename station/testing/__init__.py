@@ -35,6 +35,7 @@ from station.sim.camera_io import CameraFrame, capture
 from station.sim.catalog import get_object
 from station.sim.scenario import Scenario, load_scenario
 from station.sim.scene_spec import PlacedObject, SceneSpec
+from station.truth.clear_judge import object_positions
 
 
 def place(name: str, xy: Sequence[float], yaw: float = 0.0, lift: float = 0.0) -> PlacedObject:
@@ -194,8 +195,7 @@ def run_cycle(station: Station, source=None, *, target: str | None = None, plann
         status = cycle.GetOutputPort("status").Eval(cycle_ctx)
     plant_ctx = station.plant.GetMyContextFromRoot(context)
     box = bin_box(station.plant, station.scene_graph)  # inside the walls, below the rim
-    positions = {n: np.asarray(station.object_body(n).EvalPoseInWorld(plant_ctx).translation())
-                 for n in station.objects}
+    positions = object_positions(station, plant_ctx)  # the judge's object frames
     return CycleOutcome(status, positions, station, diagram, cycle, system, context,
                         sorted(n for n, p in positions.items() if box.contains(p, 0.0)))
 
