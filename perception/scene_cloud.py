@@ -11,6 +11,10 @@ With the matched features' pixels (``seeds``) the target is grown over the depth
 the smooth (discontinuity-free) pixels inside the outline that connect to the seeds, plus the
 edge pixels next to them that are not above them. That follows a tilted or leaning target,
 whose top is not one depth, and still stops at an occluder's edge.
+
+``SceneCloud.covered`` is the share of the outline's pixels nearer the camera than the
+target's top (the plane through the depth at the seeds, else ``target_depth``) by more than
+``COVER_MARGIN``: what lies on the target (or leans over it). None without an outline.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ SURFACE_MARGIN = 0.012  # m: nearer the camera than the target surface by more =
 EDGE_STEP = 0.004  # m (+ EDGE_RELATIVE x depth): a larger jump between neighbours is an edge
 EDGE_RELATIVE = 0.005
 OUTLINE_GROW = 6  # px the outline is grown by (homography error at its border)
+COVER_MARGIN = 0.015  # m: an outline pixel this much nearer than the target's surface is cover
 
 
 @dataclass(frozen=True)
@@ -41,6 +46,7 @@ class SceneCloud:
 
     points: np.ndarray
     target: np.ndarray  # (N,) bool
+    covered: float | None = None  # share of the target's outline something lies on (module)
 
     @property
     def target_points(self) -> np.ndarray:
@@ -150,13 +156,57 @@ def sense_cloud(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray, workspace: W
     lo, hi = np.asarray(workspace.lo), np.asarray(workspace.hi)
     inside = np.all((p >= lo) & (p <= hi), axis=1)
     p, cols, rows = p[inside], cols[inside], rows[inside]
+    region = outline_mask(target_outline, d.shape)
     if seeds is not None and len(seeds):
-        is_target = grown_target(d, target_outline, seeds)[rows, cols]
+        target_image = grown_target(d, target_outline, seeds)
     else:
-        is_target = outline_mask(target_outline, d.shape)[rows, cols]
+        target_image = region.copy()
         if target_depth is not None:
-            is_target &= d[rows, cols] >= target_depth - surface_margin
+            target_image &= d >= target_depth - surface_margin
+    is_target = target_image[rows, cols]
     target = voxel_downsample(p[is_target], voxel)
     foreign = voxel_downsample(p[~is_target], voxel)
     return SceneCloud(np.vstack([target, foreign]),
-                      np.r_[np.ones(len(target), bool), np.zeros(len(foreign), bool)])
+                      np.r_[np.ones(len(target), bool), np.zeros(len(foreign), bool)],
+                      cover_share(d, region, seeds, target_depth))
+
+
+def cover_share(depth: np.ndarray, region: np.ndarray, seeds: np.ndarray | None = None,
+                target_depth: float | None = None) -> float | None:
+    """Share of the valid pixels of ``region`` (the target's outline) nearer the camera than
+    the target's top by more than ``COVER_MARGIN``. The top is the plane fitted to the depth
+    at the ``seeds`` (the matched pixels, on the target's visible part: a tilted target's
+    own top is not cover, an object lying on it is, even where the grown target took it in),
+    else the depth ``target_depth``; None when neither is known or the region is empty."""
+    d = np.asarray(depth, np.float32)
+    valid = region & np.isfinite(d) & (d > 0)
+    if not valid.any():
+        return None
+    rows, cols = np.nonzero(valid)
+    top = _seed_plane(d, seeds, cols, rows)
+    if top is None:
+        if target_depth is None:
+            return None
+        top = np.full(len(rows), float(target_depth))
+    return float(np.count_nonzero(d[rows, cols] < top - COVER_MARGIN) / len(rows))
+
+
+def _seed_plane(d: np.ndarray, seeds: np.ndarray | None, cols: np.ndarray,
+                rows: np.ndarray) -> np.ndarray | None:
+    """Depth at pixels (``cols``, ``rows``) of the plane d = a u + b v + c fitted to the depth
+    at ``seeds`` (least squares, refitted once without residuals over ``COVER_MARGIN``);
+    None with fewer than 3 valid seeds."""
+    if seeds is None or not len(seeds):
+        return None
+    s = np.round(np.asarray(seeds, float).reshape(-1, 2)).astype(int)
+    s = s[(s[:, 0] >= 0) & (s[:, 0] < d.shape[1]) & (s[:, 1] >= 0) & (s[:, 1] < d.shape[0])]
+    z = d[s[:, 1], s[:, 0]] if len(s) else np.zeros(0)
+    ok = np.isfinite(z) & (z > 0)
+    A, z = np.c_[s[ok], np.ones(ok.sum())].astype(float), z[ok].astype(float)
+    if len(z) < 3:
+        return None
+    coef = np.linalg.lstsq(A, z, rcond=None)[0]
+    keep = np.abs(A @ coef - z) <= COVER_MARGIN
+    if keep.sum() >= 3:
+        coef = np.linalg.lstsq(A[keep], z[keep], rcond=None)[0]
+    return np.c_[cols, rows, np.ones(len(cols))] @ coef

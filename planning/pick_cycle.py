@@ -261,12 +261,17 @@ class PickCycle(LeafSystem):
         status = dataclasses.replace(status, candidate_rank=s.ranks[rank],
                                      grasp_source=result.plan.candidate.source)
         opening = result.plan.candidate.opening or self._config.open_width
+        squeeze = self._config.firm_squeeze
+        if squeeze > 0 and not self._config.firm_under_cover and scene.target_covered():
+            squeeze = 0.0  # a firm grip would carry what lies on the target along
         return s.to(Mode.APPROACH, t, plan=result.plan, traj=result.plan.approach, traj_t0=t,
-                    next_rank=rank + 1, status=status, gripper=opening)
+                    next_rank=rank + 1, status=status, gripper=opening, squeeze=squeeze)
 
     def _approach(self, s: CycleState, context, t: float) -> CycleState | None:
         if s.traj_done(t, self._config.settle):
-            return s.to(Mode.CLOSE, t, gripper=0.0)
+            status = dataclasses.replace(s.status,
+                                         firm_grips=s.status.firm_grips + (s.squeeze > 0))
+            return s.to(Mode.CLOSE, t, gripper=-s.squeeze, status=status)
         return None
 
     def _close(self, s: CycleState, context, t: float) -> CycleState | None:

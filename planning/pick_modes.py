@@ -57,6 +57,13 @@ class PickConfig:
     slip_fraction: float = 0.5  # LIFT misses when the opening shrank below this of CLOSE's
     max_retries: int = 2
     max_pushes: int = 0  # singulating pushes per cycle (planning.push_planner; sensed only)
+    # m the fingers are commanded past shut in CLOSE when nothing lies on the target (the
+    # planning scene's ``target_covered``): the WSG then presses kp x (opening + this), up
+    # to its force limit; 0: always commanded shut (``add_pick_cycle`` sets it from the
+    # scenario's ``gripper_firm_force``)
+    firm_squeeze: float = 0.0
+    firm_under_cover: bool = False  # squeeze even a target something lies on (clearing the
+    #                                 table: what comes along goes into the bin too)
     retry_distance: float = 0.015  # m: a new candidate this near a missed grasp is skipped ...
     retry_angle: float = 0.35  # rad: ... unless turned at least this much from it
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -109,6 +116,7 @@ class PickStatus:
     perceive_times: list[float] = field(default_factory=list)  # sim s of each PERCEIVE
     last_target: str | None = None  # the object the last PERCEIVE's detection names
     pushes: list[str] = field(default_factory=list)  # what each PUSH did (push_planner)
+    firm_grips: int = 0  # CLOSE entries that squeezed (PickConfig.firm_squeeze)
 
     @property
     def done(self) -> bool:
@@ -142,6 +150,7 @@ class CycleState:
     next_rank: int = 0  # first candidate not yet executed
     plan: GraspPlan | None = None
     grip_opening: float = 0.0  # measured opening when CLOSE ended
+    squeeze: float = 0.0  # m past shut CLOSE commands for the planned grasp (firm_squeeze or 0)
     missed: list[np.ndarray] = field(default_factory=list)  # X_WG of grasps that missed
     status: PickStatus = field(default_factory=lambda: PickStatus(Mode.HOME.value))
 

@@ -4,8 +4,8 @@ A planner is any callable ``planner(scene, candidates, q_start, config) -> PlanR
 
 * ``scene`` -- the ``PlanningScene`` of this PLAN (``SensedPlanningScene`` for every
   perception method: the robot, the static cell and the depth cloud; the ground-truth one
-  for the oracle), with ``grasp_check``, ``first_collision``, ``closest`` and the filtered
-  plant contexts;
+  for the oracle), with ``grasp_check``, ``first_collision``, ``closest``,
+  ``target_covered`` and the filtered plant contexts;
 * ``candidates`` -- the observation's candidates not yet tried, in the source's rank order;
 * ``q_start`` -- the arm's measured joints;
 * ``config`` -- the cycle's ``PlannerConfig`` (``PickConfig.planner``).

@@ -15,7 +15,7 @@ are filtered so that only what the robot can change is checked. Three filtered c
 from __future__ import annotations
 
 import numpy as np
-from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, Role
 from pydrake.math import RigidTransform
 from pydrake.multibody.tree import BodyIndex
 
@@ -27,6 +27,7 @@ GRIPPER = "wsg"
 GRASP_FRAME = "grasp_frame"
 PARK = RigidTransform([5.0, -5.0, -3.0])  # far from every fixture
 KINDS = ("free", "grasp", "carry")
+RESTING_GAP = 0.003  # m: an object this near the target and above it lies on it
 
 
 class PlanningScene:
@@ -49,6 +50,8 @@ class PlanningScene:
         gripper, objects, static = self._classify()
         target = plant.CollectRegisteredGeometries([self.target])
         env = _union(plant, objects + static + [self.target])
+        self._base = base  # unfiltered: what touches what (``target_covered``)
+        self._objects = objects
         self._roots = {}
         for kind in KINDS:
             ctx = base.Clone()
@@ -94,6 +97,24 @@ class PlanningScene:
             else:
                 static.append(body)
         return gripper, objects, static
+
+    def target_covered(self) -> bool:
+        """Whether another object lies on the target (ground truth): one within
+        ``RESTING_GAP`` of it whose closest point is above the target's (the direction
+        between them within 60 deg of vertical). A firm grip would lift it along."""
+        sg_ctx = self.diagram.GetSubsystemContext(self.scene_graph, self._base)
+        query = self.scene_graph.get_query_output_port().Eval(sg_ctx)
+        inspector = query.inspector()
+        target = set(inspector.GetGeometries(self.plant.GetBodyFrameIdOrThrow(
+            self.target.index()), Role.kProximity))
+        others = [g for body in self._objects for g in inspector.GetGeometries(
+            self.plant.GetBodyFrameIdOrThrow(body.index()), Role.kProximity)]
+        for a in target:
+            for b in others:
+                pair = query.ComputeSignedDistancePairClosestPoints(a, b)
+                if pair.distance < RESTING_GAP and -pair.nhat_BA_W[2] > 0.5:
+                    return True
+        return False
 
     def grasp_check(self, candidate: GraspCandidate) -> tuple[GraspCandidate | None, str]:
         """(candidate, "") to plan, or (None, why not): the ground-truth scene leaves every

@@ -16,6 +16,8 @@ Usage (the grasp source -- a detector, the oracle, a constant -- is the caller's
 
 from __future__ import annotations
 
+import dataclasses
+
 from pydrake.systems.framework import DiagramBuilder
 
 from perception.scene_cloud import Workspace
@@ -59,6 +61,11 @@ def add_pick_cycle(builder: DiagramBuilder, station, target_name: str | None = N
     controller's default applies).
     ``planner``: the cycle's ``planning.planner.GraspPlanner`` (default ``plan_pick``).
     """
+    scenario = station.scenario
+    config = config or PickConfig()
+    if scenario.gripper_firm_force > 0 and not config.firm_squeeze:
+        config = dataclasses.replace(
+            config, firm_squeeze=scenario.gripper_firm_force / scenario.gripper_kp)
     if station_system is None:
         station_system = station.diagram
         if station_system not in builder.GetSystems():

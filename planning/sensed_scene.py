@@ -72,6 +72,8 @@ class SensedSceneConfig:
     max_chord_shortfall: float = 0.006  # m: the fallback's jaws close on at most this less
     raise_margin: float = 0.005  # m above the highest obstacle point under a jaw
     min_points: int = 5  # fewer foreign points than this in a volume are sensor noise
+    max_cover: float = 0.02  # share of the target's outline seen covered above which
+    #                          something lies on it (``SceneCloud.covered``)
     extrude_step: float = 0.01  # m between the extruded copies of the target's points
     table_z: float = 0.0
 
@@ -142,6 +144,12 @@ class SensedPlanningScene(PlanningScene):
 
     def park_target(self, kind: str) -> None:
         """No target body is ever placed in a sensed scene."""
+
+    def target_covered(self) -> bool:
+        """Whether the camera sees something lying on the target: more than ``max_cover``
+        of its outline covered (``SceneCloud.covered``); also when that is unknown."""
+        covered = self.cloud.covered
+        return covered is None or covered > self.config.max_cover
 
     # -- PlanningScene queries --------------------------------------------------------------
     def _points(self, kind: str) -> tuple[str, str]:

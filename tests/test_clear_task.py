@@ -89,6 +89,7 @@ def test_an_attempt_is_one_grasp_by_default():
 
     assert pick_config(attempt_pick(EpisodeConfig())).max_retries == 0
     assert pick_config(attempt_pick(EpisodeConfig(retries=2))).max_retries == 2
+    assert pick_config(attempt_pick(EpisodeConfig())).firm_under_cover  # all goes in the bin
     assert attempt_pick(EpisodeConfig(pick={"max_retries": 1}))["max_retries"] == 1
 
 

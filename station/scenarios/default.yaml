@@ -40,3 +40,4 @@ scene:
 arm_kp: [800.0, 800.0, 800.0, 800.0, 800.0, 800.0, 800.0]
 gripper_force_limit: 80.0
 gripper_kp: 200.0
+gripper_firm_force: 0.0

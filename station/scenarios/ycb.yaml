@@ -7,3 +7,8 @@ object_set: ycb
 camera:
   width: 1280
   height: 960
+# The YCB boxes are heavy (the sugar box 0.514 kg): commanded shut, the WSG presses with
+# kp x opening (about 8 N on the sugar box's 39 mm side) and they slide out as they are
+# lifted. Where the camera sees nothing lying on the target (and always when clearing the
+# table), the fingers are commanded past shut to press with the 80 N force limit.
+gripper_firm_force: 80.0

@@ -85,6 +85,9 @@ class Scenario:
     # the WSG position controller's gain (N/m) on the opening error: closing on an object
     # with the fingers commanded shut presses with min(gain x opening, force limit)
     gripper_kp: float = 200.0
+    # N: where the camera sees nothing lying on the target, the fingers are commanded past
+    # shut to press with at least this (up to the force limit); 0: always commanded shut
+    gripper_firm_force: float = 0.0
     visualization_publish_period: float = 1.0 / 32.0
     templates: str = ""  # template library folder for the perception methods ("": shipped)
     # the objects of its scenes: bundled | ycb | an object set file (station.sim.object_sets);

@@ -117,6 +117,7 @@ def attempt_entry(judged: dict, status, target: str | None, wall: float, sim: fl
             "placed": placed(status),
             "grasp_source": status.grasp_source, "retries": int(status.retries),
             "candidates": int(status.n_candidates), "pushes": list(status.pushes),
+            "firm_grips": int(status.firm_grips),
             "perceive_wall_s": float(status.perceive_wall_s),
             "plan_wall_s": float(status.plan_wall_s), "wall_s": wall, "sim_s": sim}
 

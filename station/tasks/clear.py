@@ -123,9 +123,11 @@ def task_params(objects: int, retries: int = 0, pushes: int = PUSHES) -> dict:
 
 def attempt_pick(config: EpisodeConfig) -> dict:
     """The ``PickConfig`` overrides of an attempt: ``config.retries`` retries of a missed
-    grasp, ``config.pushes`` pushes (``config.pick`` may override them)."""
+    grasp, ``config.pushes`` pushes, and a firm grip (where the scenario has one) even on an
+    object something lies on, which then goes into the bin too (``config.pick`` may
+    override them)."""
     return {"max_retries": int(config.retries), "max_pushes": int(config.pushes),
-            **(config.pick or {})}
+            "firm_under_cover": True, **(config.pick or {})}
 
 
 def check_objects(objects: int) -> int:
