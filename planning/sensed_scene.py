@@ -266,8 +266,8 @@ class SensedPlanningScene(PlanningScene):
         for clearance in (cfg.wide_clearance, cfg.narrow_clearance):
             opening = min(self.open_width, width + 2.0 * clearance)
             if opening < width:
-                return None, Refused(Refusal.TOO_WIDE,
-                                     f"object {1000 * width:.0f} mm wider than the gripper")
+                return None, Refused(Refusal.TOO_WIDE, f"object {1000 * width:.0f} mm wide "
+                                     "across the jaws, wider than the gripper opens")
             lift, why = self._jaw_obstacles(X_WG, width, opening)
             if lift is None:
                 continue
