@@ -15,7 +15,6 @@ whose top is not one depth, and still stops at an occluder's edge.
 ``SceneCloud.covered`` is the share of the outline's pixels nearer the camera than the
 target's top (the plane through the depth at the seeds, else ``target_depth``) by more than
 ``COVER_MARGIN``: what lies on the target (or leans over it). None without an outline.
-``SceneCloud.footprint`` is the outline's narrowest width at the target's depth.
 """
 
 from __future__ import annotations
@@ -48,7 +47,6 @@ class SceneCloud:
     points: np.ndarray
     target: np.ndarray  # (N,) bool
     covered: float | None = None  # share of the target's outline something lies on (module)
-    footprint: float | None = None  # m: the outline's narrowest width at the target's depth
 
     @property
     def target_points(self) -> np.ndarray:
@@ -168,31 +166,9 @@ def sense_cloud(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray, workspace: W
     is_target = target_image[rows, cols]
     target = voxel_downsample(p[is_target], voxel)
     foreign = voxel_downsample(p[~is_target], voxel)
-    own = d[target_image & np.isfinite(d) & (d > 0)]
-    top = target_depth if target_depth is not None else (
-        float(np.median(own)) if len(own) else None)
     return SceneCloud(np.vstack([target, foreign]),
                       np.r_[np.ones(len(target), bool), np.zeros(len(foreign), bool)],
-                      cover_share(d, region, seeds, target_depth),
-                      outline_footprint(target_outline, K, X_WC, top))
-
-
-def outline_footprint(outline: np.ndarray | None, K: np.ndarray, X_WC: np.ndarray,
-                      depth: float | None) -> float | None:
-    """The short side (m) of the smallest world-xy rectangle around ``outline`` (pixels)
-    back-projected at camera depth ``depth``: how wide the target is across its narrowest
-    direction, occluded parts included (a template's outline is the whole face). None
-    without an outline or a depth."""
-    if outline is None or len(outline) < 3 or depth is None or not np.isfinite(depth):
-        return None
-    uv = np.asarray(outline, float).reshape(-1, 2)
-    K = np.asarray(K, float)
-    X = np.asarray(X_WC, float)
-    p_C = np.c_[(uv[:, 0] - K[0, 2]) / K[0, 0], (uv[:, 1] - K[1, 2]) / K[1, 1],
-                np.ones(len(uv))] * float(depth)
-    xy = np.ascontiguousarray((p_C @ X[:3, :3].T + X[:3, 3])[:, :2], np.float32)
-    (_, _), (w, h), _ = cv2.minAreaRect(xy)
-    return float(min(w, h))
+                      cover_share(d, region, seeds, target_depth))
 
 
 def cover_share(depth: np.ndarray, region: np.ndarray, seeds: np.ndarray | None = None,

@@ -72,8 +72,6 @@ class SensedSceneConfig:
     max_chord_shortfall: float = 0.006  # m: the fallback's jaws close on at most this less
     raise_margin: float = 0.005  # m above the highest obstacle point under a jaw
     min_points: int = 5  # fewer foreign points than this in a volume are sensor noise
-    footprint_margin: float = 0.01  # m: an outline this much wider than the gripper opens,
-    #                                 in every direction, is refused (SceneCloud.footprint)
     max_cover: float = 0.02  # share of the target's outline seen covered above which
     #                          something lies on it (``SceneCloud.covered``)
     extrude_step: float = 0.01  # m between the extruded copies of the target's points
@@ -229,11 +227,6 @@ class SensedPlanningScene(PlanningScene):
                 f"the detected target has {n_target} sensed points (fewer than "
                 f"{cfg.min_points}): it lies outside the cloud's crop box or its depth is "
                 "missing, so there is nothing to grasp or carry"))
-        footprint = self.cloud.footprint
-        if footprint is not None and footprint > self.open_width + cfg.footprint_margin:
-            return None, Refused(Refusal.TOO_WIDE, (
-                f"the target is {1000 * footprint:.0f} mm wide in every direction (its "
-                "outline), wider than the gripper opens"))
         X_WG = np.asarray(candidate.X_WG, float)
         toward = self.X_WO.translation() if cfg.toward_centre else None
         widest = widest_poses(X_WG, self.cloud.target_points, candidate.width, self.geometry,
