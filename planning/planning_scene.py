@@ -111,7 +111,10 @@ class PlanningScene:
             self.plant.GetBodyFrameIdOrThrow(body.index()), Role.kProximity)]
         for a in target:
             for b in others:
-                pair = query.ComputeSignedDistancePairClosestPoints(a, b)
+                try:
+                    pair = query.ComputeSignedDistancePairClosestPoints(a, b)
+                except RuntimeError:  # a shape pair Drake has no signed distance for
+                    continue
                 if pair.distance < RESTING_GAP and -pair.nhat_BA_W[2] > 0.5:
                     return True
         return False

@@ -70,3 +70,6 @@ def test_bad_scenario_inputs(tmp_path):
         load_scenario(bad)
     with pytest.raises(InputError, match="visible"):
         load_scenario(overrides="scene: {visible_fraction: [0.8, 0.2]}")
+    for grip in ("gripper_kp: 0.0", "gripper_force_limit: -1.0", "gripper_firm_force: -5.0"):
+        with pytest.raises(InputError, match="gripper_firm_force >= 0"):
+            load_scenario(overrides=grip)

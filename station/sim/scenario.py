@@ -121,6 +121,11 @@ def load_scenario(path: str | Path | None = None, overrides: str | None = None) 
     lo, hi = scenario.scene.visible_fraction
     if not 0.0 < lo <= hi <= 1.0:
         raise InputError(f"{path}: scene.visible_fraction must satisfy 0 < lo <= hi <= 1")
+    if not (scenario.gripper_kp > 0 and scenario.gripper_force_limit > 0
+            and scenario.gripper_firm_force >= 0):
+        raise InputError(f"{path}: gripper_kp and gripper_force_limit must be > 0 and "
+                         f"gripper_firm_force >= 0 (got {scenario.gripper_kp}, "
+                         f"{scenario.gripper_force_limit}, {scenario.gripper_firm_force})")
     return with_object_set(scenario, base=path.parent)
 
 
