@@ -14,17 +14,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from perception.detection import detect_candidates
-from perception.scene_cloud import COVER_MARGIN, cover_share, sense_cloud
-from perception.templates import TemplateLibrary
+from perception.scene_cloud import COVER_MARGIN, cover_share
 from planning.planning_scene import PlanningScene
-from planning.run_pick import station_workspace
-from planning.sensed_scene import SensedPlanningScene
 from station.sim.catalog import get_object
-from station.sim.cell import build_cell
-from station.sim.paths import DEFAULT_LIBRARY
 from station.sim.scenario import load_scenario
-from station.testing import capture_frame, place, run_cycle, staged_station
+from station.testing import place, run_cycle, sensed_scene, staged_station
 
 TARGET, ON_TOP = "cereal_box", "sponge"
 
@@ -38,19 +32,8 @@ def _stacked() -> list:
 
 def _scenes(objects):
     """(sensed planning scene from the camera with ``ours``' detection, truth scene)."""
-    scenario = load_scenario()
-    station = staged_station(*objects, target=TARGET, scenario=scenario)
-    frame = capture_frame(station)
-    det = detect_candidates(TemplateLibrary.load(DEFAULT_LIBRARY).get(TARGET), frame.color,
-                            frame.depth, frame.K, frame.X_WC, "ours")
-    d = det.diagnostics
-    assert d.get("target_outline"), det.reason
-    cloud = sense_cloud(frame.depth, frame.K, frame.X_WC, station_workspace(station),
-                        np.asarray(d["target_outline"]), d["target_depth"],
-                        seeds=np.asarray(d["target_pixels"]))
-    q0 = station.plant.GetDefaultPositions(station.arm)
-    cell = build_cell(scenario)
-    sensed = SensedPlanningScene(cell.diagram, cell.plant, cell.scene_graph, q0, cloud)
+    station = staged_station(*objects, target=TARGET)
+    sensed, _ = sensed_scene(station, TARGET)
     ctx = station.diagram.CreateDefaultContext()
     truth = PlanningScene(station.diagram, station.plant, station.scene_graph, ctx,
                           station.object_body(TARGET))

@@ -14,7 +14,6 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from perception.detection import detect_candidates
 from perception.grasp import GraspCandidate, GraspDetections
-from perception.scene_cloud import sense_cloud
 from perception.templates import TemplateLibrary
 from planning.cell_model import bin_box
 from planning.grasp_planner import GraspPlan, plan_grasp
@@ -25,11 +24,10 @@ from planning.run_pick import station_workspace
 from planning.sensed_scene import SensedPlanningScene
 from station.sim.builder import build_station
 from station.sim.catalog import get_object
-from station.sim.cell import build_cell
 from station.sim.paths import DEFAULT_LIBRARY
 from station.sim.scenario import load_scenario
 from station.sim.scene_spec import PlacedObject, SceneSpec
-from station.testing import capture_frame
+from station.testing import capture_frame, sensed_scene
 from station.truth.oracle import top_down_rotation
 
 TARGET, OCCLUDER = "mustard_bottle", "jello_box"
@@ -59,19 +57,9 @@ def _sensed(scenario, objects: list[PlacedObject], target: str, workspace=None, 
     from planning.sensed_scene import SensedSceneConfig
 
     station = build_station(scenario, SceneSpec(0, target, objects))
-    frame = capture_frame(station)
-    det = detect_candidates(TemplateLibrary.load(DEFAULT_LIBRARY).get(target), frame.color,
-                            frame.depth, frame.K, frame.X_WC, "ours")
-    assert det.diagnostics.get("target_outline"), det.reason
-    d = det.diagnostics
-    cloud = sense_cloud(frame.depth, frame.K, frame.X_WC, workspace or station_workspace(station),
-                        np.asarray(d["target_outline"]), d["target_depth"],
-                        seeds=np.asarray(d["target_pixels"]))
-    q0 = station.plant.GetDefaultPositions(station.arm)
-    cell = build_cell(scenario)  # what the sensed cycle plans in: no scene object
-    scene = SensedPlanningScene(cell.diagram, cell.plant, cell.scene_graph, q0, cloud,
-                                config=SensedSceneConfig(**config))
-    return station, scene, q0
+    scene, _ = sensed_scene(station, target, workspace=workspace,
+                            config=SensedSceneConfig(**config))
+    return station, scene, station.plant.GetDefaultPositions(station.arm)
 
 
 def _across(x: float) -> GraspCandidate:

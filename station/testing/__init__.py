@@ -6,6 +6,8 @@ the station.
 * ``capture_frame``: the camera's images of the scene; ``fix_inputs``: fix a system's input
   ports by name in a context; ``source_output``: evaluate a grasp source alone on the
   station's camera image;
+* ``sensed_scene``: the camera-only planning scene of the camera's frame, the target
+  detected as the sensed ``PickCycle`` would see it (for planner and grasp-check tests);
 * ``run_cycle``: the station + a grasp source (your LeafSystem, a method string, or fixed
   candidates / a ``GraspObservation``) + a ``PickCycle`` (your planner optional), simulated
   until the cycle ends or ``timeout`` simulated seconds; returns a ``CycleOutcome``.
@@ -65,6 +67,39 @@ def staged_station(*objects: PlacedObject, target: str | None = None,
 def capture_frame(station: Station) -> CameraFrame:
     """The camera's colour, depth and label images, K and X_WC of the scene as built."""
     return capture(station, station.diagram.CreateDefaultContext())
+
+
+def sensed_scene(station: Station, target: str | None = None, *, matcher: str = "ours",
+                 library: str | None = None, workspace=None, config=None):
+    """(``SensedPlanningScene``, the detections): ``target`` (default: the scene's) detected
+    by ``matcher`` with its template in ``library`` (default: the shipped one) on the
+    camera's frame, and the cloud sensed from it as the sensed ``PickCycle`` does
+    (``target_region``, ``sense_cloud``; ``workspace`` defaults to the station's), in the
+    static cell with the arm at its default joints; ``config``: a ``SensedSceneConfig``.
+    A detection without the target's outline is a ValueError giving its reason."""
+    from perception.detection import detect_candidates
+    from perception.observation import target_region
+    from perception.scene_cloud import sense_cloud
+    from perception.templates import TemplateLibrary
+    from planning.run_pick import station_workspace
+    from planning.sensed_scene import SensedPlanningScene
+    from station.sim.cell import build_cell
+    from station.sim.paths import DEFAULT_LIBRARY
+
+    target = target or station_target(station)
+    frame = capture_frame(station)
+    found = detect_candidates(TemplateLibrary.load(library or DEFAULT_LIBRARY).get(target),
+                              frame.color, frame.depth, frame.K, frame.X_WC, matcher)
+    obs = GraspObservation.from_detections(found)
+    if obs.outline is None:
+        raise ValueError(f"{target} detected without an outline: {found.reason}")
+    outline, seeds, depth = target_region(obs, frame.K, frame.X_WC)
+    cloud = sense_cloud(frame.depth, frame.K, frame.X_WC,
+                        workspace or station_workspace(station), outline, depth, seeds=seeds)
+    cell = build_cell(station.scenario)
+    q0 = station.plant.GetDefaultPositions(station.arm)
+    return SensedPlanningScene(cell.diagram, cell.plant, cell.scene_graph, q0, cloud,
+                               config=config), found
 
 
 def fix_inputs(system, context, **values) -> None:
