@@ -18,7 +18,8 @@ signed-distance queries of the robot's collision shapes at the points
 its open position to the object's edge must hold no foreign point (a jaw landing on or
 pinching an occluder), nothing foreign may lie between the jaws, and the palm must be clear.
 It chooses the opening (wide, else narrow) and raises the grasp over a low obstacle under a
-jaw while the pads still overlap the target, unless its top is round across the jaws.
+jaw or the palm while the pads still hold the target (``planning.jaw_clearance``: on a round
+top, the fingertips stay below its widest part).
 It first tries the grasp moved onto the target's widest part (``planning.grasp_centring``: a
 can's axis, not a chord beside it; along a box, the place nearest the target's estimated
 centre, ``X_WO``, so that it does not pivot out of the pads), then the grasp as perceived,
@@ -45,12 +46,8 @@ from perception.grasp import GraspCandidate
 from perception.gripper_model import GripperGeometry, default_gripper
 from perception.scene_cloud import SceneCloud, voxel_downsample
 from planning.cloud_collision import HeightMap, ShapeSet, body_shapes, world_shapes
-from planning.grasp_centring import (
-    chord_shortfall,
-    rounded_across,
-    to_grasp_frame,
-    widest_poses,
-)
+from planning.grasp_centring import chord_shortfall, to_grasp_frame, widest_poses
+from planning.jaw_clearance import jaw_obstacles, lower_side_top
 from planning.planning_scene import ARM, GRASP_FRAME, GRIPPER, KINDS, PlanningScene
 from planning.refusals import Refusal, Refused
 
@@ -66,6 +63,8 @@ class SensedSceneConfig:
     jaw_margin: float = 0.004  # m grown around each jaw's swept volume
     min_overlap: float = 0.012  # m of pad below the target's top when raised over an obstacle,
     side_band: float = 0.25  # ... on each pad's side (its outer quarter of the width)
+    round_reach: float = 0.004  # m of fingertip below a round target's widest part, raised
+    palm_raise: bool = True  # raise the grasp over what lies under the palm (as over a jaw)
     centre: bool = True  # move each grasp onto the target's widest part first (fallback: as is)
     toward_centre: bool = True  # ... the widest offset nearest the target's estimated centre
     slides: int = 6  # ... then (both refused) this many other widest offsets, nearest first
@@ -280,84 +279,15 @@ class SensedPlanningScene(PlanningScene):
 
     def _jaw_obstacles(self, X_WG: np.ndarray, width: float,
                        opening: float) -> tuple[float | None, Refused | str]:
-        """(how far to raise the grasp, "") for a clear or raisable grasp, else (None, why)."""
-        cfg, g = self.config, self.geometry
-        foreign = to_grasp_frame(X_WG, self.cloud.foreign_points)
-        target = to_grasp_frame(X_WG, self.cloud.target_points)
-        across = np.abs(foreign[:, 2]) <= 0.5 * g.finger_width + cfg.jaw_margin
-        tip, root = g.fingertip_below, g.fingertip_below - g.finger_length
-        along = (foreign[:, 1] <= tip + cfg.jaw_margin) & (foreign[:, 1] >= root)
-        x = np.abs(foreign[:, 0])
-        swept = across & along & (x >= 0.5 * width) & (x <= 0.5 * opening + g.finger_thickness
-                                                       + cfg.jaw_margin)
-        between = (np.abs(foreign[:, 2]) <= 0.5 * g.finger_width) & along & (x < 0.5 * width)
-        own = across & self._under_target(foreign, target)
-        swept &= ~own
-        between &= ~own
-        palm_half = 0.5 * np.asarray(g.palm_size)
-        all_local = np.vstack([foreign, target])
-        palm = ((np.abs(all_local[:, 0]) <= palm_half[0])
-                & (np.abs(all_local[:, 2]) <= palm_half[2])
-                & (all_local[:, 1] <= -g.palm_depth + cfg.jaw_margin)
-                & (all_local[:, 1] >= -g.palm_depth - 2 * palm_half[1]))
-        if palm.sum() >= cfg.min_points:
-            return None, Refused(Refusal.PALM, "the palm would hit sensed points")
-        if between.sum() >= cfg.min_points:
-            return None, Refused(Refusal.BETWEEN_JAWS, "something foreign lies between the jaws")
-        if swept.sum() < cfg.min_points:
-            return 0.0, ""
-        # Raise the fingertips over the highest obstacle point in the swept volume (the
-        # smallest G.y is the highest), while the pads still overlap the target's top.
-        highest = float(np.sort(foreign[swept, 1])[cfg.min_points - 1])
-        lift = tip - highest + cfg.raise_margin
-        overlap = tip - lift - self._lower_side_top(target, width)
-        if overlap < cfg.min_overlap:
-            pad = (f"a pad would overlap the target only {1000 * overlap:.0f} mm on its side"
-                   if overlap > 0 else f"a pad would stay {-1000 * overlap:.0f} mm above the "
-                   "target on its side")
-            return None, Refused(Refusal.JAW_ON_NEIGHBOUR, (
-                f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above its "
-                f"fingertip (raised, {pad})"))
-        if rounded_across(target, g, cfg.min_points):
-            return None, Refused(Refusal.JAW_ON_NEIGHBOUR, (
-                f"a jaw lands on sensed points {1000 * (tip - highest):.0f} mm above its "
-                "fingertip, and raised the pads would squeeze the round target above its "
-                "widest part"))
-        return lift, ""
+        """(how far to raise the grasp, "") for a clear or raisable grasp, else (None, why):
+        ``planning.jaw_clearance.jaw_obstacles`` at ``X_WG``."""
+        return jaw_obstacles(to_grasp_frame(X_WG, self.cloud.foreign_points),
+                             to_grasp_frame(X_WG, self.cloud.target_points), width, opening,
+                             self.geometry, self.config, X_WG[2, 3] - self.config.table_z)
 
     def _lower_side_top(self, target: np.ndarray, width: float) -> float:
-        """The target's top (grasp frame: smallest G.y) where a pad meets it, on the side
-        where it is lower: of its points between the jaws (in the fingers' band), the
-        highest within the outer ``side_band`` of the width on each side, the lower of the
-        two. A side with fewer than ``min_points`` there counts the highest point between
-        the jaws (as does a target seen between them on neither side). On a box tilted or
-        stepped across the jaws, raising the grasp over a neighbour may leave the pad on its
-        low side above the box although the other pad overlaps the high side well: the box
-        squeezes out as it is lifted."""
-        cfg, g = self.config, self.geometry
-        between = target[(np.abs(target[:, 0]) < 0.5 * width)
-                         & (np.abs(target[:, 2]) <= 0.5 * g.finger_width)]
-        if not len(between):
-            return 0.0
-        top = float(between[:, 1].min())
-        sides = [between[side * between[:, 0] > (0.5 - cfg.side_band) * width, 1]
-                 for side in (-1.0, 1.0)]
-        return max((float(y.min()) if len(y) >= cfg.min_points else top) for y in sides)
-
-    def _under_target(self, foreign: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Mask of the foreign points (grasp frame) inside the span the target's points cover
-        along the closing axis within the jaws' band and below its highest point there: within
-        the band (the caller's ``across``) they can only be the target's own side. The
-        detection marks the face the template shows (its mapped outline); seen obliquely, away
-        from the image centre, the walls below that face fall outside the outline. Anything
-        on top of the target stays foreign, and so does anything beside it."""
-        cfg, g = self.config, self.geometry
-        band = target[np.abs(target[:, 2]) <= 0.5 * g.finger_width + cfg.jaw_margin]
-        if len(band) < cfg.min_points:
-            return np.zeros(len(foreign), bool)
-        lo, hi, top = band[:, 0].min(), band[:, 0].max(), band[:, 1].min()
-        return ((foreign[:, 0] >= lo - cfg.jaw_margin) & (foreign[:, 0] <= hi + cfg.jaw_margin)
-                & (foreign[:, 1] > top + cfg.jaw_margin))
+        """``planning.jaw_clearance.lower_side_top`` of the target (grasp frame)."""
+        return lower_side_top(target, width, self.geometry, self.config)
 
     def set_opening(self, opening: float) -> None:
         """Put the fingers at ``opening`` in every copy."""

@@ -21,6 +21,7 @@ def test_ours_picks_the_occluded_target_into_the_bin():
     assert record["pick_success"], record["reason"]
     assert record["detection_success"] is True
     assert record["failure"] is None and record["looks"] >= 1
+    assert len(record["misses"]) == record["retries"]  # each retried grasp says how it missed
     assert not record["occluder_lifted"]
     assert record["stages"]["perceive"]["grasps"] > 0
 

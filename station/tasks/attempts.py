@@ -116,6 +116,7 @@ def attempt_entry(judged: dict, status, target: str | None, wall: float, sim: fl
             "collateral": judged["collateral"], "final_mode": status.mode,
             "placed": placed(status),
             "grasp_source": status.grasp_source, "retries": int(status.retries),
+            "misses": list(status.misses),
             "candidates": int(status.n_candidates), "pushes": list(status.pushes),
             "firm_grips": int(status.firm_grips),
             "perceive_wall_s": float(status.perceive_wall_s),

@@ -72,7 +72,8 @@ def capture_frame(station: Station) -> CameraFrame:
 def sensed_scene(station: Station, target: str | None = None, *, matcher: str = "ours",
                  library: str | None = None, workspace=None, config=None):
     """(``SensedPlanningScene``, the detections): ``target`` (default: the scene's) detected
-    by ``matcher`` with its template in ``library`` (default: the shipped one) on the
+    by ``matcher`` with its template in ``library`` (default: the scenario's ``templates``,
+    else the shipped library) on the
     camera's frame, and the cloud sensed from it as the sensed ``PickCycle`` does
     (``target_region``, ``sense_cloud``; ``workspace`` defaults to the station's), in the
     static cell with the arm at its default joints; ``config``: a ``SensedSceneConfig``.
@@ -88,7 +89,8 @@ def sensed_scene(station: Station, target: str | None = None, *, matcher: str = 
 
     target = target or station_target(station)
     frame = capture_frame(station)
-    found = detect_candidates(TemplateLibrary.load(library or DEFAULT_LIBRARY).get(target),
+    library = library or station.scenario.templates or DEFAULT_LIBRARY
+    found = detect_candidates(TemplateLibrary.load(library).get(target),
                               frame.color, frame.depth, frame.K, frame.X_WC, matcher)
     obs = GraspObservation.from_detections(found)
     if obs.outline is None:
