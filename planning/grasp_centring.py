@@ -196,9 +196,8 @@ def rounded_across(target_G: np.ndarray, geometry: GripperGeometry,
                    min_points: int = MIN_POINTS) -> bool:
     """Whether the target's top falls away on both sides of the closing axis (a can lying
     across the jaws, not a box): the median height of its points in the outer quarters of
-    its extent in the finger band lies below the median of the middle half on both sides,
-    by more than ``ROUND_DROP`` x half that extent on average (a can seen from one side
-    shows less of its far flank; a tilted box's top falls away on one side only)."""
+    its extent in the finger band lies more than ``ROUND_DROP`` x half that extent below the
+    median of the middle half, on both sides."""
     band = target_G[np.abs(target_G[:, 2]) <= 0.5 * geometry.finger_width]
     if len(band) < 3 * min_points:
         return False
@@ -209,5 +208,4 @@ def rounded_across(target_G: np.ndarray, geometry: GripperGeometry,
     if min(int(m.sum()) for m in parts) < min_points:
         return False
     left, middle, right = (float(np.median(y[m])) for m in parts)
-    drops = (left - middle, right - middle)  # G.y points down
-    return min(drops) > 0.0 and 0.5 * sum(drops) > ROUND_DROP * 2.0 * quarter
+    return min(left, right) - middle > ROUND_DROP * 2.0 * quarter  # G.y points down

@@ -4,12 +4,18 @@ Points are in the grasp frame G (``planning.grasp_centring.to_grasp_frame``): x 
 closing axis, y along the approach (down into the object, so a smaller y is higher), z across
 the fingers. ``jaw_obstacles`` looks at the volume each finger sweeps from its open position
 to the object's edge, the space between the jaws and the palm's box. A low obstacle under a
-jaw, or under the palm, is cleared by raising the grasp while the pads still hold the target:
+jaw is cleared by raising the grasp while the pads still overlap the top of the target's
+lower side by ``min_overlap``. Two options of ``SensedSceneConfig``, off by default:
 
-* on a flat-sided target they overlap the top of its lower side by ``min_overlap``;
-* on a target whose top is round across the jaws (``planning.grasp_centring.rounded_across``:
-  a can lying across them) the fingertips stay ``round_reach`` below its widest part, its
-  top less half its width: squeezed above that, it turns out of the hand as it is lifted.
+* ``palm_raise``: raise it so over foreign points under the palm too (the target's own top
+  under the palm means the grasp is as deep as the target allows: always refused);
+* ``round_reach``: raise a target whose top is round across the jaws
+  (``planning.grasp_centring.rounded_across``: a can lying across them) while the
+  fingertips stay that far below its widest part (``round_widest``); by default such a
+  target is not raised over: squeezed above its widest part, it turns out of the hand.
+
+Neither is on by default: docs/measurement_history.md (2026-12-24, sixth stop) has what they
+did on `dev` and `test` seeds.
 """
 
 from __future__ import annotations
@@ -64,6 +70,9 @@ def jaw_obstacles(foreign: np.ndarray, target: np.ndarray, width: float, opening
                if overlap > 0 else f"a pad would stay {-1000 * overlap:.0f} mm above the "
                "target on its side")
         return None, Refused(code, f"{what} (raised, {pad})")
+    if rounded_across(target, g, cfg.min_points) and cfg.round_reach is None:
+        return None, Refused(code, f"{what}, and raised the pads would squeeze the round "
+                             "target above its widest part")
     if rounded_across(target, g, cfg.min_points):
         reach = tip - lift - round_widest(target, width, g, table_y)
         if reach < cfg.round_reach:

@@ -18,8 +18,8 @@ signed-distance queries of the robot's collision shapes at the points
 its open position to the object's edge must hold no foreign point (a jaw landing on or
 pinching an occluder), nothing foreign may lie between the jaws, and the palm must be clear.
 It chooses the opening (wide, else narrow) and raises the grasp over a low obstacle under a
-jaw or the palm while the pads still hold the target (``planning.jaw_clearance``: on a round
-top, the fingertips stay below its widest part).
+jaw while the pads still hold the target, unless its top is round across the jaws
+(``planning.jaw_clearance``, which can also raise it over what lies under the palm).
 It first tries the grasp moved onto the target's widest part (``planning.grasp_centring``: a
 can's axis, not a chord beside it; along a box, the place nearest the target's estimated
 centre, ``X_WO``, so that it does not pivot out of the pads), then the grasp as perceived,
@@ -63,8 +63,9 @@ class SensedSceneConfig:
     jaw_margin: float = 0.004  # m grown around each jaw's swept volume
     min_overlap: float = 0.012  # m of pad below the target's top when raised over an obstacle,
     side_band: float = 0.25  # ... on each pad's side (its outer quarter of the width)
-    round_reach: float = 0.004  # m of fingertip below a round target's widest part, raised
-    palm_raise: bool = True  # raise the grasp over what lies under the palm (as over a jaw)
+    round_reach: float | None = None  # m of fingertip below a round top's widest part when
+    #                                   raised over an obstacle (None: a round top is not)
+    palm_raise: bool = False  # raise the grasp over foreign points under the palm as well
     centre: bool = True  # move each grasp onto the target's widest part first (fallback: as is)
     toward_centre: bool = True  # ... the widest offset nearest the target's estimated centre
     slides: int = 6  # ... then (both refused) this many other widest offsets, nearest first

@@ -1,6 +1,7 @@
-"""Raising a grasp over what lies under a jaw or the palm, while the pads still hold the
-target: on points sampled from a box top and a can lying on the table, with low sensed
-patches beside them (``planning.jaw_clearance``)."""
+"""Raising a grasp over what lies under a jaw or (``palm_raise``) the palm, while the pads
+still hold the target, and a round top raised only with ``round_reach``: on points sampled
+from a box top and a can lying on the table, with low sensed patches beside them
+(``planning.jaw_clearance``)."""
 
 from __future__ import annotations
 
@@ -35,32 +36,35 @@ def test_a_low_patch_under_the_palm_raises_a_box_grasp_over_it():
     """The palm's underside is 72.5 mm above the grasp frame: a patch 80 mm above it (beside
     the jaws, above the finger roots) lifts the grasp 16.5 mm (4 mm jaw margin, 5 mm raise
     margin) and the pads still overlap the 50 mm box by more than ``min_overlap``; 10 mm
-    higher they would not, and the refusal is the palm's. With ``palm_raise`` off the palm
-    refuses at once, and so it does when it meets the target's own top (a box too tall for
-    the grasp's depth: raised over it, the pads would leave the box)."""
+    higher they would not, and the refusal is the palm's. With ``palm_raise`` off (the
+    default) the palm refuses at once, and so it does when it meets the target's own top
+    (a box too tall for the grasp's depth: raised over it, the pads would leave the box)."""
     X = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.035]))
-    lift, why = check(X, patch((0.05, 0.07), 0.115), box_top(), 0.06)
+    lift, why = check(X, patch((0.05, 0.07), 0.115), box_top(), 0.06, palm_raise=True)
     assert lift == pytest.approx(0.0165, abs=1e-3), why
-    lift, why = check(X, patch((0.05, 0.07), 0.125), box_top(), 0.06)
+    lift, why = check(X, patch((0.05, 0.07), 0.125), box_top(), 0.06, palm_raise=True)
     assert lift is None and why.code is Refusal.PALM
-    lift, why = check(X, patch((0.05, 0.07), 0.115), box_top(), 0.06, palm_raise=False)
+    lift, why = check(X, patch((0.05, 0.07), 0.115), box_top(), 0.06)
     assert lift is None and why.code is Refusal.PALM
     assert check(X, patch((0.05, 0.07), 0.25), box_top(), 0.06) == (0.0, "")  # above the palm
-    lift, why = check(X, np.zeros((0, 3)), box_top(h=0.12), 0.06)
+    lift, why = check(X, np.zeros((0, 3)), box_top(h=0.12), 0.06, palm_raise=True)
     assert lift is None and why.code is Refusal.PALM
 
 
 def test_a_lying_can_is_raised_only_while_the_fingertips_stay_below_its_axis():
-    """A can lying on the table (axis 33 mm up) with a patch under one jaw: raised 9.5 mm
-    over a 20 mm patch, the fingertips stay 8 mm below the axis; over a 30 mm patch they
+    """A can lying on the table (axis 33 mm up) with a patch under one jaw: by default a
+    round top is not raised over at all. With ``round_reach`` 4 mm it is raised 9.5 mm over
+    a 20 mm patch, the fingertips staying 8 mm below the axis; over a 30 mm patch they
     would end 2 mm above it, and the grasp is refused (the jaw's code) unless
     ``round_reach`` allows that. Its widest part is found from the table even where the
     jaws span a chord."""
     X = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.033]))
     can = lying_can()
     lift, why = check(X, patch((0.045, 0.06), 0.020), can, 0.066)
+    assert lift is None and why.code is Refusal.JAW_ON_NEIGHBOUR
+    lift, why = check(X, patch((0.045, 0.06), 0.020), can, 0.066, round_reach=0.004)
     assert lift == pytest.approx(0.0095, abs=1e-3), why
-    lift, why = check(X, patch((0.045, 0.06), 0.030), can, 0.066)
+    lift, why = check(X, patch((0.045, 0.06), 0.030), can, 0.066, round_reach=0.004)
     assert lift is None and why.code is Refusal.JAW_ON_NEIGHBOUR
     lift, why = check(X, patch((0.045, 0.06), 0.030), can, 0.066, round_reach=-0.003)
     assert lift == pytest.approx(0.0195, abs=1e-3), why
