@@ -20,16 +20,12 @@ did on `dev` and `test` seeds.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from perception.gripper_model import GripperGeometry
 from planning.grasp_centring import rounded_across
 from planning.refusals import Refusal, Refused
-
-if TYPE_CHECKING:
-    from planning.sensed_scene import SensedSceneConfig
+from planning.sensed_config import SensedSceneConfig
 
 
 def jaw_obstacles(foreign: np.ndarray, target: np.ndarray, width: float, opening: float,
