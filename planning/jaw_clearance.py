@@ -66,10 +66,10 @@ def jaw_obstacles(foreign: np.ndarray, target: np.ndarray, width: float, opening
                if overlap > 0 else f"a pad would stay {-1000 * overlap:.0f} mm above the "
                "target on its side")
         return None, Refused(code, f"{what} (raised, {pad})")
-    if rounded_across(target, g, cfg.min_points) and cfg.round_reach is None:
-        return None, Refused(code, f"{what}, and raised the pads would squeeze the round "
-                             "target above its widest part")
     if rounded_across(target, g, cfg.min_points):
+        if cfg.round_reach is None:
+            return None, Refused(code, f"{what}, and raised the pads would squeeze the round "
+                                 "target above its widest part")
         reach = tip - lift - round_widest(target, width, g, table_y)
         if reach < cfg.round_reach:
             return None, Refused(code, (
