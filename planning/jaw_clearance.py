@@ -87,22 +87,17 @@ def _palm_lift(foreign: np.ndarray, target: np.ndarray, g: GripperGeometry,
     when the target's own points are in the box (the grasp is as deep as the target allows:
     raised over them, the pads would leave it) or ``palm_raise`` is off."""
     half = 0.5 * np.asarray(g.palm_size)
-    bottom = -g.palm_depth + cfg.jaw_margin
-
-    def under(points: np.ndarray) -> np.ndarray:
-        return ((np.abs(points[:, 0]) <= half[0]) & (np.abs(points[:, 2]) <= half[2])
-                & (points[:, 1] <= bottom))
-
-    def inside(points: np.ndarray) -> int:
-        return int((under(points) & (points[:, 1] >= -g.palm_depth - 2 * half[1])).sum())
-
-    own, other = inside(target), inside(foreign)
+    bottom, top = -g.palm_depth + cfg.jaw_margin, -g.palm_depth - 2 * half[1]
+    ys = []  # per point set: G.y of its points under the palm (at or above its underside)
+    for points in (foreign, target):
+        footprint = (np.abs(points[:, 0]) <= half[0]) & (np.abs(points[:, 2]) <= half[2])
+        ys.append(points[footprint & (points[:, 1] <= bottom), 1])
+    other, own = (int((y >= top).sum()) for y in ys)
     if own + other < cfg.min_points:
         return 0.0
     if not cfg.palm_raise or own >= cfg.min_points:
         return None
-    ys = np.r_[foreign[under(foreign), 1], target[under(target), 1]]
-    return bottom - float(np.sort(ys)[cfg.min_points - 1]) + cfg.raise_margin
+    return bottom - float(np.sort(np.concatenate(ys))[cfg.min_points - 1]) + cfg.raise_margin
 
 
 def round_widest(target: np.ndarray, width: float, g: GripperGeometry,

@@ -46,7 +46,7 @@ from perception.gripper_model import GripperGeometry, default_gripper
 from perception.scene_cloud import SceneCloud, voxel_downsample
 from planning.cloud_collision import HeightMap, ShapeSet, body_shapes, world_shapes
 from planning.grasp_centring import chord_shortfall, to_grasp_frame, widest_poses
-from planning.jaw_clearance import jaw_obstacles, lower_side_top
+from planning.jaw_clearance import jaw_obstacles
 from planning.planning_scene import ARM, GRASP_FRAME, GRIPPER, KINDS, PlanningScene
 from planning.refusals import Refusal, Refused
 from planning.sensed_config import SensedSceneConfig
@@ -261,10 +261,6 @@ class SensedPlanningScene(PlanningScene):
         return jaw_obstacles(to_grasp_frame(X_WG, self.cloud.foreign_points),
                              to_grasp_frame(X_WG, self.cloud.target_points), width, opening,
                              self.geometry, self.config, X_WG[2, 3] - self.config.table_z)
-
-    def _lower_side_top(self, target: np.ndarray, width: float) -> float:
-        """``planning.jaw_clearance.lower_side_top`` of the target (grasp frame)."""
-        return lower_side_top(target, width, self.geometry, self.config)
 
     def set_opening(self, opening: float) -> None:
         """Put the fingers at ``opening`` in every copy."""

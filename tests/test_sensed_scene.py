@@ -311,11 +311,13 @@ def tea_box_over_sponge():
 
 def _low_pad_overlap(scene, checked) -> float:
     """How far the pad of ``checked`` on the target's lower side reaches below the target's
-    top there (the planner's own measure, ``_lower_side_top``, at its default band)."""
+    top there (the planner's own measure, ``lower_side_top``, at its default band)."""
     from planning.grasp_centring import to_grasp_frame
+    from planning.jaw_clearance import lower_side_top
 
     t = to_grasp_frame(np.asarray(checked.X_WG), scene.cloud.target_points)
-    return scene.geometry.fingertip_below - scene._lower_side_top(t, checked.width)
+    return scene.geometry.fingertip_below - lower_side_top(t, checked.width, scene.geometry,
+                                                           scene.config)
 
 
 def test_a_raised_grasp_whose_low_side_pad_barely_overlaps_is_refused(tea_box_over_sponge):
