@@ -78,9 +78,9 @@ def check_library(args: argparse.Namespace, scenario, targets: list[str] | None 
     if method == "oracle" or ":" in method:  # ground truth, or a user's grasp source
         return
     from station.sim.object_sets import check_templates, scenario_objects
-    from station.sim.paths import DEFAULT_LIBRARY
+    from station.sim.scenario import template_library
     from station.tasks.single import worker_library
 
     names = targets or list(scenario.scene.objects or scenario_objects(scenario).names)
-    library = getattr(args, "library", None) or scenario.templates or DEFAULT_LIBRARY
+    library = template_library(scenario, getattr(args, "library", None))
     check_templates(names, worker_library(library), scenario)

@@ -19,7 +19,7 @@ from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.sensors import CameraConfig
 
 from core.errors import InputError
-from station.sim.paths import DEFAULT_SCENARIO
+from station.sim.paths import DEFAULT_LIBRARY, DEFAULT_SCENARIO
 
 # The scene families a scenario may name (``station.scenes.FAMILIES`` implements each; a test
 # keeps the two equal). Kept here so that the scenario imports nothing of the scenes.
@@ -94,6 +94,12 @@ class Scenario:
     # a relative file or package folder is relative to the scenario file
     object_set: str = "bundled"
     package_paths: dict[str, str] = field(default_factory=dict)  # package name -> folder
+
+
+def template_library(scenario: Scenario, library: str | Path | None = None) -> str | Path:
+    """The template library a run uses: ``library`` when given, else the scenario's
+    ``templates``, else the shipped one."""
+    return library or scenario.templates or DEFAULT_LIBRARY
 
 
 def load_scenario(path: str | Path | None = None, overrides: str | None = None) -> Scenario:

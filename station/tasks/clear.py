@@ -55,7 +55,7 @@ from core.errors import InputError, is_count
 from planning.cell_model import bin_box
 from station.scenes import generate_scene
 from station.sim.builder import Station, build_station
-from station.sim.scenario import Scenario, load_scenario, replace_scene
+from station.sim.scenario import Scenario, load_scenario, replace_scene, template_library
 from station.sim.scene_spec import SceneSpec
 from station.tasks.attempts import (
     SimulationDiverged,
@@ -188,10 +188,9 @@ def unknown_grasper(scenario: Scenario):
 def round_detector(config: EpisodeConfig, scenario: Scenario, station: Station):
     """The round's grasp source: a built-in matcher's ``GraspDetector`` over every template
     (with the unknown-object fallback), or a user factory's system with no target."""
-    from station.sim.paths import DEFAULT_LIBRARY
 
     method = resolve_method(config.method)
-    library = config.library or scenario.templates or DEFAULT_LIBRARY
+    library = template_library(scenario, config.library)
     if method.matcher is None:
         return build_source(method, station.intrinsics(), library, None, scenario)
     from perception.detector_system import GraspDetector

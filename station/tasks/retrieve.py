@@ -42,7 +42,7 @@ from perception.detector_system import NEAR_PX
 from perception.scene_cloud import grown_mask
 from planning.cell_model import bin_box
 from station.sim.builder import Station, build_station
-from station.sim.scenario import Scenario, load_scenario
+from station.sim.scenario import Scenario, load_scenario, template_library
 from station.sim.scene_spec import SceneSpec
 from station.tasks import single as episode
 from station.tasks.attempts import (
@@ -131,10 +131,9 @@ class _Retrieval:
 def retrieval_detector(config: EpisodeConfig, scenario: Scenario, station: Station):
     """The episode's grasp source: a built-in matcher's ``GraspDetector`` that may look for
     any template (its ``target`` input names the one in turn), or a user factory's system."""
-    from station.sim.paths import DEFAULT_LIBRARY
 
     method = resolve_method(config.method)
-    library = config.library or scenario.templates or DEFAULT_LIBRARY
+    library = template_library(scenario, config.library)
     if method.matcher is None:
         return build_source(method, station.intrinsics(), library, None, scenario)
     from perception.detector_system import GraspDetector

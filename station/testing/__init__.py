@@ -35,7 +35,7 @@ from planning.cell_model import bin_box
 from station.sim.builder import Station, build_station
 from station.sim.camera_io import CameraFrame, capture
 from station.sim.catalog import get_object
-from station.sim.scenario import Scenario, load_scenario
+from station.sim.scenario import Scenario, load_scenario, template_library
 from station.sim.scene_spec import PlacedObject, SceneSpec
 from station.truth.clear_judge import object_positions
 
@@ -72,9 +72,9 @@ def capture_frame(station: Station) -> CameraFrame:
 def sensed_scene(station: Station, target: str | None = None, *, matcher: str = "ours",
                  library: str | None = None, workspace=None, config=None):
     """(``SensedPlanningScene``, the detections): ``target`` (default: the scene's) detected
-    by ``matcher`` with its template in ``library`` (default: the scenario's ``templates``,
-    else the shipped library) on the
-    camera's frame, and the cloud sensed from it as the sensed ``PickCycle`` does
+    by ``matcher`` with its template in ``library`` (default: ``template_library``: the
+    scenario's, else the shipped one) on the camera's frame, and the cloud sensed from it
+    as the sensed ``PickCycle`` does
     (``target_region``, ``sense_cloud``; ``workspace`` defaults to the station's), in the
     static cell with the arm at its default joints; ``config``: a ``SensedSceneConfig``.
     A detection without the target's outline is a ValueError giving its reason."""
@@ -85,11 +85,10 @@ def sensed_scene(station: Station, target: str | None = None, *, matcher: str = 
     from planning.run_pick import station_workspace
     from planning.sensed_scene import SensedPlanningScene
     from station.sim.cell import build_cell
-    from station.sim.paths import DEFAULT_LIBRARY
 
     target = target or station_target(station)
     frame = capture_frame(station)
-    library = library or station.scenario.templates or DEFAULT_LIBRARY
+    library = template_library(station.scenario, library)
     found = detect_candidates(TemplateLibrary.load(library).get(target),
                               frame.color, frame.depth, frame.K, frame.X_WC, matcher)
     obs = GraspObservation.from_detections(found)
@@ -131,11 +130,10 @@ def source_output(source, station: Station, port: str = "observation"):
     scene as built), in a context of its own with its camera inputs fixed: ``source`` is a
     LeafSystem (it stays free to be added to a diagram) or a non-oracle method string."""
     if isinstance(source, str):
-        from station.sim.paths import DEFAULT_LIBRARY
         from station.tasks.methods import build_source, resolve_method
 
         source = build_source(resolve_method(source), station.intrinsics(),
-                              station.scenario.templates or DEFAULT_LIBRARY,
+                              template_library(station.scenario),
                               station_target(station), station.scenario)
     context = source.CreateDefaultContext()
     inputs = camera_inputs(capture_frame(station))
