@@ -29,6 +29,9 @@ liftable template whose mapped outline touches the mask wins, and only when none
 first liftable one anywhere (``diagnostics["near"]`` says which).
 Its ``GraspDetections`` is that of ``detect_candidates`` with ``diagnostics["target"]`` the
 chosen template, ``score`` and ``ranking`` (the best few: name, score, inliers, clear).
+When nothing is detected, ``diagnostics[UNGRASPABLE]`` lists the scene outlines of the
+objects recognised in a pose no grasp holds (a template view without grasps: the YCB
+cracker box lying flat): explained, so the model-free fallback leaves them alone.
 Plain perception code: no pydrake.
 """
 
@@ -40,7 +43,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from perception.detection import DEPTH_INVALID, depth_is_valid, lift_detection
+from perception.detection import DEPTH_INVALID, depth_is_valid, lift_detection, target_outline
 from perception.grasp import GraspDetections
 from perception.matching import NO_FEATURES, make_matcher
 from perception.matching.base import Matcher
@@ -49,6 +52,7 @@ from perception.templates import TemplateLibrary
 from perception.transfer import Detection, covered_fraction, detect, matched_view
 
 NOTHING_DETECTED = "nothing_detected"
+UNGRASPABLE = "ungraspable_outlines"  # diagnostics key (module docstring)
 TIGHT_WEIGHT = 0.5
 CENTRING_POWER = 2.0
 CLEAR_CAP = 3
@@ -140,8 +144,12 @@ def detect_any(library: TemplateLibrary, color: np.ndarray, depth: np.ndarray | 
     if fallback is not None:
         fallback.diagnostics.update(near=False, wall_s=time.perf_counter() - t0)
         return fallback
+    ungraspable = [o.round(1).tolist() for o in (
+        target_outline(d, library.get(n)) for n, d in detections.items()
+        if d.match.ok and not matched_view(library.get(n), d).grasps) if o is not None]
     return GraspDetections([], NOTHING_DETECTED,
-                           {**base, "ranking": shown, "wall_s": time.perf_counter() - t0})
+                           {**base, "ranking": shown, UNGRASPABLE: ungraspable,
+                            "wall_s": time.perf_counter() - t0})
 
 
 def _touches(outline: Sequence | None, near: np.ndarray) -> bool:

@@ -180,13 +180,16 @@ class TemplateLibrary:
                      grasps: Sequence[Grasp] = (), grasp_source: str = "user",
                      overwrite: bool = True, meta: dict | None = None,
                      depth_scale: float | None = None,
-                     views: Mapping[str, Mapping] | None = None) -> Template:
+                     views: Mapping[str, Mapping] | None = None,
+                     allow_no_grasps: bool = False) -> Template:
         """Compute SIFT once (inside ``mask`` when given) and write the template folder
         (replacing an existing template and its extra views when ``overwrite``).
 
         ``depth_scale`` (metres per unit) stores depth as a 16-bit PNG instead of ``.npy``;
         ``meta`` (JSON-able) is kept in the manifest; ``views`` maps extra view ids to the
-        keyword arguments of :meth:`add_view` (image, depth, mask, ...).
+        keyword arguments of :meth:`add_view` (image, depth, mask, ...). ``allow_no_grasps``
+        lets the primary view (and each view whose keyword arguments say so) have no grasp:
+        a pose of the object no grasp holds, recognised but never grasped.
 
         The folder is written to a staging folder inside the library, loaded back, and only
         then swapped in: on any error an existing template stays byte-identical. Raises
@@ -201,7 +204,7 @@ class TemplateLibrary:
         view_dirs = [f"{VIEWS_DIR}/{v}" for v in views or {}]
         with atomic_folder(self.root / name) as staging:
             self._write(staging, name, image, depth, mask, K, grasps, grasp_source, meta,
-                        depth_scale, view_dirs)
+                        depth_scale, view_dirs, allow_no_grasps)
             for rel, kwargs in zip(view_dirs, (views or {}).values(), strict=True):
                 self._write(staging / rel, name, **kwargs)
             self._load(staging)  # validate what was written before swapping it in
@@ -212,7 +215,7 @@ class TemplateLibrary:
                  depth: np.ndarray | None = None, mask: np.ndarray | None = None,
                  K: np.ndarray | None = None, grasps: Sequence[Grasp] = (),
                  grasp_source: str = "user", meta: dict | None = None,
-                 depth_scale: float | None = None) -> Template:
+                 depth_scale: float | None = None, allow_no_grasps: bool = False) -> Template:
         """Add (or replace, atomically) the extra view ``view_id`` of the existing template
         ``name`` (same checks as :meth:`add_template`); returns the primary template."""
         if name not in self:
@@ -221,7 +224,7 @@ class TemplateLibrary:
         rel = f"{VIEWS_DIR}/{view_id}"
         with atomic_folder(self.root / name / rel) as staging:
             self._write(staging, name, image, depth, mask, K, grasps, grasp_source, meta,
-                        depth_scale)
+                        depth_scale, allow_no_grasps=allow_no_grasps)
             self._load(staging, is_view=True)
         path = self.root / name / MANIFEST
         man = json.loads(path.read_text())
@@ -236,14 +239,15 @@ class TemplateLibrary:
                mask: np.ndarray | None = None, K: np.ndarray | None = None,
                grasps: Sequence[Grasp] = (), grasp_source: str = "user",
                meta: dict | None = None, depth_scale: float | None = None,
-               views: Sequence[str] = ()) -> None:
-        """Validate one view, run SIFT and write it into the new folder ``folder``."""
+               views: Sequence[str] = (), allow_no_grasps: bool = False) -> None:
+        """Validate one view, run SIFT and write it into the new folder ``folder``;
+        ``allow_no_grasps``: a view of a pose no grasp holds (matched, never grasped)."""
         image = np.ascontiguousarray(image)
         hw = image.shape[:2]
         for label, arr in (("depth", depth), ("mask", mask)):
             if arr is not None and np.asarray(arr).shape[:2] != hw:
                 raise InputError(f"{label} shape {np.asarray(arr).shape[:2]} != image {hw}")
-        if not grasps:
+        if not grasps and not allow_no_grasps:
             raise InputError(f"template {name!r}: at least one grasp is required")
         validate_grasps(grasps, hw, f"template {name!r}")
         if K is not None:

@@ -21,9 +21,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from perception.detect_any import UNGRASPABLE
 from perception.grasp import GraspDetections
 from perception.grasp3d import image_grasp_to_candidate
-from perception.scene_cloud import world_image
+from perception.scene_cloud import outline_mask, world_image
 
 UNKNOWN = "unknown"  # the detections' target name
 MIN_HEIGHT = 0.012  # m above the table
@@ -43,14 +44,18 @@ class UnknownObjects:
     region: tuple[float, float, float, float]
     table_z: float = 0.0
 
-    def blobs(self, depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> list[np.ndarray]:
-        """Boolean masks of the unknown objects in view, largest first."""
+    def blobs(self, depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
+              explained: np.ndarray | None = None) -> list[np.ndarray]:
+        """Boolean masks of the unknown objects in view, largest first; pixels of
+        ``explained`` (a boolean image: objects a template recognised) are not unknown."""
         p_W = world_image(depth, K, X_WC)
         x0, x1, y0, y1 = self.region
         with np.errstate(invalid="ignore"):
             height = p_W[2] - self.table_z
             above = ((height > MIN_HEIGHT) & (height < MAX_HEIGHT) & (p_W[0] > x0)
                      & (p_W[0] < x1) & (p_W[1] > y0) & (p_W[1] < y1))
+        if explained is not None:
+            above &= ~explained
         above = cv2.morphologyEx(above.astype(np.uint8), cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
         n, labels, stats, _ = cv2.connectedComponentsWithStats(above, connectivity=8)
         order = sorted(range(1, n), key=lambda k: -stats[k, cv2.CC_STAT_AREA])
@@ -60,9 +65,14 @@ class UnknownObjects:
                X_WC: np.ndarray, reason: str, diagnostics: dict | None = None
                ) -> GraspDetections:
         """Candidates on the largest unknown object; with none, an empty result that keeps
-        ``reason`` (the template detection's) and ``diagnostics``."""
+        ``reason`` (the template detection's) and ``diagnostics``. The objects that
+        ``diagnostics[UNGRASPABLE]`` outlines (recognised in a pose no grasp holds) are not
+        unknown."""
         depth = np.asarray(depth, dtype=np.float32)
-        blobs = self.blobs(depth, K, X_WC)
+        explained = np.zeros(depth.shape[:2], bool)
+        for outline in (diagnostics or {}).get(UNGRASPABLE, []):
+            explained |= outline_mask(np.asarray(outline, float), depth.shape)
+        blobs = self.blobs(depth, K, X_WC, explained)
         if not blobs:
             return GraspDetections([], reason, dict(diagnostics or {}))
         return self.detect_blob(color, depth, K, X_WC, blobs[0], reason, diagnostics)

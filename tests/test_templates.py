@@ -166,9 +166,18 @@ CORNELL = ROOT.parent / "shared" / "data" / "cornell_samples"
 
 def _distinct(grasps: list[Grasp]) -> bool:
     """Every pair differs by the Cornell criterion (Jaccard < 0.25 or angle >= 30 deg)."""
+    return len(_distinct_subset(grasps)) == len(grasps)
+
+
+def _distinct_subset(grasps: list[Grasp]) -> list[Grasp]:
+    """The grasps left after greedily dropping each one that matches a kept one."""
     from perception.metric import matches
 
-    return not any(matches(a, b) for i, a in enumerate(grasps) for b in grasps[:i])
+    kept: list[Grasp] = []
+    for g in grasps:
+        if not any(matches(g, k) for k in kept):
+            kept.append(g)
+    return kept
 
 
 def test_shipped_library_holds_network_grasps():
@@ -192,16 +201,29 @@ def test_shipped_library_holds_network_grasps():
 
 
 def test_network_template_of_a_rendered_object_has_10_distinct_grasps():
-    from station.datagen.template_builder import network_grasp_fn, render_view
+    """As the network gave them (``templates build``'s default): ten distinct grasps. Fitted
+    to the silhouette (``--fit-grasps mask``): ten or more at five or more distinct places."""
+    from perception.template_grasps import fit_to_mask
+    from station.datagen.template_builder import FIT_PROPOSALS, network_grasp_fn, render_view
     from station.sim.paths import DEFAULT_WEIGHTS
     from station.sim.single_object import SingleObjectRenderer
 
     renderer = SingleObjectRenderer()
-    network = network_grasp_fn(DEFAULT_WEIGHTS)
-    for name in ("cracker_box", "soda_can"):
-        view = render_view(renderer, name, renderer.canonical_pose(name), "network", network)
-        assert view["grasp_source"] == "network"
-        assert len(view["grasps"]) >= 10 and _distinct(view["grasps"]), name
+    for fit, network in ((False, network_grasp_fn(DEFAULT_WEIGHTS)),
+                         (True, network_grasp_fn(DEFAULT_WEIGHTS, FIT_PROPOSALS))):
+        for name in ("cracker_box", "soda_can"):
+            view = render_view(renderer, name, renderer.canonical_pose(name), "network",
+                               network, fit=fit)
+            assert view["grasp_source"] == "network"
+            assert view["meta"]["grasp_fit"] == ("mask" if fit else "none")
+            if not fit:
+                assert len(view["grasps"]) >= 10 and _distinct(view["grasps"]), name
+                continue
+            # fitted: fixed points of the fit, several per place, at 5+ distinct places
+            assert len(view["grasps"]) >= 10, name
+            assert len(_distinct_subset(view["grasps"])) >= 5, name
+            again = fit_to_mask(view["grasps"], view["mask"], view["depth"], view["K"])
+            assert len(again) == len(view["grasps"]), name
 
 
 @pytest.mark.skipif(not CORNELL.is_dir(), reason="real Cornell samples not staged")

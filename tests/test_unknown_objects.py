@@ -96,6 +96,42 @@ def test_detector_falls_back_only_when_no_template_is_detected(rendered, grasper
     assert det.GetOutputPort("candidates").Eval(ctx).candidates == []
 
 
+def test_an_object_recognised_in_a_pose_no_grasp_holds_is_not_unknown(rendered, grasper,
+                                                                       tmp_path):
+    """A soda-can template whose views hold no grasp: ``detect_any`` recognises the can,
+    detects nothing, and outlines the can as explained; the fallback then grasps the other
+    object only, and nothing once both are explained."""
+    import cv2
+
+    from perception.detect_any import NOTHING_DETECTED, UNGRASPABLE, detect_any
+    from perception.scene_cloud import outline_mask
+    from perception.templates import TemplateLibrary
+    from station.sim.paths import DEFAULT_LIBRARY
+
+    station, frame = rendered
+    can = TemplateLibrary.load(DEFAULT_LIBRARY).get(CAN[0])
+    lib = TemplateLibrary(tmp_path / "lib", create=True)
+    lib.add_template(CAN[0], can.image, depth=can.depth, mask=can.mask, K=can.K,
+                     allow_no_grasps=True)
+    found = detect_any(lib, frame.color, frame.depth, frame.K, frame.X_WC)
+    assert found.candidates == [] and found.reason == NOTHING_DETECTED
+    (outline,) = found.diagnostics[UNGRASPABLE]
+    can_px = frame.label == station.object_label(CAN[0])
+    drawn = outline_mask(np.asarray(outline), can_px.shape)
+    assert (drawn & can_px).sum() > 0.8 * can_px.sum()
+    out = grasper.detect(frame.color, frame.depth, frame.K, frame.X_WC, found.reason,
+                         found.diagnostics)
+    xy = dict([ON_SIDE, CAN])
+    assert out.candidates and all(np.linalg.norm(c.X_WG[:2, 3] - xy[ON_SIDE[0]]) < 0.06
+                                  for c in out.candidates)
+    jello = (frame.label == station.object_label(ON_SIDE[0])).astype(np.uint8)
+    contours, _ = cv2.findContours(jello, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    both = {UNGRASPABLE: [outline, max(contours, key=cv2.contourArea)[:, 0].tolist()]}
+    none = grasper.detect(frame.color, frame.depth, frame.K, frame.X_WC, NOTHING_DETECTED,
+                          both)
+    assert none.candidates == [] and none.reason == NOTHING_DETECTED
+
+
 def _jello_on_book(scenario, *others: PlacedObject):
     """A station with a jello box on its side lying on a book (and ``others``), and its
     camera frame."""

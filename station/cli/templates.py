@@ -36,6 +36,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument("--weights", default=None,
                    help="grasp network weights for --grasps network (default: the shipped "
                         "models/weights file)")
+    b.add_argument("--fit-grasps", choices=("mask", "none"), default="none",
+                   help="network grasps: 'none' (default) stores them as the network gave "
+                        "them; 'mask' keeps each proposal's centre and angle and re-measures "
+                        "its width and jaws on the render's silhouette, dropping those whose "
+                        "jaws cannot close on it (perception.template_grasps)")
     b.add_argument("--seed", type=seed_int, default=0, help="labeler seed (default 0)")
     b.add_argument("--rolls", type=int, default=None,
                    help="views of a lying cylinder, evenly spaced in roll about its axis "
@@ -59,6 +64,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     a.add_argument("--grasps", default=None, help="Cornell-format grasp rectangles")
     a.add_argument("--weights", default=None,
                    help="grasp network weights used when no --grasps (default: shipped)")
+    a.add_argument("--fit-grasps", choices=("mask", "none"), default="none",
+                   help="network grasps: 'mask' fits them to --mask as `templates build "
+                        "--fit-grasps mask` does (needs --mask, --depth and --intrinsics); "
+                        "'none' (default) stores them as predicted")
     a.add_argument("--overwrite", action="store_true",
                    help="replace an existing template (atomically: a rejected input leaves "
                         "the old one as it was)")
@@ -88,7 +97,7 @@ def build(args: argparse.Namespace) -> int:
     refused: list[str] = []
     lib = build_library(args.out, names, args.grasps, weights, scenario=scenario,
                         seed=args.seed, rolls=rolls, refused=refused,
-                        render_scale=args.render_scale)
+                        render_scale=args.render_scale, fit=args.fit_grasps == "mask")
     built = [n for n in names if n in lib]
     for line in refused + feature_warnings(lib, built):
         print(f"warning: {line}")
@@ -137,18 +146,28 @@ def add(args: argparse.Namespace) -> int:
     if args.grasps:
         grasps, source = read_user_grasps(args.grasps, image.shape[:2]), "user"
     else:
-        from station.datagen.template_builder import network_grasp_fn
+        from perception.template_grasps import fit_to_mask
+        from station.datagen.template_builder import FIT_PROPOSALS, network_grasp_fn
         from station.sim.paths import DEFAULT_WEIGHTS
 
-        predict = network_grasp_fn(args.weights or DEFAULT_WEIGHTS)
+        fit = args.fit_grasps == "mask"
+        if fit and any(v is None for v in (mask, depth, K)):
+            raise InputError("--fit-grasps mask needs --mask, --depth and --intrinsics "
+                             "(the silhouette and its scale in metres)")
+        predict = network_grasp_fn(args.weights or DEFAULT_WEIGHTS,
+                                   FIT_PROPOSALS if fit else None)
         rgb = image if image.ndim == 3 else image[:, :, None].repeat(3, axis=2)
         grasps, source = predict(np.ascontiguousarray(rgb[..., :3]), depth), "network"
-        meta = {"grasp_weights": predict.weights_info}
+        if fit:
+            grasps = fit_to_mask(grasps, mask, depth, K)
+        meta = {"grasp_weights": predict.weights_info, "grasp_fit": "mask" if fit else "none"}
         if not grasps:
-            raise InputError(f"the grasp network found no grasp on {args.image}; "
+            fitted = " that fits the mask" if fit else ""
+            raise InputError(f"the grasp network found no grasp{fitted} on {args.image}; "
                              "pass --grasps with hand-annotated rectangles")
     t = lib.add_template(args.name, image, depth=depth, mask=mask, K=K, grasps=grasps,
                          grasp_source=source, overwrite=args.overwrite, meta=meta)
+    how = source + (", fitted to the mask" if (meta or {}).get("grasp_fit") == "mask" else "")
     print(f"added template {t.name!r} to {lib.root}: {len(t.features)} SIFT features, "
-          f"{len(t.grasps)} grasps ({source})")
+          f"{len(t.grasps)} grasps ({how})")
     return 0

@@ -20,6 +20,7 @@ import numpy as np
 
 from core.errors import InputError
 from perception.grasp import Grasp
+from perception.template_grasps import fit_to_mask
 from perception.templates import Template, TemplateLibrary
 from station.sim.catalog import get_object, load_catalog
 
@@ -28,6 +29,7 @@ GRASP_SOURCES = ("network", "analytic")  # the first is the default
 # 300 proposals and 4 orientations each, pooled, up to 40 distinct grasps
 TEMPLATE_VIEWS = 12
 TEMPLATE_NETWORK = {"max_grasps": 40, "min_score": 0.01, "n_proposals": 300, "top_classes": 4}
+FIT_PROPOSALS = 150  # network grasps asked for when they are fitted (most do not fit)
 CROP_MARGIN = 16  # px around the object's mask
 DEPTH_SCALE = 1e-4  # m per unit of the stored 16-bit depth PNG
 # Views of a lying cylinder, evenly spaced in roll. Matched against clean renders of the two
@@ -106,16 +108,19 @@ def analytic_grasps(name: str, X_WO: np.ndarray, K: np.ndarray, X_WC: np.ndarray
     return positives
 
 
-def network_grasp_fn(weights: str | Path) -> Callable[[np.ndarray, np.ndarray], list[Grasp]]:
+def network_grasp_fn(weights: str | Path, max_grasps: int | None = None
+                     ) -> Callable[[np.ndarray, np.ndarray], list[Grasp]]:
     """``(rgb, depth) -> grasps`` from the grasp network's weights file: the candidates of
-    ``TEMPLATE_VIEWS`` views pooled (``TEMPLATE_NETWORK`` settings). The function
-    carries ``weights_info`` (file name and sha256) for the manifests."""
+    ``TEMPLATE_VIEWS`` views pooled (``TEMPLATE_NETWORK`` settings, ``max_grasps`` if
+    given). The function carries ``weights_info`` (file name and sha256) for the
+    manifests."""
     from perception.network import GraspNet
 
     net = GraspNet.load_weights(weights)
+    settings = {**TEMPLATE_NETWORK, **({"max_grasps": max_grasps} if max_grasps else {})}
 
     def predict(rgb: np.ndarray, depth: np.ndarray | None) -> list[Grasp]:
-        return net.predict(rgb, depth, views=TEMPLATE_VIEWS, **TEMPLATE_NETWORK)
+        return net.predict(rgb, depth, views=TEMPLATE_VIEWS, **settings)
 
     predict.weights_info = weights_info(weights)  # type: ignore[attr-defined]
     return predict
@@ -207,9 +212,11 @@ def side_views(info) -> list[tuple[str, object, dict]]:
 
 
 def render_view(renderer, name: str, X_WO, grasps: str = "network",
-                network: Callable | None = None, seed: int = 0) -> dict:
+                network: Callable | None = None, seed: int = 0, fit: bool = False) -> dict:
     """Render ``name`` at ``X_WO`` (a RigidTransform), crop it and label its grasps: the
-    keyword arguments of ``TemplateLibrary.add_template`` / ``add_view``."""
+    keyword arguments of ``TemplateLibrary.add_template`` / ``add_view`` (``grasps`` empty
+    where none holds the object in that pose). ``fit``: network grasps are fitted to the
+    render's silhouette (``perception.template_grasps``)."""
     from station.sim.single_object import object_mask
 
     frame, label = renderer.render(name, X_WO)
@@ -225,10 +232,10 @@ def render_view(renderer, name: str, X_WO, grasps: str = "network",
         found = [g for g in network(frame.color, frame.depth)
                  if mask[int(np.clip(round(g.y), 0, size[1] - 1)),
                          int(np.clip(round(g.x), 0, size[0] - 1))]]
+        if fit:
+            found = fit_to_mask(found, mask, frame.depth, frame.K)
     else:
         raise InputError(f"unknown grasp source {grasps!r}; choose from {GRASP_SOURCES}")
-    if not found:
-        raise InputError(f"no {grasps} grasp found on the template of {name!r}")
     K = np.array(frame.K, dtype=float)
     K[0, 2] -= x0
     K[1, 2] -= y0
@@ -236,6 +243,7 @@ def render_view(renderer, name: str, X_WO, grasps: str = "network",
             "X_WO": X_WO.GetAsMatrix4().tolist(), "crop": [x0, y0, x1, y1], "seed": seed}
     if grasps == "network":
         meta["grasp_weights"] = getattr(network, "weights_info", None)
+        meta["grasp_fit"] = "mask" if fit else "none"
     return {"image": frame.color[y0:y1, x0:x1], "depth": frame.depth[y0:y1, x0:x1],
             "mask": mask[y0:y1, x0:x1], "K": K, "grasps": [_shift(g, x0, y0) for g in found],
             "grasp_source": grasps, "meta": meta, "depth_scale": DEPTH_SCALE}
@@ -243,26 +251,38 @@ def render_view(renderer, name: str, X_WO, grasps: str = "network",
 
 def build_template(renderer, lib: TemplateLibrary, name: str, grasps: str = "network",
                    network: Callable | None = None, seed: int = 0,
-                   rolls: int = CYLINDER_ROLLS, dropped: list[str] | None = None) -> Template:
+                   rolls: int = CYLINDER_ROLLS, dropped: list[str] | None = None,
+                   fit: bool = False) -> Template:
     """Render ``name`` with ``renderer`` (a ``SingleObjectRenderer``), label and store it:
     the canonical resting pose as the primary view, the ``extra_views`` (rolled ``roll<deg>``
     or turned over ``flip``) beside it; the old template is replaced only once every view is
-    written. An extra view without grasps or features is left out, and why is appended to
-    ``dropped``; the primary view's InputError is raised."""
+    written. A view no grasp holds is kept without grasps (the object is recognised in that
+    pose and never grasped) and noted in ``dropped``; an extra view without features is left
+    out, and why is appended to ``dropped``. InputError when the primary view has too few
+    features or no view has a grasp."""
     X_WO = renderer.canonical_pose(name)
-    primary = render_view(renderer, name, X_WO, grasps, network, seed)
+    primary = render_view(renderer, name, X_WO, grasps, network, seed, fit)
     check_view(name, primary)
-    views = {}
+    rendered = {"": primary}
     for view_name, X_OV, meta in extra_views(name, rolls):
         try:
-            view = render_view(renderer, name, X_WO @ X_OV, grasps, network, seed)
+            view = render_view(renderer, name, X_WO @ X_OV, grasps, network, seed, fit)
             check_view(f"{name} view {view_name}", view)
         except InputError as err:
             if dropped is not None:
                 dropped.append(f"{name} view {view_name} left out: {err}")
             continue
         view["meta"].update(meta)
-        views[view_name] = view
+        rendered[view_name] = view
+    if not any(v["grasps"] for v in rendered.values()):
+        raise InputError(f"no {grasps} grasp found on any view of {name!r}")
+    for view_name, view in rendered.items():
+        if not view["grasps"]:
+            view["allow_no_grasps"] = True
+            if dropped is not None:
+                dropped.append(f"{name} {'view ' + view_name if view_name else 'resting pose'}"
+                               f": no {grasps} grasp holds it (kept, never grasped there)")
+    primary, views = rendered.pop(""), rendered
     # one atomic replacement of the template with all its views
     return lib.add_template(name, **primary, overwrite=True, views=views)
 
@@ -306,13 +326,14 @@ def build_library(out: str | Path, names: Sequence[str], grasps: str = "network"
                   weights: str | Path | None = None, scenario=None, seed: int = 0,
                   progress: bool = True, rolls: int = CYLINDER_ROLLS,
                   refused: list[str] | None = None,
-                  render_scale: int = 1) -> TemplateLibrary:
+                  render_scale: int = 1, fit: bool = False) -> TemplateLibrary:
     """Build (or refresh) the templates of ``names`` in the library folder ``out``; network
     grasps come from ``weights`` (default: the shipped weights). With ``refused`` (a list)
     an object or view that cannot be a template is skipped and why is appended there;
     without it the first such object raises its InputError. ``render_scale`` renders the
     templates at that many times the camera's resolution (same field of view): more
-    features for sparse artwork; the homography absorbs the scale."""
+    features for sparse artwork; the homography absorbs the scale. ``fit``: network grasps
+    are fitted to each render's silhouette (``perception.template_grasps``)."""
     from tqdm import tqdm
 
     from station.sim.paths import DEFAULT_WEIGHTS
@@ -325,12 +346,12 @@ def build_library(out: str | Path, names: Sequence[str], grasps: str = "network"
         weights = DEFAULT_WEIGHTS if weights is None else weights
         if not Path(weights).is_file():
             raise InputError(f"--grasps network needs a weights file; {weights} does not exist")
-        network = network_grasp_fn(weights)
+        network = network_grasp_fn(weights, FIT_PROPOSALS if fit else None)
     lib = TemplateLibrary(out, create=True)
     renderer = SingleObjectRenderer(scaled_camera(scenario, render_scale))
     for name in tqdm(names, desc="templates", unit="obj", disable=not progress):
         try:
-            build_template(renderer, lib, name, grasps, network, seed, rolls, refused)
+            build_template(renderer, lib, name, grasps, network, seed, rolls, refused, fit)
         except InputError as err:
             if refused is None:
                 raise
