@@ -69,6 +69,8 @@ CASES = [
     Case("grasp-zero-size", ADD + " --grasps {in}/g_zero.txt --name mug", 2, "g_zero.txt.*size"),
     Case("grasp-far-off", ADD + " --grasps {in}/g_far.txt --name mug", 2, "g_far.txt.*outside"),
     Case("grasp-huge", ADD + " --grasps {in}/g_huge.txt --name mug", 2, "g_huge.txt"),
+    Case("fit-without-mask", ADD + " --name mug --fit-grasps mask", 2,
+         "--fit-grasps mask needs --mask, --depth and --intrinsics"),
     Case("fx-zero", ADD_G + " --intrinsics {in}/k_fx0.json", 2, "k_fx0.json.*fx"),
     Case("fy-negative", ADD_G + " --intrinsics {in}/k_fyneg.json", 2, "k_fyneg.json.*fy"),
     Case("k-nan", ADD_G + " --intrinsics {in}/k_nan.json", 2, "k_nan.json.*finite"),
