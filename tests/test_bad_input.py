@@ -71,6 +71,9 @@ CASES = [
     Case("grasp-huge", ADD + " --grasps {in}/g_huge.txt --name mug", 2, "g_huge.txt"),
     Case("fit-without-mask", ADD + " --name mug --fit-grasps mask", 2,
          "--fit-grasps mask needs --mask, --depth and --intrinsics"),
+    Case("fit-user-grasps", ADD_G + " --fit-grasps mask", 2, "--grasps rectangles"),
+    Case("fit-analytic", "templates build --objects soda_can --grasps analytic --fit-grasps "
+         "mask --out {ws}/lib2", 2, "fits network grasps"),
     Case("fx-zero", ADD_G + " --intrinsics {in}/k_fx0.json", 2, "k_fx0.json.*fx"),
     Case("fy-negative", ADD_G + " --intrinsics {in}/k_fyneg.json", 2, "k_fyneg.json.*fy"),
     Case("k-nan", ADD_G + " --intrinsics {in}/k_nan.json", 2, "k_nan.json.*finite"),

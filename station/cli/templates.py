@@ -88,6 +88,9 @@ def build(args: argparse.Namespace) -> int:
     from station.sim.paths import DEFAULT_WEIGHTS
 
     refuse_other_kind(args.out, "--out", "a template library")
+    if args.fit_grasps == "mask" and args.grasps != "network":
+        raise InputError(f"--fit-grasps mask fits network grasps; --grasps {args.grasps} "
+                         "grasps are stored as labelled")
     scenario = scenario_from(args)
     names = object_names(args.objects, scenario)
     rolls = CYLINDER_ROLLS if args.rolls is None else args.rolls
@@ -143,6 +146,9 @@ def add(args: argparse.Namespace) -> int:
                              "nothing in it marks the object")
     K = read_intrinsics(args.intrinsics, image.shape[:2]) if args.intrinsics else None
     meta = None
+    if args.grasps and args.fit_grasps == "mask":
+        raise InputError("--fit-grasps mask fits the network's grasps; --grasps rectangles "
+                         "are stored as given")
     if args.grasps:
         grasps, source = read_user_grasps(args.grasps, image.shape[:2]), "user"
     else:
