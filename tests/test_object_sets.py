@@ -384,3 +384,23 @@ def test_clear_summary_counts_what_could_not_be_taken_per_object():
     assert m["by_object"]["d"] == {"rounds": 2, "in_bin": 0, "ungraspable": 2}
     assert m["by_object"]["b"] == {"rounds": 2, "in_bin": 1, "ungraspable": 0}
     assert "d 2/2" in ungraspable_line(m)
+
+
+@needs_ycb
+def test_a_cracker_box_lying_flat_is_a_template_view_without_grasps(tmp_path):
+    """158 x 207 mm lying flat: no grasp fits the 110 mm stroke there, so the resting pose
+    and its turned-over view are kept without grasps (recognised, never grasped) and the
+    views on its long sides hold the grasps; an object no view of which holds a grasp is
+    refused."""
+    from station.datagen.template_builder import build_library
+    from station.sim.scenario import load_scenario, with_object_set
+
+    scenario = with_object_set(load_scenario(), "ycb")
+    notes: list[str] = []
+    lib = build_library(tmp_path / "lib", ["003_cracker_box"], "analytic", scenario=scenario,
+                        progress=False, refused=notes)
+    template = lib.get("003_cracker_box")
+    grasps = {"": len(template.grasps)} | {v.folder.name: len(v.grasps) for v in template.views}
+    assert grasps[""] == 0 and grasps["flip"] == 0, grasps
+    assert grasps["side090"] > 0 and grasps["side270"] > 0, grasps
+    assert sum("resting pose: no analytic grasp holds it" in n for n in notes) == 1, notes
