@@ -329,8 +329,9 @@ def build_library(out: str | Path, names: Sequence[str], grasps: str = "network"
                   render_scale: int = 1, fit: bool = False) -> TemplateLibrary:
     """Build (or refresh) the templates of ``names`` in the library folder ``out``; network
     grasps come from ``weights`` (default: the shipped weights). With ``refused`` (a list)
-    an object or view that cannot be a template is skipped and why is appended there;
-    without it the first such object raises its InputError. ``render_scale`` renders the
+    an object or view that cannot be a template is skipped and why is appended there (so is
+    each view kept without grasps, ``build_template``); without it the first such object
+    raises its InputError. ``render_scale`` renders the
     templates at that many times the camera's resolution (same field of view): more
     features for sparse artwork; the homography absorbs the scale. ``fit``: network grasps
     are fitted to each render's silhouette (``perception.template_grasps``)."""
