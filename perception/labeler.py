@@ -325,12 +325,14 @@ def _bottom_z(prim: Shape, X_WO: np.ndarray) -> float:
     return float((prim.corners() @ X_WO[:3, :3].T + X_WO[:3, 3])[:, 2].min())
 
 
-def diverse_subset(rects: list[Grasp], n: int,
-                   angle_tol: float = math.radians(15)) -> list[Grasp]:
-    """Up to ``n`` rectangles, greedily skipping near-duplicates (close centre and angle)."""
+def diverse_subset(rects: list[Grasp], n: int, angle_tol: float = math.radians(15),
+                   distance: float | None = None) -> list[Grasp]:
+    """Up to ``n`` rectangles, greedily skipping near-duplicates (close centre and angle):
+    centres nearer than ``distance`` px (default: half the rectangle's ``h``)."""
     chosen: list[Grasp] = []
     for r in rects:
-        close = any(math.hypot(r.x - c.x, r.y - c.y) < 0.5 * max(r.h, 1.0)
+        near = 0.5 * max(r.h, 1.0) if distance is None else distance
+        close = any(math.hypot(r.x - c.x, r.y - c.y) < near
                     and angle_difference(r.theta, c.theta) < angle_tol for c in chosen)
         if not close:
             chosen.append(r)

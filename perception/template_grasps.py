@@ -28,8 +28,8 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from perception.grasp import Grasp, angle_difference
-from perception.labeler import Gripper
+from perception.grasp import Grasp
+from perception.labeler import Gripper, diverse_subset
 
 BAND_LINES = 5  # closing lines sampled across the jaw's width
 NORMAL_SIGMA = 2.0  # px, the silhouette blur whose gradient gives the contact normals
@@ -139,9 +139,4 @@ def fit_to_mask(grasps: Sequence[Grasp], mask: np.ndarray, depth: np.ndarray,
             if f is not None:
                 fitted.append(f)
                 break
-    kept: list[Grasp] = []
-    for f in fitted:
-        if not any(math.hypot(f.x - k.x, f.y - k.y) < SAME_PX
-                   and angle_difference(f.theta, k.theta) < SAME_ANGLE for k in kept):
-            kept.append(f)
-    return kept[:limit]
+    return diverse_subset(fitted, limit, angle_tol=SAME_ANGLE, distance=SAME_PX)
