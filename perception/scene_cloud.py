@@ -15,6 +15,11 @@ whose top is not one depth, and still stops at an occluder's edge.
 ``SceneCloud.covered`` is the share of the outline's pixels nearer the camera than the
 target's top (the plane through the depth at the seeds, else ``target_depth``) by more than
 ``COVER_MARGIN``: what lies on the target (or leans over it). None without an outline.
+
+``SceneCloud.footprint`` is the whole outline, hidden part included, on that top: the
+outline's pixels (every ``FOOTPRINT_STRIDE``-th) at the plane's depth, back-projected. The
+mapped template says how far the target reaches under what covers it; the planner uses it
+for a carried target's far end (``planning.carry_clearance``). None without an outline.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ EDGE_STEP = 0.004  # m (+ EDGE_RELATIVE x depth): a larger jump between neighbou
 EDGE_RELATIVE = 0.005
 OUTLINE_GROW = 6  # px the outline is grown by (homography error at its border)
 COVER_MARGIN = 0.015  # m: an outline pixel this much nearer than the target's surface is cover
+FOOTPRINT_STRIDE = 4  # px between the outline pixels of ``SceneCloud.footprint``
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,7 @@ class SceneCloud:
     points: np.ndarray
     target: np.ndarray  # (N,) bool
     covered: float | None = None  # share of the target's outline something lies on (module)
+    footprint: np.ndarray | None = None  # (M, 3) the whole outline on the target's top
 
     @property
     def target_points(self) -> np.ndarray:
@@ -69,13 +76,16 @@ def depth_to_points(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
     rows, cols = np.mgrid[0:d.shape[0]:stride, 0:d.shape[1]:stride]
     z = d[rows, cols]
     ok = np.isfinite(z) & (z > 0)
-    u, v, z = cols[ok].astype(float), rows[ok].astype(float), z[ok].astype(float)
-    K = np.asarray(K, float)
-    x = (u - K[0, 2]) / K[0, 0] * z
-    y = (v - K[1, 2]) / K[1, 1] * z
-    X = np.asarray(X_WC, float)
-    p_W = np.c_[x, y, z] @ X[:3, :3].T + X[:3, 3]
-    return p_W, cols[ok], rows[ok]
+    return back_project(cols[ok], rows[ok], z[ok], K, X_WC), cols[ok], rows[ok]
+
+
+def back_project(u: np.ndarray, v: np.ndarray, z: np.ndarray, K: np.ndarray,
+                 X_WC: np.ndarray) -> np.ndarray:
+    """World points (M, 3) of pixels (``u``, ``v``) at camera depths ``z``."""
+    u, v, z = (np.asarray(a, float) for a in (u, v, z))
+    K, X = np.asarray(K, float), np.asarray(X_WC, float)
+    p_C = np.c_[(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z]
+    return p_C @ X[:3, :3].T + X[:3, 3]
 
 
 def world_image(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> np.ndarray:
@@ -168,7 +178,27 @@ def sense_cloud(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray, workspace: W
     foreign = voxel_downsample(p[~is_target], voxel)
     return SceneCloud(np.vstack([target, foreign]),
                       np.r_[np.ones(len(target), bool), np.zeros(len(foreign), bool)],
-                      cover_share(d, region, seeds, target_depth))
+                      cover_share(d, region, seeds, target_depth),
+                      footprint(d, K, X_WC, region, seeds, target_depth, voxel))
+
+
+def footprint(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray, region: np.ndarray,
+              seeds: np.ndarray | None = None, target_depth: float | None = None,
+              voxel: float = VOXEL) -> np.ndarray | None:
+    """World points of ``region`` (the target's outline, hidden part included) at the depth
+    of the plane through the ``seeds`` (else ``target_depth``), voxel-downsampled; None when
+    neither is known or the region is empty (see the module)."""
+    rows, cols = np.nonzero(region[::FOOTPRINT_STRIDE, ::FOOTPRINT_STRIDE])
+    if not len(rows):
+        return None
+    rows, cols = rows * FOOTPRINT_STRIDE, cols * FOOTPRINT_STRIDE
+    z = _seed_plane(np.asarray(depth, np.float32), seeds, cols, rows)
+    if z is None:
+        if target_depth is None:
+            return None
+        z = np.full(len(rows), float(target_depth))
+    ok = np.isfinite(z) & (z > 0)
+    return voxel_downsample(back_project(cols[ok], rows[ok], z[ok], K, X_WC), voxel)
 
 
 def cover_share(depth: np.ndarray, region: np.ndarray, seeds: np.ndarray | None = None,

@@ -27,6 +27,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from perception.grasp import GraspCandidate
 from perception.gripper_model import default_gripper
+from planning.carry_clearance import raised_carry
 from planning.cell_model import bin_box
 from planning.ik import IkResult, cartesian_path, refine_pose_ik, solve_pose_ik
 from planning.planning_scene import PlanningScene
@@ -67,6 +68,9 @@ class PlannerConfig:
     speed_scale: float = 1.0  # fraction of the plant's (datasheet) velocity limits
     approach_speed_scale: float = 0.6  # the straight descent to the grasp and the lift
     carry_speed_scale: float = 1.0  # the move to the bin holding the object
+    # m: when the object hanging from the pads (planning.carry_clearance) would hit the cell
+    # on the way to the bin, go up by the first of these that clears it; (): never
+    carry_raises: tuple[float, ...] = (0.05, 0.10, 0.15)
     check_spacing: float = 0.02  # s between checked configurations
     allowed_penetration: float = 0.001  # m of grazing contact tolerated along the paths
     max_candidates: int = 8
@@ -100,6 +104,7 @@ class GraspPlan:
     lift: PiecewisePolynomial  # grasp -> lift
     place: PiecewisePolynomial  # lift -> place
     X_GO: np.ndarray  # 4x4 target pose in the grasp frame at the grasp
+    carry_raise: float = 0.0  # m the carry goes up first for an object hanging from the pads
     paths: dict[str, list[np.ndarray]] = field(default_factory=dict)  # straight-line moves
     timings: dict[str, float] = field(default_factory=dict)  # wall s per IK stage, path, total
 
@@ -240,10 +245,16 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
             t_hit = hit[0] / (len(samples) - 1) * (traj.end_time() - traj.start_time())
             return Refused(Refusal.COLLISION,
                            f"collision on the {name} path at {t_hit:.2f} s: {hit[1]}")
+    raised = raised_carry(scene, poses, q, place, X_GO, v, a, config, _solve_stage) \
+        if config.carry_raises else None
+    rise = 0.0
+    if raised is not None:
+        place, q["place"], rise = raised
+        poses = dataclasses.replace(poses, place=RigidTransform([0.0, 0.0, rise]) @ poses.place)
     timings["path_check"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
-    return GraspPlan(candidate, poses, q, approach, lift, place, X_GO.GetAsMatrix4(), paths,
-                     timings)
+    return GraspPlan(candidate, poses, q, approach, lift, place, X_GO.GetAsMatrix4(), rise,
+                     paths, timings)
 
 
 def _solve_stages(scene: PlanningScene, poses: GraspPoses, q: dict, paths: dict,

@@ -152,12 +152,13 @@ class PlanningScene:
         return self.plant.CalcRelativeTransform(ctx, self.plant.world_frame(), self.grasp_frame)
 
     def first_collision(self, kind: str, q_samples: np.ndarray,
-                        X_GO: RigidTransform | None = None,
-                        allowed_depth: float = 0.0) -> tuple[int, str] | None:
+                        X_GO: RigidTransform | None = None, allowed_depth: float = 0.0,
+                        carried: np.ndarray | None = None) -> tuple[int, str] | None:
         """(sample index, "A vs B") of the first colliding configuration, or None.
 
         With ``X_GO`` the target is carried: it is put at X_WG(q) X_GO at every sample.
         Penetrations up to ``allowed_depth`` (m) are tolerated (grazing contact).
+        ``carried`` (a sensed scene's estimated target points) is unused: the body is whole.
         """
         ctx = self.plant_context(kind)
         sg_ctx = self.diagram.GetSubsystemContext(self.scene_graph, self._roots[kind])
@@ -174,6 +175,11 @@ class PlanningScene:
             if X_GO is not None:
                 self.park_target(kind)
         return None
+
+    def whole_target(self) -> tuple[RigidTransform, None]:
+        """(X_WO, None): the target's pose; its body is whole (a sensed scene estimates its
+        hidden part, ``SensedPlanningScene.whole_target``)."""
+        return self.X_WO, None
 
     def penetration(self, query, allowed_depth: float = 0.0) -> str | None:
         """"A vs B" of the deepest penetrating pair of ``query`` (a QueryObject) when it is

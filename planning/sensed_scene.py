@@ -104,7 +104,19 @@ class SensedPlanningScene(PlanningScene):
         """(X_WO at the target points' centroid, the carried points in O): the visible points
         extruded down to the table (the hidden part of a resting object). Without target
         points X_WO is the identity, unused: ``grasp_check`` refuses every grasp."""
-        pts = self.cloud.target_points
+        return self._solid(self.cloud.target_points)
+
+    def whole_target(self) -> tuple[RigidTransform, np.ndarray]:
+        """(X_WO, points in O) of the whole target as its outline says (``SceneCloud``'s
+        ``footprint``, hidden part included, extruded to the table); the visible model when
+        the cloud has no footprint."""
+        pts = self.cloud.footprint
+        if pts is None or not len(pts) or not len(self._carried_O):
+            return self.X_WO, self._carried_O
+        return self._solid(np.vstack([pts, self.cloud.target_points]))
+
+    def _solid(self, pts: np.ndarray) -> tuple[RigidTransform, np.ndarray]:
+        """``pts`` extruded down to the table, in a frame at their centre (see above)."""
         if not len(pts):
             return RigidTransform(), np.zeros((0, 3))
         cfg = self.config
@@ -154,18 +166,22 @@ class SensedPlanningScene(PlanningScene):
         hits = [h for h in hits if h is not None]
         return min(hits, key=lambda h: h.distance) if hits else None
 
-    def _carried_closest(self, X_WG: RigidTransform, X_GO: RigidTransform, max_distance: float):
-        if not len(self._carried_O):
+    def _carried_closest(self, X_WG: RigidTransform, X_GO: RigidTransform, max_distance: float,
+                         carried: np.ndarray | None = None):
+        carried = self._carried_O if carried is None else carried
+        if not len(carried):
             return None
         X = (X_WG @ X_GO).GetAsMatrix4()
-        pts = self._carried_O @ X[:3, :3].T + X[:3, 3]
+        pts = carried @ X[:3, :3].T + X[:3, 3]
         return self._static_shapes.closest(None, pts, max_distance)
 
     def first_collision(self, kind: str, q_samples: np.ndarray,
-                        X_GO: RigidTransform | None = None,
-                        allowed_depth: float = 0.0) -> tuple[int, str] | None:
+                        X_GO: RigidTransform | None = None, allowed_depth: float = 0.0,
+                        carried: np.ndarray | None = None) -> tuple[int, str] | None:
         """As ``PlanningScene.first_collision`` (robot vs the static cell), plus the robot vs
-        the cloud and a carried target's points (``X_GO``: at the hand) vs the static cell."""
+        the cloud and a carried target's points (``X_GO``: at the hand; ``carried``: these
+        points in O instead of the visible model, e.g. ``whole_target``'s) vs the static
+        cell."""
         sg_ctx = self.diagram.GetSubsystemContext(self.scene_graph, self._roots[kind])
         port = self.scene_graph.get_query_output_port()
         for i, q in enumerate(q_samples):
@@ -177,10 +193,10 @@ class SensedPlanningScene(PlanningScene):
             if near is not None and -near.distance > allowed_depth:
                 return i, f"{near.shape.name} vs sensed points ({-1000 * near.distance:.1f} mm)"
             if X_GO is not None:
-                carried = self._carried_closest(X_WG, X_GO, 0.0)
-                if carried is not None and -carried.distance > allowed_depth:
-                    return i, (f"carried target vs {carried.shape.name} "
-                               f"({-1000 * carried.distance:.1f} mm)")
+                near = self._carried_closest(X_WG, X_GO, 0.0, carried)
+                if near is not None and -near.distance > allowed_depth:
+                    return i, (f"carried target vs {near.shape.name} "
+                               f"({-1000 * near.distance:.1f} mm)")
         return None
 
     def closest(self, kind: str, q_arm: np.ndarray, max_distance: float):
