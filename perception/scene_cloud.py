@@ -93,8 +93,7 @@ def world_image(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray) -> np.ndarra
     h, w = depth.shape
     v, u = np.mgrid[0:h, 0:w]
     z = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
-    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(z)])
-    return np.einsum("ij,jhw->ihw", X_WC[:3, :3], rays * z) + X_WC[:3, 3, None, None]
+    return back_project(u.ravel(), v.ravel(), z.ravel(), K, X_WC).T.reshape(3, h, w)
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
