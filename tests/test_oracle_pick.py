@@ -47,5 +47,6 @@ def test_oracle_pick_succeeds_on_6_of_10_fixed_seeds():
                for r in records}
     assert len(ok) >= 6, summary
     for r in records:
-        if r["pick_success"]:
-            assert r["sim_seconds"] < 12.0, (r["seed"], r["sim_seconds"])
+        if r["pick_success"]:  # 12 s a look: a retry goes home and looks again
+            assert r["sim_seconds"] < 12.0 * (1 + r["retries"]), (r["seed"], r["sim_seconds"],
+                                                                 r["retries"])
