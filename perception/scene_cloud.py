@@ -191,11 +191,9 @@ def footprint(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray, region: np.nda
     if not len(rows):
         return None
     rows, cols = rows * FOOTPRINT_STRIDE, cols * FOOTPRINT_STRIDE
-    z = _seed_plane(np.asarray(depth, np.float32), seeds, cols, rows)
+    z = _top_depth(np.asarray(depth, np.float32), seeds, cols, rows, target_depth)
     if z is None:
-        if target_depth is None:
-            return None
-        z = np.full(len(rows), float(target_depth))
+        return None
     ok = np.isfinite(z) & (z > 0)
     return voxel_downsample(back_project(cols[ok], rows[ok], z[ok], K, X_WC), voxel)
 
@@ -212,12 +210,20 @@ def cover_share(depth: np.ndarray, region: np.ndarray, seeds: np.ndarray | None 
     if not valid.any():
         return None
     rows, cols = np.nonzero(valid)
-    top = _seed_plane(d, seeds, cols, rows)
+    top = _top_depth(d, seeds, cols, rows, target_depth)
     if top is None:
-        if target_depth is None:
-            return None
-        top = np.full(len(rows), float(target_depth))
+        return None
     return float(np.count_nonzero(d[rows, cols] < top - COVER_MARGIN) / len(rows))
+
+
+def _top_depth(d: np.ndarray, seeds: np.ndarray | None, cols: np.ndarray, rows: np.ndarray,
+               target_depth: float | None) -> np.ndarray | None:
+    """The target's top at pixels (``cols``, ``rows``): ``_seed_plane``'s, else the depth
+    ``target_depth`` everywhere; None when neither is known."""
+    top = _seed_plane(d, seeds, cols, rows)
+    if top is None and target_depth is not None:
+        top = np.full(len(rows), float(target_depth))
+    return top
 
 
 def _seed_plane(d: np.ndarray, seeds: np.ndarray | None, cols: np.ndarray,
