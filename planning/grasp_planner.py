@@ -249,8 +249,9 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
         if config.carry_raises else None
     rise = 0.0
     if raised is not None:
-        place, q["place"], rise = raised
-        poses = dataclasses.replace(poses, place=RigidTransform([0.0, 0.0, rise]) @ poses.place)
+        place, q["place"], rise, descends = raised
+        if not descends:  # released from the raised pose
+            poses = dataclasses.replace(poses, place=RigidTransform([0.0, 0.0, rise]) @ poses.place)
     timings["path_check"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return GraspPlan(candidate, poses, q, approach, lift, place, X_GO.GetAsMatrix4(), rise,

@@ -92,8 +92,11 @@ def test_a_grasp_at_one_end_is_carried_higher_and_a_centred_one_is_not():
     assert isinstance(end, GraspPlan) and end.carry_raise in PlannerConfig().carry_raises
     flat = plan_grasp(scene, _grasp(OFFSET), q0, PlannerConfig(carry_raises=()))
     assert isinstance(flat, GraspPlan) and flat.carry_raise == 0.0
-    assert end.poses.place.translation()[2] == pytest.approx(
-        flat.poses.place.translation()[2] + end.carry_raise, abs=1e-9)
+    # over the bin it comes down again: released from the usual place pose
+    assert end.poses.place.translation() == pytest.approx(flat.poses.place.translation(),
+                                                         abs=1e-9)
+    assert end.q["place"] == pytest.approx(flat.q["place"], abs=1e-6)
+    assert end.place.end_time() > flat.place.end_time()
     centred = plan_grasp(scene, _grasp(0.0), q0)
     assert isinstance(centred, GraspPlan) and centred.carry_raise == 0.0
 
