@@ -259,7 +259,9 @@ class PickCycle(LeafSystem):
             return self._fail(s, t, result.reason, Failure.NO_FEASIBLE_GRASP)
         rank = s.next_rank + result.chosen
         status = dataclasses.replace(status, candidate_rank=s.ranks[rank],
-                                     grasp_source=result.plan.candidate.source)
+                                     grasp_source=result.plan.candidate.source,
+                                     raised_carries=status.raised_carries
+                                     + (result.plan.carry_raise > 0.0))
         opening = result.plan.candidate.opening or self._config.open_width
         squeeze = self._config.firm_squeeze
         if squeeze > 0 and not self._config.firm_under_cover and scene.target_covered():

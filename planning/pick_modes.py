@@ -117,6 +117,7 @@ class PickStatus:
     last_target: str | None = None  # the object the last PERCEIVE's detection names
     pushes: list[str] = field(default_factory=list)  # what each PUSH did (push_planner)
     firm_grips: int = 0  # CLOSE entries that squeezed (PickConfig.firm_squeeze)
+    raised_carries: int = 0  # executed plans carried higher for a hanging object
 
     @property
     def done(self) -> bool:

@@ -112,3 +112,4 @@ def test_the_hanging_box_is_knocked_out_at_the_plans_height_and_placed_when_carr
     assert [mode for mode, _ in low.status.history[-2:]] == [Mode.PLACE.value, Mode.FAILED.value]
     high = pick(PlannerConfig().carry_raises)
     assert high.mode == Mode.DONE.value and high.in_bin == [SUGAR], high.reason
+    assert (low.status.raised_carries, high.status.raised_carries) == (0, 1)
