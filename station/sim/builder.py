@@ -109,10 +109,12 @@ def _arm_url(directives: ModelDirectives) -> str:
     raise InputError(f"the station directives have no model named {ARM!r}")
 
 
-def _add_scene_objects(parser: Parser, plant: MultibodyPlant, scene: SceneSpec | None) -> list[str]:
+def _add_scene_objects(parser: Parser, plant: MultibodyPlant,
+                       scene: SceneSpec | None) -> tuple[list[str], list]:
+    """(names, bodies) of the scene's objects, added to ``plant``."""
     if scene is None:
-        return []
-    names = []
+        return [], []
+    names, bodies = [], []
     for placed in scene.objects:
         from station.sim.catalog import get_object
         from station.sim.model_reader import add_object
@@ -121,7 +123,8 @@ def _add_scene_objects(parser: Parser, plant: MultibodyPlant, scene: SceneSpec |
         body = add_object(parser, info)
         plant.SetDefaultFloatingBaseBodyPose(body, info.body_pose(placed.pose()))
         names.append(placed.name)
-    return names
+        bodies.append(body)
+    return names, bodies
 
 
 def _make_controller_plant(sim_plant: MultibodyPlant, arm_url: str, time_step: float,
@@ -161,8 +164,13 @@ def build_station(scenario: Scenario, scene: SceneSpec | None = None, meshcat=No
     directives = station_directives(scenario)
 
     def populate(parser: Parser, plant: MultibodyPlant) -> dict:
+        from station.sim.model_reader import exclude_point_contacts_from
+
         ProcessModelDirectives(directives, plant, parser)
-        return _add_scene_objects(parser, plant, scene)
+        names, bodies = _add_scene_objects(parser, plant, scene)
+        exclude_point_contacts_from(parser.scene_graph(), plant, bodies,
+                                    plant.GetModelInstanceByName(GRIPPER))
+        return names
 
     added = add_plant_with_camera(builder, scenario, populate)
     plant, scene_graph, camera, objects = (added.plant, added.scene_graph, added.camera,

@@ -115,7 +115,7 @@ def _parts(plant, inspector, body, where: str) -> tuple[list[tuple[Part, object]
         has_contact |= props is not None and (props.HasGroup("hydroelastic") or any(
             props.HasProperty("material", k) for k in CONTACT_KEYS))
         X_BP = inspector.GetPoseInFrame(gid)
-        if isinstance(shape, Sphere) and shape.radius() < POINT_CONTACT_RADIUS:
+        if is_point_contact(shape):
             points += 1
         elif isinstance(shape, Box):
             parts.append((Part("box", (shape.width(), shape.depth(), shape.height()), ()), X_BP))
@@ -228,6 +228,34 @@ def read_model(model: str, packages: tuple[tuple[str, str], ...] = (),
         own_friction=bool(FRICTION_TAGS.search(path.read_text(errors="replace"))), notes=notes)
 
 
+def is_point_contact(shape) -> bool:
+    """Whether a collision ``shape`` is a point-contact sphere (radius below
+    ``POINT_CONTACT_RADIUS``: a model's contact point, not its shape)."""
+    from pydrake.geometry import Sphere
+
+    return isinstance(shape, Sphere) and shape.radius() < POINT_CONTACT_RADIUS
+
+
+def exclude_point_contacts_from(scene_graph, plant, bodies, hand) -> int:
+    """Filter out the collisions between the point-contact spheres of ``bodies`` (the
+    objects) and every collision geometry of the model instance ``hand``; returns how many
+    spheres. Such a sphere (Drake's YCB models put 1e-7 m ones on their corners) makes no
+    force against a compliant pad, so a corner pressed into a pad passes through it and
+    catches on the finger behind it: the open hand keeps the object. Its box still meets the
+    fingers, and the spheres still meet the table and the other objects."""
+    from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+
+    inspector = scene_graph.model_inspector()
+    points = [gid for body in bodies for gid in plant.GetCollisionGeometriesForBody(body)
+              if is_point_contact(inspector.GetShape(gid))]
+    fingers = [gid for i in plant.GetBodyIndices(hand)
+               for gid in plant.GetCollisionGeometriesForBody(plant.get_body(i))]
+    if points and fingers:
+        scene_graph.collision_filter_manager().Apply(CollisionFilterDeclaration().ExcludeBetween(
+            GeometrySet(points), GeometrySet(fingers)))
+    return len(points)
+
+
 def station_contact(shape, friction=None):
     """The station's default ``ProximityProperties`` for a collision ``shape``: friction
     (``friction``, a ``CoulombFriction``, when the model gives its own), dissipation and
@@ -236,7 +264,6 @@ def station_contact(shape, friction=None):
         AddCompliantHydroelasticProperties,
         AddContactMaterial,
         ProximityProperties,
-        Sphere,
     )
     from pydrake.multibody.plant import CoulombFriction
 
@@ -244,7 +271,7 @@ def station_contact(shape, friction=None):
     props = ProximityProperties()
     AddContactMaterial(c["dissipation"], c["stiffness"],
                        friction or CoulombFriction(c["mu_static"], c["mu_dynamic"]), props)
-    if isinstance(shape, Sphere) and shape.radius() < POINT_CONTACT_RADIUS:
+    if is_point_contact(shape):
         return props
     radius = getattr(shape, "radius", lambda: 0.02)()
     AddCompliantHydroelasticProperties(min(0.02, max(0.004, radius)),
