@@ -20,6 +20,10 @@ target's top (the plane through the depth at the seeds, else ``target_depth``) b
 outline's pixels (every ``FOOTPRINT_STRIDE``-th) at the plane's depth, back-projected. The
 mapped template says how far the target reaches under what covers it; the planner uses it
 for a carried target's far end (``planning.carry_clearance``). None without an outline.
+
+``SceneCloud.cover_centre`` is the world centroid of those cover pixels (at their own depth):
+where what lies on the target is, which a weak grip's grasp is moved away from
+(``SensedSceneConfig.shed_offset``). None with fewer than ``COVER_MIN_PIXELS`` of them.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ EDGE_RELATIVE = 0.005
 OUTLINE_GROW = 6  # px the outline is grown by (homography error at its border)
 COVER_MARGIN = 0.015  # m: an outline pixel this much nearer than the target's surface is cover
 FOOTPRINT_STRIDE = 4  # px between the outline pixels of ``SceneCloud.footprint``
+COVER_MIN_PIXELS = 10  # fewer cover pixels than this give no ``SceneCloud.cover_centre``
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,7 @@ class SceneCloud:
     target: np.ndarray  # (N,) bool
     covered: float | None = None  # share of the target's outline something lies on (module)
     footprint: np.ndarray | None = None  # (M, 3) the whole outline on the target's top
+    cover_centre: np.ndarray | None = None  # (3,) world centroid of what lies on it
 
     @property
     def target_points(self) -> np.ndarray:
@@ -175,10 +181,11 @@ def sense_cloud(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray, workspace: W
     is_target = target_image[rows, cols]
     target = voxel_downsample(p[is_target], voxel)
     foreign = voxel_downsample(p[~is_target], voxel)
+    cover = cover_pixels(d, region, seeds, target_depth)
     return SceneCloud(np.vstack([target, foreign]),
                       np.r_[np.ones(len(target), bool), np.zeros(len(foreign), bool)],
-                      cover_share(d, region, seeds, target_depth),
-                      footprint(d, K, X_WC, region, seeds, target_depth, voxel))
+                      _share(cover), footprint(d, K, X_WC, region, seeds, target_depth, voxel),
+                      cover_centre(d, K, X_WC, cover))
 
 
 def footprint(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray, region: np.ndarray,
@@ -205,6 +212,18 @@ def cover_share(depth: np.ndarray, region: np.ndarray, seeds: np.ndarray | None 
     at the ``seeds`` (the matched pixels, on the target's visible part: a tilted target's
     own top is not cover, an object lying on it is, even where the grown target took it in),
     else the depth ``target_depth``; None when neither is known or the region is empty."""
+    return _share(cover_pixels(depth, region, seeds, target_depth))
+
+
+def _share(cover: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> float | None:
+    return None if cover is None else float(np.count_nonzero(cover[2]) / len(cover[2]))
+
+
+def cover_pixels(depth: np.ndarray, region: np.ndarray, seeds: np.ndarray | None = None,
+                 target_depth: float | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(cols, rows, is_cover) of the valid pixels of ``region``, cover as in
+    ``cover_share``; None when the target's top is unknown or the region has none."""
     d = np.asarray(depth, np.float32)
     valid = region & np.isfinite(d) & (d > 0)
     if not valid.any():
@@ -213,7 +232,19 @@ def cover_share(depth: np.ndarray, region: np.ndarray, seeds: np.ndarray | None 
     top = _top_depth(d, seeds, cols, rows, target_depth)
     if top is None:
         return None
-    return float(np.count_nonzero(d[rows, cols] < top - COVER_MARGIN) / len(rows))
+    return cols, rows, d[rows, cols] < top - COVER_MARGIN
+
+
+def cover_centre(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
+                 cover: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+                 min_pixels: int = COVER_MIN_PIXELS) -> np.ndarray | None:
+    """World centroid of the cover pixels of ``cover`` (``cover_pixels``) at their depth;
+    None with fewer than ``min_pixels`` of them."""
+    if cover is None or np.count_nonzero(cover[2]) < min_pixels:
+        return None
+    cols, rows, is_cover = cover
+    z = np.asarray(depth, np.float32)[rows[is_cover], cols[is_cover]]
+    return back_project(cols[is_cover], rows[is_cover], z, K, X_WC).mean(axis=0)
 
 
 def _top_depth(d: np.ndarray, seeds: np.ndarray | None, cols: np.ndarray, rows: np.ndarray,

@@ -61,7 +61,7 @@ from planning.planner import GraspPlanner
 from planning.planning_scene import ARM, PlanningScene
 from planning.push_planner import PushPlan, needs_push, plan_push
 from planning.refusals import Failure
-from planning.sensed_scene import SensedPlanningScene
+from planning.sensed_scene import SensedPlanningScene, SensedSceneConfig
 from planning.trajectory import joint_trajectory
 
 
@@ -234,8 +234,9 @@ class PickCycle(LeafSystem):
             return PlanningScene.from_measurements(
                 self._diagram, self._plant, self._scene_graph, q, self._poses_in.Eval(context),
                 self._target, self._config.open_width)
+        shed = 0.0 if self._config.firm_under_cover else self._config.shed_offset
         return SensedPlanningScene(self._diagram, self._plant, self._scene_graph, q, cloud,
-                                   self._config.open_width)
+                                   self._config.open_width, SensedSceneConfig(shed_offset=shed))
 
     def _plan(self, s: CycleState, context, t: float) -> CycleState:
         q, _, _ = self._measured(context)

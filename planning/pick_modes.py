@@ -64,6 +64,10 @@ class PickConfig:
     firm_squeeze: float = 0.0
     firm_under_cover: bool = False  # squeeze even a target something lies on (clearing the
     #                                 table: what comes along goes into the bin too)
+    # m: ``SensedSceneConfig.shed_offset`` for a target something lies on, gripped weakly (not
+    # with ``firm_under_cover``); ``add_pick_cycle`` sets it from the scenario's
+    # ``cover_shed_offset``
+    shed_offset: float = 0.0
     retry_distance: float = 0.015  # m: a new candidate this near a missed grasp is skipped ...
     retry_angle: float = 0.35  # rad: ... unless turned at least this much from it
     planner: PlannerConfig = field(default_factory=PlannerConfig)

@@ -66,6 +66,8 @@ def add_pick_cycle(builder: DiagramBuilder, station, target_name: str | None = N
     if scenario.gripper_firm_force > 0 and not config.firm_squeeze:
         config = dataclasses.replace(
             config, firm_squeeze=scenario.gripper_firm_force / scenario.gripper_kp)
+    if scenario.cover_shed_offset > 0 and not config.shed_offset:
+        config = dataclasses.replace(config, shed_offset=scenario.cover_shed_offset)
     if station_system is None:
         station_system = station.diagram
         if station_system not in builder.GetSystems():

@@ -21,6 +21,10 @@ class SensedSceneConfig:
     centre: bool = True  # move each grasp onto the target's widest part first (fallback: as is)
     toward_centre: bool = True  # ... the widest offset nearest the target's estimated centre
     slides: int = 6  # ... then (both refused) this many other widest offsets, nearest first
+    shed_offset: float = 0.0  # m: a covered target gripped weakly slides towards the point
+    #   this far from its whole centre away from what lies on it (``SceneCloud.cover_centre``):
+    #   held off its centre it pivots in the pads and that slides off (through its centre it
+    #   is carried along); 0: towards its visible centre like any other
     max_chord_shortfall: float = 0.006  # m: the fallback's jaws close on at most this less
     raise_margin: float = 0.005  # m above the highest obstacle point under a jaw
     min_points: int = 5  # fewer foreign points than this in a volume are sensor noise

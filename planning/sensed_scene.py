@@ -220,7 +220,7 @@ class SensedPlanningScene(PlanningScene):
                 f"{cfg.min_points}): it lies outside the cloud's crop box or its depth is "
                 "missing, so there is nothing to grasp or carry"))
         X_WG = np.asarray(candidate.X_WG, float)
-        toward = self.X_WO.translation() if cfg.toward_centre else None
+        toward = self._aim() if cfg.toward_centre else None
         widest = widest_poses(X_WG, self.cloud.target_points, candidate.width, self.geometry,
                               cfg.min_points, toward) if cfg.centre else []
         poses = [*widest[:1], (X_WG, float(candidate.width)), *widest[1:1 + cfg.slides]]
@@ -236,6 +236,20 @@ class SensedPlanningScene(PlanningScene):
                 return checked, ""
             first_why = first_why or why
         return None, first_why
+
+    def _aim(self) -> np.ndarray:
+        """Where ``grasp_check`` slides a grasp to along the target's widest part: the
+        visible part's centre, or for a covered target with ``shed_offset`` the point that
+        far from the whole target's centre away from the cover's centroid."""
+        cover, shed = self.cloud.cover_centre, self.config.shed_offset
+        if shed <= 0.0 or cover is None or not self.target_covered():
+            return self.X_WO.translation()
+        centre = self.whole_target()[0].translation()
+        away = centre[:2] - cover[:2]
+        norm = float(np.linalg.norm(away))
+        if norm < 1e-3:
+            return self.X_WO.translation()
+        return np.r_[centre[:2] + shed * away / norm, centre[2]]
 
     def _chord(self, checked: GraspCandidate, X_widest: np.ndarray) -> str:
         """Why the jaws of ``checked`` (the grasp as perceived, possibly raised) close on a

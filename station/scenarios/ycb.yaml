@@ -12,3 +12,9 @@ camera:
 # lifted. Where the camera sees nothing lying on the target (and always when clearing the
 # table), the fingers are commanded past shut to press with the 80 N force limit.
 gripper_firm_force: 80.0
+# A target something lies on is gripped weakly (above), and held 0.2 m off its centre's aim
+# (at most the grasp's 30 mm slide) away from what lies on it: it pivots in the pads and the
+# gelatin box lying on a sugar box slides off, where through the centre it was carried into
+# the bin. Chosen on dev seeds (YCB single target 0.75 -> 0.825); the bundled default keeps 0
+# (its single target 0.97 -> 0.95: a tea box lifted the spatula lying on it).
+cover_shed_offset: 0.2

@@ -88,6 +88,10 @@ class Scenario:
     # N: where the camera sees nothing lying on the target, the fingers are commanded past
     # shut to press with at least this (up to the force limit); 0: always commanded shut
     gripper_firm_force: float = 0.0
+    # m: a target something lies on (gripped weakly) is held this far off its centre, away
+    # from what lies on it, so that it pivots and that slides off (SensedSceneConfig
+    # .shed_offset); 0: held near its visible centre like any other
+    cover_shed_offset: float = 0.0
     visualization_publish_period: float = 1.0 / 32.0
     templates: str = ""  # template library folder for the perception methods ("": shipped)
     # the objects of its scenes: bundled | ycb | an object set file (station.sim.object_sets);
@@ -132,6 +136,9 @@ def load_scenario(path: str | Path | None = None, overrides: str | None = None) 
         raise InputError(f"{path}: gripper_kp and gripper_force_limit must be > 0 and "
                          f"gripper_firm_force >= 0 (got {scenario.gripper_kp}, "
                          f"{scenario.gripper_force_limit}, {scenario.gripper_firm_force})")
+    if not 0.0 <= scenario.cover_shed_offset <= 1.0:
+        raise InputError(f"{path}: cover_shed_offset must be 0..1 m (got "
+                         f"{scenario.cover_shed_offset})")
     return with_object_set(scenario, base=path.parent)
 
 
