@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
+from ycb_marks import needs_ycb
 
 from perception.grasp import GraspCandidate
 from planning.carry_clearance import SWING, hanging_pose
@@ -22,7 +23,6 @@ from planning.pick_modes import Failure, Mode
 from planning.planning_scene import PlanningScene
 from station.sim.builder import build_station
 from station.sim.catalog import get_object
-from station.sim.object_sets import LOCAL_DRAKE_MODELS
 from station.sim.scenario import load_scenario, with_object_set
 from station.sim.scene_spec import PlacedObject, SceneSpec
 from station.testing import place, run_cycle, sensed_scene, staged_station
@@ -31,8 +31,6 @@ from station.truth.oracle import top_down_rotation
 SUGAR = "004_sugar_box"
 THICK = 0.0391  # m: the sugar box's collision box is 86.7 x 170.3 x 39.1 mm
 YAW, OFFSET = -1.86, 0.034  # its long axis's heading; the grasp's distance from its centre
-needs_ycb = pytest.mark.skipif(not (LOCAL_DRAKE_MODELS / "ycb").is_dir(),
-                               reason="no local drake_models package")
 
 
 def test_the_hanging_pose_puts_the_centre_below_the_closing_axis():

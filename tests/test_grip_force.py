@@ -13,21 +13,18 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import pytest
 from pydrake.math import RigidTransform, RotationMatrix
+from ycb_marks import needs_ycb
 
 from perception.grasp import GraspCandidate
 from planning.pick_modes import Failure, Mode
 from station.sim.builder import build_station
-from station.sim.object_sets import LOCAL_DRAKE_MODELS
 from station.sim.scenario import load_scenario, with_object_set
 from station.sim.scene_spec import PlacedObject, SceneSpec
 from station.testing import run_cycle
 from station.truth.oracle import top_down_rotation
 
 SUGAR = "004_sugar_box"
-needs_ycb = pytest.mark.skipif(not (LOCAL_DRAKE_MODELS / "ycb").is_dir(),
-                               reason="no local drake_models package")
 SIZE = (0.0867, 0.1703, 0.0391)  # its collision box (m), from the model file
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from ycb_marks import needs_ycb
 
 from core.errors import InputError
 from station.cli import main
@@ -17,8 +18,6 @@ from station.sim.object_sets import LOCAL_DRAKE_MODELS, load_object_set
 SIMPLE_CUBOID = (Path(__import__("pydrake").__file__).parent / "share/drake/examples/"
                  "kuka_iiwa_arm/models/objects/simple_cuboid.urdf")
 BOOK = "package://occgrasp/objects/book/book.urdf"
-needs_ycb = pytest.mark.skipif(not (LOCAL_DRAKE_MODELS / "ycb").is_dir(),
-                               reason="no local drake_models copy")
 SIZE = (0.09, 0.06, 0.04)  # the written box (m): fits the gripper's 110 mm stroke
 
 

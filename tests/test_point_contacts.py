@@ -6,19 +6,16 @@ the table, the bin and the other objects, and the object's box still meets the f
 
 from __future__ import annotations
 
-import pytest
+from ycb_marks import needs_ycb
 
 from station.scenes.geometry import resting
 from station.sim.builder import build_station
 from station.sim.catalog import get_object
 from station.sim.model_reader import exclude_point_contacts_from, is_point_contact
-from station.sim.object_sets import LOCAL_DRAKE_MODELS
 from station.sim.scenario import load_scenario, with_object_set
 from station.sim.scene_spec import SceneSpec
 
 GELATIN = "009_gelatin_box"
-needs_ycb = pytest.mark.skipif(not (LOCAL_DRAKE_MODELS / "ycb").is_dir(),
-                               reason="no local drake_models package")
 
 
 def _geometries(station, instance) -> list:
