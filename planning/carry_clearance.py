@@ -15,9 +15,11 @@ centre is what hangs below the axis and whose far end is what swings low.
 ``raised_carry`` checks the place path with the object hanging as well; when that collides
 it goes up first, straight above the lift pose, and carries the object higher, trying each
 of ``PlannerConfig.carry_raises`` in turn. Over the bin it comes down again to the plan's
-place pose, so the object is released from the usual height (released from the raised
-height, a long box bounced out of the bin); when that descent is not clear it releases
-from the raised pose. When no raise is clear (or reachable) the plan is kept as it was:
+place pose (a separate ``descent``, so that the cycle checks the grip over the bin before
+it: coming down, the hanging object may touch the floor and leave the hand, into the bin),
+and the object is released from the usual height (released from the raised height, a long
+box bounced out of the bin); when that descent is not clear it releases from the raised
+pose. When no raise is clear (or reachable) the plan is kept as it was:
 the object may not pivot at all.
 """
 
@@ -64,10 +66,12 @@ def path_clear(scene: PlanningScene, traj: PiecewisePolynomial, carried: list[tu
 def raised_carry(scene: PlanningScene, poses, q: dict, place: PiecewisePolynomial,
                  X_GO: RigidTransform, v: np.ndarray, a: np.ndarray, config,
                  solve_stage: Callable
-                 ) -> tuple[PiecewisePolynomial, np.ndarray, float, bool] | None:
-    """(place trajectory, arm joints at its end, raise in m, whether it descends to the
-    place pose before the release) that carries ``X_GO`` hanging clear of the cell, or None
-    when ``place`` already does (or no raise helps).
+                 ) -> tuple[PiecewisePolynomial, PiecewisePolynomial | None, np.ndarray,
+                            float] | None:
+    """(carry to the raised pose over the bin, the descent from there to the place pose or
+    None when it releases from the raised pose, arm joints at the release, raise in m) that
+    carries ``X_GO`` hanging clear of the cell, or None when ``place`` already does (or no
+    raise helps).
 
     ``poses``: the plan's ``GraspPoses``; ``q``: its stage joints; ``v``, ``a``: the arm's
     velocity and acceleration limits; ``solve_stage``: the planner's per-stage IK,
@@ -87,11 +91,14 @@ def raised_carry(scene: PlanningScene, poses, q: dict, place: PiecewisePolynomia
         if not over.success:
             continue
         carried = [(X_GO, None), (hang, whole)]
-        for waypoints, descends in (([top.q, over.q, q["place"]], True),
-                                    ([top.q, over.q], False)):
-            traj = joint_trajectory([q["lift"], *waypoints], v, a,
-                                    speed_scale=config.carry_speed_scale)
-            if path_clear(scene, traj, carried, spacing, depth):
-                return traj, waypoints[-1], rise, descends
+        carry = joint_trajectory([q["lift"], top.q, over.q], v, a,
+                                 speed_scale=config.carry_speed_scale)
+        if not path_clear(scene, carry, carried, spacing, depth):
+            continue
+        descent = joint_trajectory([over.q, q["place"]], v, a,
+                                   speed_scale=config.carry_speed_scale)
+        if path_clear(scene, descent, carried, spacing, depth):
+            return carry, descent, q["place"], rise
+        return carry, None, over.q, rise
     return None
 

@@ -107,13 +107,16 @@ class GraspPlan:
     carry_raise: float = 0.0  # m the carry goes up first for an object hanging from the pads
     paths: dict[str, list[np.ndarray]] = field(default_factory=dict)  # straight-line moves
     timings: dict[str, float] = field(default_factory=dict)  # wall s per IK stage, path, total
+    # a raised carry's way down over the bin, place's end -> the place pose (None: released
+    # where ``place`` ends); the cycle checks the grip between the two
+    descent: PiecewisePolynomial | None = None
 
     @property
     def durations(self) -> dict[str, float]:
-        """Motion duration (s) of each trajectory."""
-        return {name: t.end_time() - t.start_time()
-                for name, t in (("approach", self.approach), ("lift", self.lift),
-                                ("place", self.place))}
+        """Motion duration (s) of each trajectory (``descent`` only when there is one)."""
+        trajs = (("approach", self.approach), ("lift", self.lift), ("place", self.place),
+                 ("descent", self.descent))
+        return {name: t.end_time() - t.start_time() for name, t in trajs if t is not None}
 
 
 @dataclass
@@ -247,15 +250,15 @@ def plan_grasp(scene: PlanningScene, candidate: GraspCandidate, q_start: np.ndar
                            f"collision on the {name} path at {t_hit:.2f} s: {hit[1]}")
     raised = raised_carry(scene, poses, q, place, X_GO, v, a, config, _solve_stage) \
         if config.carry_raises else None
-    rise = 0.0
+    rise, descent = 0.0, None
     if raised is not None:
-        place, q["place"], rise, descends = raised
-        if not descends:  # released from the raised pose
+        place, descent, q["place"], rise = raised
+        if descent is None:  # released from the raised pose
             poses = dataclasses.replace(poses, place=RigidTransform([0.0, 0.0, rise]) @ poses.place)
     timings["path_check"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return GraspPlan(candidate, poses, q, approach, lift, place, X_GO.GetAsMatrix4(), rise,
-                     paths, timings)
+                     paths, timings, descent)
 
 
 def _solve_stages(scene: PlanningScene, poses: GraspPoses, q: dict, paths: dict,

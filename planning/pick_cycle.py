@@ -296,8 +296,14 @@ class PickCycle(LeafSystem):
     def _place(self, s: CycleState, context, t: float) -> CycleState | None:
         if not s.traj_done(t, self._config.settle):
             return None
-        return self._dropped(s, context, t, "PLACE") or s.to(Mode.OPEN, t,
-                                                             gripper=self._config.open_width)
+        if s.descending:  # lowered into the bin: what left the hand on the way down is in it
+            return s.to(Mode.OPEN, t, gripper=self._config.open_width, descending=False)
+        dropped = self._dropped(s, context, t, "PLACE")
+        if dropped is not None:
+            return dropped
+        if s.plan.descent is not None:  # held over the bin at the raised height: lower it
+            return s.to(Mode.PLACE, t, traj=s.plan.descent, traj_t0=t, descending=True)
+        return s.to(Mode.OPEN, t, gripper=self._config.open_width)
 
     def _dropped(self, s: CycleState, context, t: float, stage: str) -> CycleState | None:
         """A miss when the measured opening says the object slid out during ``stage``."""

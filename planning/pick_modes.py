@@ -156,6 +156,7 @@ class CycleState:
     plan: GraspPlan | None = None
     grip_opening: float = 0.0  # measured opening when CLOSE ended
     squeeze: float = 0.0  # m past shut CLOSE commands for the planned grasp (firm_squeeze or 0)
+    descending: bool = False  # PLACE runs the plan's ``descent`` (the grip was checked above)
     missed: list[np.ndarray] = field(default_factory=list)  # X_WG of grasps that missed
     status: PickStatus = field(default_factory=lambda: PickStatus(Mode.HOME.value))
 

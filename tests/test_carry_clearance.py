@@ -94,7 +94,12 @@ def test_a_grasp_at_one_end_is_carried_higher_and_a_centred_one_is_not():
     assert end.poses.place.translation() == pytest.approx(flat.poses.place.translation(),
                                                          abs=1e-9)
     assert end.q["place"] == pytest.approx(flat.q["place"], abs=1e-6)
-    assert end.place.end_time() > flat.place.end_time()
+    assert flat.descent is None and end.descent is not None  # a separate way down ...
+    np.testing.assert_allclose(end.descent.value(end.descent.end_time()).ravel(),
+                               flat.q["place"], atol=1e-6)  # ... to the usual place pose
+    np.testing.assert_allclose(end.place.value(end.place.end_time()).ravel(),
+                               end.descent.value(end.descent.start_time()).ravel(), atol=1e-9)
+    assert set(end.durations) == {"approach", "lift", "place", "descent"}
     centred = plan_grasp(scene, _grasp(0.0), q0)
     assert isinstance(centred, GraspPlan) and centred.carry_raise == 0.0
 
@@ -111,3 +116,5 @@ def test_the_hanging_box_is_knocked_out_at_the_plans_height_and_placed_when_carr
     high = pick(PlannerConfig().carry_raises)
     assert high.mode == Mode.DONE.value and high.in_bin == [SUGAR], high.reason
     assert (low.status.raised_carries, high.status.raised_carries) == (0, 1)
+    modes = [mode for mode, _ in high.status.history]  # the carry, then the way down
+    assert modes[modes.index(Mode.PLACE.value):][:3] == [Mode.PLACE.value] * 2 + [Mode.OPEN.value]
