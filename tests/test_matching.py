@@ -12,7 +12,7 @@ import pytest
 from perception.features import Features, extract, ratio_match
 from perception.matching import corner_error, make_matcher
 from perception.matching.filters import orientation_scale_vote, remove_crossings, window_test
-from perception.matching.geometry import apply_h, implausibility
+from perception.matching.geometry import apply_h, horizon_crossing, implausibility
 from perception.matching.synthetic import (
     paste_occluder,
     similarity_homography,
@@ -199,6 +199,39 @@ def test_implausibility_check():
     assert implausibility(np.diag([-1.0, 1.0, 1.0]), box) == "flip"
     assert implausibility(np.array([[1, 1.5, 0], [0, 1, 0], [0, 0, 1.0]]), box) is not None
     assert implausibility(np.array([[1, 0, 0], [0, 1, 0], [3e-3, 0, 1.0]]), box) is not None
+
+
+def test_horizon_crossing_over_the_whole_template():
+    tilted = np.array([[1, 0, 0], [0, 1, 0], [1e-2, 0, 1.0]])  # horizon at x = -100
+    assert horizon_crossing(np.eye(3), (0, 0, 320, 240)) is None
+    assert horizon_crossing(tilted, (0, 0, 320, 240)) is None
+    assert horizon_crossing(tilted, (-200, 0, 320, 240)) == "horizon_inside"
+
+
+def test_affine_fallback_replaces_an_implausible_homography():
+    """Matches on a small patch of the template (a can's label) leave the homography's
+    perspective free: the fallback fits an affine model to the same matches instead."""
+    rng = np.random.default_rng(0)
+    src = rng.uniform([60, 30], [116, 93], (40, 2))  # a 56 x 63 px matched patch
+    c, s_ = np.cos(np.radians(40)), np.sin(np.radians(40))
+    truth = np.array([[0.9 * c, -0.9 * s_, 600.0], [0.9 * s_, 0.9 * c, 400.0], [0, 0, 1.0]])
+    dst = apply_h(truth, src) + rng.normal(0, 0.3, src.shape)
+    bad = np.array([[-28.9, -39.2, 966.8], [-15.0, -28.0, 475.4], [-0.039, -0.058, 1.0]])
+    inl = np.ones(len(src), bool)
+    shape = (240, 320)
+    assert implausibility(bad, (60, 30, 116, 93)) is not None
+    M, _, why = make_matcher("ours")._checked(bad, inl, src, dst, shape, {})
+    assert why is not None and M is bad  # off by default: the homography is refused
+    diag: dict = {}
+    M, kept, why = make_matcher("ours", affine_fallback=True)._checked(bad, inl, src, dst,
+                                                                       shape, diag)
+    assert why is None and diag["model"] == "affine" and kept.sum() >= 36
+    corners = np.array([[0, 0], [319, 0], [319, 239], [0, 239]], float)
+    assert np.abs(apply_h(M, corners) - apply_h(truth, corners)).max() < 3.0
+    diag = {}  # a plausible homography is kept as it is
+    M, _, why = make_matcher("ours", affine_fallback=True)._checked(truth, inl, src, dst,
+                                                                    shape, diag)
+    assert why is None and M is truth and "model" not in diag
 
 
 def test_matching_is_deterministic(templates, template_features):

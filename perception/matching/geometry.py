@@ -53,6 +53,16 @@ def corner_error(M_est: np.ndarray | None, M_true: np.ndarray,
     return float(np.linalg.norm(apply_h(M_est, c) - apply_h(M_true, c), axis=1).mean())
 
 
+def horizon_crossing(M: np.ndarray, box: tuple[float, float, float, float]) -> str | None:
+    """``"horizon_inside"`` when the perspective denominator of ``M`` changes sign over
+    ``box`` (x0, y0, x1, y1): part of the box maps beyond the horizon, folded over; else
+    None."""
+    x0, y0, x1, y1 = box
+    den = np.array([[x0, y0, 1.0], [x1, y0, 1.0], [x1, y1, 1.0], [x0, y1, 1.0]]) \
+        @ np.asarray(M, float)[2]
+    return "horizon_inside" if np.any(den * den[0] <= 0) else None
+
+
 def implausibility(M: np.ndarray, box: tuple[float, float, float, float],
                    max_anisotropy: float = 3.0, max_skew_deg: float = 35.0,
                    scale_range: tuple[float, float] = (0.1, 10.0),

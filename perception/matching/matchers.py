@@ -8,7 +8,7 @@ import numpy as np
 from perception.features import SceneFeatures, TemplateFeatures
 from perception.matching import filters, guided
 from perception.matching.base import IMPLAUSIBLE, TARGET_ABSENT, Matcher, MatchResult
-from perception.matching.geometry import apply_h, implausibility
+from perception.matching.geometry import apply_h, horizon_crossing, implausibility
 
 
 class SiftMatcher(Matcher):
@@ -104,7 +104,11 @@ class OursMatcher(_WindowedMatcher):
     MAGSAC++, plausibility check; the occluded-window mask is recomputed from the final
     inliers. ``vote=False`` skips the vote (features without keypoint orientation/scale);
     ``guide_max_dist`` / ``guide_max_angle_deg`` bound guided matching's descriptor distance
-    and orientation change (defaults: SIFT's, ``perception.matching.guided``)."""
+    and orientation change (defaults: SIFT's, ``perception.matching.guided``).
+    ``affine_fallback``: where the homography is implausible over its inliers, or puts the
+    horizon inside the template (so its outline folds over), an affine model is fitted to
+    the same matches instead (a small or curved matched region -- a can's label -- leaves
+    the homography's perspective unconstrained); off by default."""
 
     name = "ours"
 
@@ -115,7 +119,8 @@ class OursMatcher(_WindowedMatcher):
                  guided: bool = True, guide_radii: tuple[float, float] = (12.0, 4.0),
                  guide_below: int = 40, vote: bool = True,
                  guide_max_dist: float = guided.MAX_DESCRIPTOR_DIST,
-                 guide_max_angle_deg: float = guided.MAX_ANGLE_DEG, **kw) -> None:
+                 guide_max_angle_deg: float = guided.MAX_ANGLE_DEG,
+                 affine_fallback: bool = False, **kw) -> None:
         super().__init__(crop_quantile=crop_quantile, crop_margin=crop_margin,
                          rematch=rematch, **kw)
         self.angle_bin_deg, self.scale_bin = angle_bin_deg, scale_bin
@@ -124,6 +129,7 @@ class OursMatcher(_WindowedMatcher):
         self.guided, self.guide_radii, self.guide_below = guided, guide_radii, guide_below
         self.vote = vote
         self.guide_max_dist, self.guide_max_angle_deg = guide_max_dist, guide_max_angle_deg
+        self.affine_fallback = affine_fallback
 
     def _magsac(self, src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray | None,
                                                                   np.ndarray | None]:
@@ -153,6 +159,34 @@ class OursMatcher(_WindowedMatcher):
         diag["guided"] = len(found)
         return guided.union_pairs(found, seeds)
 
+    def _checked(self, M: np.ndarray, inl: np.ndarray, src: np.ndarray, dst: np.ndarray,
+                 shape: tuple[int, int], diag: dict
+                 ) -> tuple[np.ndarray, np.ndarray, str | None]:
+        """(model, inliers, why it is implausible or None): the homography ``M``, or with
+        ``affine_fallback`` the affine model that replaces an implausible one."""
+        box = filters.match_box(src[inl] if inl.any() else src, shape)
+        why = implausibility(M, box, **self.plausibility)
+        if not self.affine_fallback:
+            return M, inl, why
+        if why is None:
+            h, w = shape
+            why = horizon_crossing(M, (0.0, 0.0, w - 1.0, h - 1.0))
+        if why is None:
+            return M, inl, None
+        cv2.setRNGSeed(self.seed)
+        A, mask = cv2.estimateAffine2D(src, dst, method=cv2.RANSAC,
+                                       ransacReprojThreshold=self.ransac_thresh,
+                                       maxIters=self.max_iters, confidence=self.confidence)
+        if A is None or mask is None:
+            return M, inl, why
+        affine = np.vstack([A, [0.0, 0.0, 1.0]])
+        a_inl = mask.ravel().astype(bool)
+        a_box = filters.match_box(src[a_inl] if a_inl.any() else src, shape)
+        if implausibility(affine, a_box, **self.plausibility) is not None:
+            return M, inl, why
+        diag.update(model="affine", homography_rejected=why)
+        return affine, a_inl, None
+
     def _estimate(self, template, scene, pairs, diag) -> MatchResult:
         pairs, s_box = self._crop(template, scene, pairs, diag)
         t, s = pairs[:, 0], pairs[:, 1]
@@ -175,9 +209,8 @@ class OursMatcher(_WindowedMatcher):
         M, mask = self._magsac(src, dst)
         if M is None or mask is None:
             return self._fail(TARGET_ABSENT, diag, occluded)
-        inl = mask.ravel().astype(bool)
-        box = filters.match_box(src[inl] if inl.any() else src, template.image_shape)
-        why = implausibility(M, box, **self.plausibility)
+        M, inl, why = self._checked(M, mask.ravel().astype(bool), src, dst,
+                                    template.image_shape, diag)
         if why is not None:
             diag["implausible"] = why
             return self._fail(IMPLAUSIBLE, diag, occluded)
