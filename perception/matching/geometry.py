@@ -81,9 +81,10 @@ def implausibility(M: np.ndarray, box: tuple[float, float, float, float],
     x0, y0, x1, y1 = box
     probes = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1],
                        [(x0 + x1) / 2, (y0 + y1) / 2]], dtype=float)
+    crossing = horizon_crossing(H, box)
+    if crossing is not None:
+        return crossing
     den = np.c_[probes, np.ones(5)] @ H[2]
-    if np.any(den * den[-1] <= 0):
-        return "horizon_inside"
     if np.ptp(den) / abs(den[-1]) > max_perspective:
         return "perspective"
     for p in probes:

@@ -164,8 +164,10 @@ class OursMatcher(_WindowedMatcher):
                  ) -> tuple[np.ndarray, np.ndarray, str | None]:
         """(model, inliers, why it is implausible or None): the homography ``M``, or with
         ``affine_fallback`` the affine model that replaces an implausible one."""
-        box = filters.match_box(src[inl] if inl.any() else src, shape)
-        why = implausibility(M, box, **self.plausibility)
+        def inlier_box(kept: np.ndarray) -> filters.Box:
+            return filters.match_box(src[kept] if kept.any() else src, shape)
+
+        why = implausibility(M, inlier_box(inl), **self.plausibility)
         if not self.affine_fallback:
             return M, inl, why
         if why is None:
@@ -181,8 +183,7 @@ class OursMatcher(_WindowedMatcher):
             return M, inl, why
         affine = np.vstack([A, [0.0, 0.0, 1.0]])
         a_inl = mask.ravel().astype(bool)
-        a_box = filters.match_box(src[a_inl] if a_inl.any() else src, shape)
-        if implausibility(affine, a_box, **self.plausibility) is not None:
+        if implausibility(affine, inlier_box(a_inl), **self.plausibility) is not None:
             return M, inl, why
         diag.update(model="affine", homography_rejected=why)
         return affine, a_inl, None
