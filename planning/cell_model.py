@@ -24,6 +24,11 @@ class BinBox:
     floor_z: float
     top_z: float
 
+    def covers(self, position: np.ndarray, margin: float = 0.0) -> bool:
+        """Whether a point's xy lies over the inside, ``margin`` inside the walls."""
+        return bool(np.all(np.abs(np.asarray(position, float)[:2] - self.center)
+                           < self.half - margin))
+
     def contains(self, position: np.ndarray, above_rim: float = 0.01) -> bool:
         """Whether a point lies inside the walls, below the rim (+ ``above_rim``)."""
         p = np.asarray(position, float)

@@ -4,13 +4,14 @@ HOME -> PERCEIVE -> PLAN -> APPROACH -> CLOSE -> LIFT -> PLACE -> OPEN -> HOME -
 FAILED with a reason. With ``PickConfig.max_pushes`` > 0 (sensed planning only), a PLAN whose
 every grasp is refused with a jaw landing on a touching neighbour slides the object out of
 its row instead (PUSH, ``planning.push_planner``), then RESET and PERCEIVE again. A missed
-grasp (fingers closed on air after CLOSE, or closing further
-during LIFT or PLACE: the object slid out) goes through RETREAT (open, back off) and RESET
-(home, out of the camera's view) to PERCEIVE again from a new image, at most
-``PickConfig.max_retries`` times; candidates that repeat a missed grasp are skipped. The
-mode, trajectories, candidates, sensed cloud and status are one ``CycleState`` in the
-Context's abstract state, advanced by a periodic unrestricted update; the outputs only read
-it.
+grasp (fingers closed on air after CLOSE, or closing further during LIFT or PLACE: the
+object slid out) goes through RETREAT (open, back off) and RESET (home, out of the camera's
+view) to PERCEIVE again from a new image, at most ``PickConfig.max_retries`` times;
+candidates that repeat a missed grasp are skipped. A hand first seen empty during the carry
+with the grasp frame over the bin released the object into it: placed
+(``PickStatus.released_over_bin``), not missed. The mode, trajectories, candidates, sensed
+cloud and status are one ``CycleState`` in the Context's abstract state, advanced by a
+periodic unrestricted update; the outputs only read it.
 
 Two planning sources, one planner:
 
@@ -47,6 +48,7 @@ from pydrake.systems.sensors import ImageDepth32F
 
 from perception.observation import GraspObservation, as_observation, target_region
 from perception.scene_cloud import Workspace, sense_cloud
+from planning.cell_model import bin_box
 from planning.grasp_planner import arm_limits, plan_pick
 from planning.pick_modes import (
     CycleState,
@@ -58,7 +60,7 @@ from planning.pick_modes import (
     untried,
 )
 from planning.planner import GraspPlanner
-from planning.planning_scene import ARM, PlanningScene
+from planning.planning_scene import ARM, GRASP_FRAME, GRIPPER, PlanningScene
 from planning.push_planner import PushPlan, needs_push, plan_push
 from planning.refusals import Failure
 from planning.sensed_scene import SensedPlanningScene, SensedSceneConfig
@@ -83,7 +85,10 @@ class PickCycle(LeafSystem):
         self._config = config or PickConfig()
         self._planner: GraspPlanner = planner or plan_pick
         self._plant, self._scene_graph, self._diagram = plant, scene_graph, planning_diagram
-        arm = plant.GetModelInstanceByName(ARM)
+        arm = self._arm = plant.GetModelInstanceByName(ARM)
+        self._grasp_frame = plant.GetFrameByName(GRASP_FRAME,
+                                                 plant.GetModelInstanceByName(GRIPPER))
+        self._bin = bin_box(plant, scene_graph)
         self._q_home = plant.GetDefaultPositions(arm)
         _, _, self._v_max = arm_limits(plant, arm)
         self._q_in = self.DeclareVectorInputPort("iiwa.position_measured", 7)
@@ -291,13 +296,16 @@ class PickCycle(LeafSystem):
         if not s.traj_done(t, self._config.settle):
             return None
         return self._dropped(s, context, t, "LIFT") or s.to(Mode.PLACE, t, traj=s.plan.place,
-                                                            traj_t0=t)
+                                                            traj_t0=t, over_bin=None)
 
     def _place(self, s: CycleState, context, t: float) -> CycleState | None:
         if not s.traj_done(t, self._config.settle):
-            return None
+            return None if s.descending else self._watch_release(s, context)
         if s.descending:  # lowered into the bin: what left the hand on the way down is in it
             return s.to(Mode.OPEN, t, gripper=self._config.open_width, descending=False)
+        if s.over_bin and self._slid_out(s, context):  # it fell from the hand into the bin
+            status = dataclasses.replace(s.status, released_over_bin=True)
+            return s.to(Mode.OPEN, t, gripper=self._config.open_width, status=status)
         dropped = self._dropped(s, context, t, "PLACE")
         if dropped is not None:
             return dropped
@@ -305,15 +313,45 @@ class PickCycle(LeafSystem):
             return s.to(Mode.PLACE, t, traj=s.plan.descent, traj_t0=t, descending=True)
         return s.to(Mode.OPEN, t, gripper=self._config.open_width)
 
+    def _watch_release(self, s: CycleState, context) -> CycleState | None:
+        """During the carry: the first time the hand is seen empty, remember whether the
+        object, falling from there, lands inside the bin."""
+        if s.over_bin is not None or not self._slid_out(s, context):
+            return None
+        return dataclasses.replace(s, over_bin=self._lands_in_bin(s, context))
+
+    def _lands_in_bin(self, s: CycleState, context) -> bool:
+        """Whether a body let go at the measured grasp frame, moving with the carry's
+        commanded velocity, falls to the bin's floor ``release_margin`` inside its walls
+        (the bin from the model files, ``planning.cell_model.bin_box``)."""
+        if self._config.release_margin is None:
+            return False
+        t, dt, q = context.get_time(), self._config.period, self._measured(context)[0]
+        p = self._grasp_position(q)
+        v = (self._grasp_position(q + s.command(t + dt) - s.command(t)) - p) / dt
+        fall = np.sqrt(2.0 * max(p[2] - self._bin.floor_z, 0.0) / 9.81)  # s to the floor
+        return self._bin.covers(p + v * fall, self._config.release_margin)
+
+    def _grasp_position(self, q: np.ndarray) -> np.ndarray:
+        """The grasp frame's origin in the world at arm joints ``q``."""
+        plant_context = self._plant.CreateDefaultContext()
+        self._plant.SetPositions(plant_context, self._arm, q)
+        return self._grasp_frame.CalcPoseInWorld(plant_context).translation()
+
+    def _slid_out(self, s: CycleState, context) -> bool:
+        """Whether the measured opening says the hand no longer holds the object."""
+        _, opening, _ = self._measured(context)
+        return slipped(opening, s.grip_opening, self._config) or closed_on_air(
+            opening, s.plan.candidate.width, self._config)
+
     def _dropped(self, s: CycleState, context, t: float, stage: str) -> CycleState | None:
         """A miss when the measured opening says the object slid out during ``stage``."""
+        if not self._slid_out(s, context):
+            return None
         _, opening, _ = self._measured(context)
-        if slipped(opening, s.grip_opening, self._config) or closed_on_air(
-                opening, s.plan.candidate.width, self._config):
-            return self._miss(s, context, t, f"the object slid out during {stage} (opening "
-                                             f"{1000 * s.grip_opening:.1f} -> "
-                                             f"{1000 * opening:.1f} mm)")
-        return None
+        return self._miss(s, context, t, f"the object slid out during {stage} (opening "
+                                         f"{1000 * s.grip_opening:.1f} -> "
+                                         f"{1000 * opening:.1f} mm)")
 
     def _open(self, s: CycleState, context, t: float) -> CycleState | None:
         if t - s.mode_t0 < self._config.open_time:

@@ -14,18 +14,20 @@ import math
 import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.analysis import Simulator
 from ycb_marks import needs_ycb
 
 from perception.grasp import GraspCandidate
 from planning.carry_clearance import SWING, hanging_pose
 from planning.grasp_planner import GraspPlan, PlannerConfig, plan_grasp
-from planning.pick_modes import Failure, Mode
+from planning.pick_cycle import PickCycle
+from planning.pick_modes import CycleState, Failure, Mode, PickConfig
 from planning.planning_scene import PlanningScene
 from station.sim.builder import build_station
 from station.sim.catalog import get_object
 from station.sim.scenario import load_scenario, with_object_set
 from station.sim.scene_spec import PlacedObject, SceneSpec
-from station.testing import place, run_cycle, sensed_scene, staged_station
+from station.testing import fix_inputs, place, run_cycle, sensed_scene, staged_station
 from station.truth.oracle import top_down_rotation
 
 SUGAR = "004_sugar_box"
@@ -106,15 +108,52 @@ def test_a_grasp_at_one_end_is_carried_higher_and_a_centred_one_is_not():
 
 @needs_ycb
 def test_the_hanging_box_is_knocked_out_at_the_plans_height_and_placed_when_carried_higher():
-    def pick(raises):
+    """At the plan's height the box's low end catches the bin's wall near the end of the
+    carry and it leaves the hand, falling into the bin: released into the bin, placed. Not
+    watching where the hand empties (``release_margin=None``), the cycle missed it there."""
+    default = PickConfig().release_margin
+
+    def pick(raises, margin=default):
         return run_cycle(_station(), [_grasp(OFFSET)], target=SUGAR, truth=True, timeout=20.0,
-                         pick={"max_retries": 0, "planner": {"carry_raises": raises}})
+                         pick={"max_retries": 0, "release_margin": margin,
+                               "planner": {"carry_raises": raises}})
 
     low = pick(())
-    assert low.mode == Mode.FAILED.value and low.status.failure is Failure.MISSED
-    assert [mode for mode, _ in low.status.history[-2:]] == [Mode.PLACE.value, Mode.FAILED.value]
+    assert low.mode == Mode.DONE.value and low.in_bin == [SUGAR], low.reason
+    assert low.status.released_over_bin and not low.status.misses
+    blind = pick((), None)
+    assert blind.mode == Mode.FAILED.value and blind.status.failure is Failure.MISSED
+    assert blind.in_bin == [SUGAR] and not blind.status.released_over_bin
     high = pick(PlannerConfig().carry_raises)
     assert high.mode == Mode.DONE.value and high.in_bin == [SUGAR], high.reason
+    assert not high.status.released_over_bin
     assert (low.status.raised_carries, high.status.raised_carries) == (0, 1)
     modes = [mode for mode, _ in high.status.history]  # the carry, then the way down
     assert modes[modes.index(Mode.PLACE.value):][:3] == [Mode.PLACE.value] * 2 + [Mode.OPEN.value]
+
+
+@needs_ycb
+@pytest.mark.parametrize("where, released", [("place", True), ("lift", False)])
+def test_a_hand_found_empty_during_the_carry_counts_as_placed_only_where_it_falls_in_the_bin(
+        where, released):
+    """A ``PickCycle`` alone, its measured inputs fixed: the hand reads empty during the
+    carry with the arm at the carry's end (over the bin) or at its start (over the table)."""
+    station = _station()
+    scene = PlanningScene(station.diagram, station.plant, station.scene_graph,
+                          station.diagram.CreateDefaultContext(), station.object_body(SUGAR))
+    plan = plan_grasp(scene, _grasp(0.0), scene.arm_positions())
+    assert isinstance(plan, GraspPlan) and plan.descent is None
+    cycle = PickCycle(station.plant, station.scene_graph, station.diagram,
+                      truth_target_index=station.object_body(SUGAR).index())
+    context = cycle.CreateDefaultContext()
+    fix_inputs(cycle, context, **{"iiwa.position_measured": plan.q[where],
+                                  "wsg.state_measured": [0.0, 0.0]})
+    carry = CycleState(q_hold=plan.q["lift"], plan=plan, grip_opening=0.08).to(
+        Mode.PLACE, 0.0, traj=plan.place, traj_t0=0.0)
+    context.SetAbstractState(0, carry)
+    Simulator(cycle, context).AdvanceTo(plan.place.end_time() + 1.0)
+    state = cycle.cycle_state(context)
+    assert state.status.released_over_bin is released
+    after_place = state.status.history[1][0]
+    assert after_place == (Mode.OPEN if released else Mode.RETREAT).value, state.status.history
+    assert bool(state.status.misses) is not released

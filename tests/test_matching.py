@@ -220,17 +220,16 @@ def test_affine_fallback_replaces_an_implausible_homography():
     inl = np.ones(len(src), bool)
     shape = (240, 320)
     assert implausibility(bad, (60, 30, 116, 93)) is not None
-    M, _, why = make_matcher("ours")._checked(bad, inl, src, dst, shape, {})
-    assert why is not None and M is bad  # off by default: the homography is refused
+    M, _, why = make_matcher("ours", affine_fallback=False)._checked(bad, inl, src, dst,
+                                                                     shape, {})
+    assert why is not None and M is bad  # without the fallback the homography is refused
     diag: dict = {}
-    M, kept, why = make_matcher("ours", affine_fallback=True)._checked(bad, inl, src, dst,
-                                                                       shape, diag)
+    M, kept, why = make_matcher("ours")._checked(bad, inl, src, dst, shape, diag)  # default
     assert why is None and diag["model"] == "affine" and kept.sum() >= 36
     corners = np.array([[0, 0], [319, 0], [319, 239], [0, 239]], float)
     assert np.abs(apply_h(M, corners) - apply_h(truth, corners)).max() < 3.0
     diag = {}  # a plausible homography is kept as it is
-    M, _, why = make_matcher("ours", affine_fallback=True)._checked(truth, inl, src, dst,
-                                                                    shape, diag)
+    M, _, why = make_matcher("ours")._checked(truth, inl, src, dst, shape, diag)
     assert why is None and M is truth and "model" not in diag
 
 

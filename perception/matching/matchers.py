@@ -108,7 +108,7 @@ class OursMatcher(_WindowedMatcher):
     ``affine_fallback``: where the homography is implausible over its inliers, or puts the
     horizon inside the template (so its outline folds over), an affine model is fitted to
     the same matches instead (a small or curved matched region -- a can's label -- leaves
-    the homography's perspective unconstrained); off by default."""
+    the homography's perspective unconstrained); on by default."""
 
     name = "ours"
 
@@ -120,7 +120,7 @@ class OursMatcher(_WindowedMatcher):
                  guide_below: int = 40, vote: bool = True,
                  guide_max_dist: float = guided.MAX_DESCRIPTOR_DIST,
                  guide_max_angle_deg: float = guided.MAX_ANGLE_DEG,
-                 affine_fallback: bool = False, **kw) -> None:
+                 affine_fallback: bool = True, **kw) -> None:
         super().__init__(crop_quantile=crop_quantile, crop_margin=crop_margin,
                          rematch=rematch, **kw)
         self.angle_bin_deg, self.scale_bin = angle_bin_deg, scale_bin

@@ -227,7 +227,8 @@ class XFeatMatcher(OursMatcher):
     orientation/scale vote, guided matching bounded by cosine ``guide_min_cossim``.
     ``top_k`` / ``detection_threshold`` are XFeat's extraction settings. ``min_inliers``
     defaults to 15, not 8: XFeat's thousands of keypoints give hundreds of mutual matches
-    even against an unrelated scene, so 8 chance inliers are likelier than with SIFT."""
+    even against an unrelated scene, so 8 chance inliers are likelier than with SIFT.
+    ``affine_fallback`` defaults to False here: it was measured with SIFT features only."""
 
     name = "xfeat"
     feature_kind = KIND
@@ -237,6 +238,7 @@ class XFeatMatcher(OursMatcher):
                  vote: bool = False, rotations: int = ROTATIONS, **kw) -> None:
         kw.setdefault("guide_max_angle_deg", 180.0)  # no keypoint orientation to compare
         kw.setdefault("min_inliers", 15)
+        kw.setdefault("affine_fallback", False)
         super().__init__(vote=vote, guide_max_dist=math.sqrt(2.0 - 2.0 * guide_min_cossim),
                          **kw)
         self.top_k, self.detection_threshold = int(top_k), float(detection_threshold)

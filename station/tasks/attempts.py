@@ -120,6 +120,7 @@ def attempt_entry(judged: dict, status, target: str | None, wall: float, sim: fl
             "candidates": int(status.n_candidates), "pushes": list(status.pushes),
             "firm_grips": int(status.firm_grips),
             "raised_carries": int(status.raised_carries),
+            "released_over_bin": bool(status.released_over_bin),
             "perceive_wall_s": float(status.perceive_wall_s),
             "plan_wall_s": float(status.plan_wall_s), "wall_s": wall, "sim_s": sim}
 
