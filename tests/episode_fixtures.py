@@ -99,3 +99,8 @@ def scenario_echo(config: Any, seed: int) -> dict[str, Any]:
     record["scenario_path"] = config.scenario
     record["scenario_text"] = Path(config.scenario).read_text()
     return record
+
+
+def worker_pid(config: Any, seed: int) -> dict[str, Any]:
+    """``deterministic``, with the id of the worker process that ran it."""
+    return {**deterministic(config, seed), "worker_pid": os.getpid()}

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -156,6 +157,18 @@ def test_raise_timeout_and_dead_workers_are_recorded_and_batch_completes(tmp_pat
     assert all("SIGKILL" in r["reason"] for r in by_method["kill"])
     summary = write_report(tmp_path, plots=False, echo=False)
     assert summary["methods"]["hang"]["status"]["timeout"] == 2
+
+
+def test_a_worker_is_replaced_after_its_share_of_episodes(tmp_path):
+    """pydrake leaks each episode's diagram, so no worker runs more than WORKER_MAX_JOBS."""
+    from station.evaluation.jobs import WORKER_MAX_JOBS
+
+    episodes = WORKER_MAX_JOBS + 5
+    result = _run(_config(episodes=episodes, methods=("ours",), fn="worker_pid", workers=1),
+                  tmp_path)
+    assert result.ran == episodes and {r["status"] for r in result.records} == {"ok"}
+    per_worker = Counter(r["worker_pid"] for r in result.records)
+    assert len(per_worker) == 2 and max(per_worker.values()) == WORKER_MAX_JOBS
 
 
 def test_seeds_without_a_scene_are_recorded_and_scored_for_no_method(tmp_path):

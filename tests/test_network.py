@@ -102,7 +102,7 @@ def test_predict_save_load_and_bad_input(tmp_path):
 
 
 @pytest.mark.slow  # ~45 s on an idle 2-core CPU (1 thread)
-def test_training_fits_16_images(tmp_path):
+def test_training_fits_16_images(tmp_path, request):
     """A few hundred steps drive the loss down and fit the 16 training images (top-1)."""
     from perception.metric import evaluate
     from perception.training import fit, prepare_item
@@ -111,6 +111,9 @@ def test_training_fits_16_images(tmp_path):
     samples = [ds.load(i) for i in ds.ids]
     assert all(len(s.positives) >= 5 for s in samples)
     torch.manual_seed(0)  # the initial weights: not whatever earlier tests left in the RNG
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the sums' order, hence the fit, depends on the thread count
+    request.addfinalizer(lambda: torch.set_num_threads(threads))
     net = GraspNet(config_for("small"))
     items = [prepare_item(s, net.config.input_size) for s in samples]
     losses = fit(net, items, steps=300, batch_size=8, lr=3e-3, seed=0, progress=False,

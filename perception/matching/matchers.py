@@ -108,7 +108,9 @@ class OursMatcher(_WindowedMatcher):
     ``affine_fallback``: where the homography is implausible over its inliers, or puts the
     horizon inside the template (so its outline folds over), an affine model is fitted to
     the same matches instead (a small or curved matched region -- a can's label -- leaves
-    the homography's perspective unconstrained); on by default."""
+    the homography's perspective unconstrained); on by default. ``affine_on_horizon=False``
+    keeps a homography that is plausible over its inliers even where its horizon crosses
+    the template."""
 
     name = "ours"
 
@@ -120,7 +122,8 @@ class OursMatcher(_WindowedMatcher):
                  guide_below: int = 40, vote: bool = True,
                  guide_max_dist: float = guided.MAX_DESCRIPTOR_DIST,
                  guide_max_angle_deg: float = guided.MAX_ANGLE_DEG,
-                 affine_fallback: bool = True, **kw) -> None:
+                 affine_fallback: bool = True, affine_on_horizon: bool = True,
+                 **kw) -> None:
         super().__init__(crop_quantile=crop_quantile, crop_margin=crop_margin,
                          rematch=rematch, **kw)
         self.angle_bin_deg, self.scale_bin = angle_bin_deg, scale_bin
@@ -129,7 +132,7 @@ class OursMatcher(_WindowedMatcher):
         self.guided, self.guide_radii, self.guide_below = guided, guide_radii, guide_below
         self.vote = vote
         self.guide_max_dist, self.guide_max_angle_deg = guide_max_dist, guide_max_angle_deg
-        self.affine_fallback = affine_fallback
+        self.affine_fallback, self.affine_on_horizon = affine_fallback, affine_on_horizon
 
     def _magsac(self, src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray | None,
                                                                   np.ndarray | None]:
@@ -170,7 +173,7 @@ class OursMatcher(_WindowedMatcher):
         why = implausibility(M, inlier_box(inl), **self.plausibility)
         if not self.affine_fallback:
             return M, inl, why
-        if why is None:
+        if why is None and self.affine_on_horizon:
             h, w = shape
             why = horizon_crossing(M, (0.0, 0.0, w - 1.0, h - 1.0))
         if why is None:

@@ -21,6 +21,9 @@ from core.errors import InputError
 from station.evaluation.config import EpisodeRequest
 from station.evaluation.records import UNSCORED, episode_record, failure_record
 
+# episodes a worker process runs before a fresh one replaces it: pydrake keeps every diagram
+# with a Python LeafSystem alive (RobotLocomotion/drake#22515), 25-65 MB an episode
+WORKER_MAX_JOBS = 20
 STARTUP_TIMEOUT_S = 300.0  # spawning + importing the episode module (pydrake, torch)
 _THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
 

@@ -34,6 +34,7 @@ from core.errors import InputError
 from station.evaluation.config import EvaluationConfig
 from station.evaluation.jobs import (
     STARTUP_TIMEOUT_S,
+    WORKER_MAX_JOBS,
     json_object,
     limit_threads,
     resolve_episode_fn,
@@ -256,7 +257,8 @@ class RayPool:
             finally:
                 watchdog.cancel()
             self._owns_session = True
-        self._remote = ray.remote(num_cpus=1, max_retries=0)(episode_task)
+        self._remote = ray.remote(num_cpus=1, max_retries=0,
+                                  max_calls=WORKER_MAX_JOBS)(episode_task)
         self._crash_types = tuple(getattr(ray.exceptions, name) for name in _CRASH_ERRORS)
         self._new_tracker()
 

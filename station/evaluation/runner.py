@@ -7,7 +7,8 @@ records: ``local`` (default: ``config.workers`` spawned processes, one job per w
 and ``ray`` (``station.evaluation.ray_backend``: one Ray task per episode). An episode that
 raises is recorded with status ``error``; one that runs past ``timeout_s`` has its worker killed
 (``timeout``); one whose worker dies is ``crashed``. Dead and killed workers are replaced and the
-batch goes on. Only the driver writes the file, one fsync'd line per finished episode, so
+batch goes on; a worker is also replaced after ``WORKER_MAX_JOBS`` episodes (pydrake leaks
+each episode's diagram). Only the driver writes the file, one fsync'd line per finished episode, so
 ``kill -9`` of it loses only the episodes in flight (workers notice its death and exit).
 """
 
@@ -39,6 +40,7 @@ from station.evaluation.config import (
 )
 from station.evaluation.jobs import (  # also importable from here
     STARTUP_TIMEOUT_S,
+    WORKER_MAX_JOBS,
     check_episode_fn,
     limit_threads,
     resolve_episode_fn,
@@ -162,6 +164,7 @@ class _Worker:
         self.ready = False
         self.job: dict[str, Any] | None = None
         self.dispatched = 0.0
+        self.finished = 0  # records it returned
 
     def dispatch(self, job: dict[str, Any]) -> bool:
         """Send ``job``; ``False`` if the worker is gone (the job was not started)."""
@@ -246,10 +249,14 @@ class _Pool:
                     raise InputError(f"cannot load episode function "
                                      f"{self.config.episode_fn!r}: {payload}")
                 elif kind == "record":
-                    worker.job = None
+                    worker.job, worker.finished = None, worker.finished + 1
                     yield payload
         except (EOFError, OSError):
             alive = False
+        if alive and worker.job is None and worker.finished >= WORKER_MAX_JOBS:
+            worker.stop()  # retired: a fresh worker takes the next job
+            self.workers.remove(worker)
+            return
         now = time.monotonic()
         job = worker.job
         if not alive or not worker.process.is_alive():
