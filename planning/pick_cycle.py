@@ -8,7 +8,7 @@ grasp (fingers closed on air after CLOSE, or closing further during LIFT or PLAC
 object slid out) goes through RETREAT (open, back off) and RESET (home, out of the camera's
 view) to PERCEIVE again from a new image, at most ``PickConfig.max_retries`` times;
 candidates that repeat a missed grasp are skipped. A hand first seen empty during the carry
-with the grasp frame over the bin released the object into it: placed
+where a body let go would fall into the bin released the object into it: placed
 (``PickStatus.released_over_bin``), not missed. The mode, trajectories, candidates, sensed
 cloud and status are one ``CycleState`` in the Context's abstract state, advanced by a
 periodic unrestricted update; the outputs only read it.

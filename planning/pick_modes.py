@@ -55,8 +55,9 @@ class PickConfig:
     miss_opening: float = 0.004  # m: a closed opening below max(this, fraction * width) misses
     miss_width_fraction: float = 0.25
     slip_fraction: float = 0.5  # LIFT misses when the opening shrank below this of CLOSE's
-    # m inside the bin's walls the grasp frame must be, when the hand is first seen empty
-    # during the carry, for the object to count as released into the bin (None: never)
+    # m inside the bin's walls where a body let go at the grasp frame lands, when the hand is
+    # first seen empty during the carry, for the object to count as released into the bin
+    # (None: never; PickCycle._lands_in_bin)
     release_margin: float | None = 0.02
     max_retries: int = 2
     max_pushes: int = 0  # singulating pushes per cycle (planning.push_planner; sensed only)
@@ -125,7 +126,7 @@ class PickStatus:
     pushes: list[str] = field(default_factory=list)  # what each PUSH did (push_planner)
     firm_grips: int = 0  # CLOSE entries that squeezed (PickConfig.firm_squeeze)
     raised_carries: int = 0  # executed plans carried higher for a hanging object
-    released_over_bin: bool = False  # the hand emptied over the bin during the carry: placed
+    released_over_bin: bool = False  # the hand emptied during the carry where it falls in the bin
 
     @property
     def done(self) -> bool:
@@ -161,7 +162,7 @@ class CycleState:
     grip_opening: float = 0.0  # measured opening when CLOSE ended
     squeeze: float = 0.0  # m past shut CLOSE commands for the planned grasp (firm_squeeze or 0)
     descending: bool = False  # PLACE runs the plan's ``descent`` (the grip was checked above)
-    over_bin: bool | None = None  # PLACE: where the hand was first seen empty (None: held)
+    over_bin: bool | None = None  # PLACE: hand first seen empty where it falls in the bin?
     missed: list[np.ndarray] = field(default_factory=list)  # X_WG of grasps that missed
     status: PickStatus = field(default_factory=lambda: PickStatus(Mode.HOME.value))
 
