@@ -31,9 +31,7 @@ class BinBox:
 
     def contains(self, position: np.ndarray, above_rim: float = 0.01) -> bool:
         """Whether a point lies inside the walls, below the rim (+ ``above_rim``)."""
-        p = np.asarray(position, float)
-        return bool(np.all(np.abs(p[:2] - self.center) < self.half)
-                    and p[2] < self.top_z + above_rim)
+        return self.covers(position) and float(position[2]) < self.top_z + above_rim
 
 
 def bin_box(plant, scene_graph, plant_context=None) -> BinBox:
