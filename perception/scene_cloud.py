@@ -38,6 +38,8 @@ SURFACE_MARGIN = 0.012  # m: nearer the camera than the target surface by more =
 EDGE_STEP = 0.004  # m (+ EDGE_RELATIVE x depth): a larger jump between neighbours is an edge
 EDGE_RELATIVE = 0.005
 OUTLINE_GROW = 6  # px the outline is grown by (homography error at its border)
+SIDE_GROW = 0.02  # m: how far beyond its outline the target's smooth surface is followed
+SIDE_DROP = 0.0002  # m: a side pixel lies at least this much lower than the target beside it
 COVER_MARGIN = 0.015  # m: an outline pixel this much nearer than the target's surface is cover
 FOOTPRINT_STRIDE = 4  # px between the outline pixels of ``SceneCloud.footprint``
 COVER_MIN_PIXELS = 10  # fewer cover pixels than this give no ``SceneCloud.cover_centre``
@@ -128,9 +130,24 @@ def grown_mask(mask: np.ndarray, grow_px: int) -> np.ndarray:
                       cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
 
 
-def grown_target(depth: np.ndarray, outline: np.ndarray | None,
-                 seeds: np.ndarray) -> np.ndarray:
-    """Boolean image of the target grown from the ``seeds`` pixels (see the module)."""
+def side_grow_px(K: np.ndarray, depth: np.ndarray, seeds: np.ndarray | None) -> int:
+    """``SIDE_GROW`` in pixels at the seeds' median depth (at least ``OUTLINE_GROW``)."""
+    s = np.round(np.asarray(seeds, float).reshape(-1, 2)).astype(int) if seeds is not None \
+        else np.zeros((0, 2), int)
+    s = s[(s[:, 0] >= 0) & (s[:, 0] < depth.shape[1]) & (s[:, 1] >= 0)
+          & (s[:, 1] < depth.shape[0])]
+    z = depth[s[:, 1], s[:, 0]] if len(s) else np.zeros(0)
+    z = z[np.isfinite(z) & (z > 0)]
+    if not len(z):
+        return OUTLINE_GROW
+    return max(OUTLINE_GROW, int(round(float(K[0, 0]) * SIDE_GROW / float(np.median(z)))))
+
+
+def grown_target(depth: np.ndarray, outline: np.ndarray | None, seeds: np.ndarray,
+                 height: np.ndarray | None = None, grow_px: int = OUTLINE_GROW) -> np.ndarray:
+    """Boolean image of the target grown from the ``seeds`` pixels (see the module); with
+    the pixels' world ``height``, its sides are followed down to ``grow_px`` pixels beyond
+    the outline (``descending_sides``)."""
     d = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
     jump = np.zeros_like(d)
     for axis in (0, 1):
@@ -140,11 +157,10 @@ def grown_target(depth: np.ndarray, outline: np.ndarray | None,
         jump = np.maximum(jump, np.pad(step, pad))
         pad[axis] = (0, 1)
         jump = np.maximum(jump, np.pad(step, pad))
-    region = outline_mask(outline, d.shape)
-    if region.any():
-        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * OUTLINE_GROW + 1,) * 2)
-        region = cv2.dilate(region.astype(np.uint8), k) > 0
-    smooth = region & (d > 0) & (jump < EDGE_STEP + EDGE_RELATIVE * d)
+    outlined = outline_mask(outline, d.shape)
+    region = grown_mask(outlined, OUTLINE_GROW) if outlined.any() else outlined
+    even = (d > 0) & (jump < EDGE_STEP + EDGE_RELATIVE * d)
+    smooth = region & even
     _, labels = cv2.connectedComponents(smooth.astype(np.uint8), connectivity=4)
     s = np.round(np.asarray(seeds, float).reshape(-1, 2)).astype(int)
     s = s[(s[:, 0] >= 0) & (s[:, 0] < d.shape[1]) & (s[:, 1] >= 0) & (s[:, 1] < d.shape[0])]
@@ -152,11 +168,34 @@ def grown_target(depth: np.ndarray, outline: np.ndarray | None,
     ids, counts = np.unique(hit[hit > 0], return_counts=True)
     keep = ids[counts >= max(2, 0.05 * len(s))]
     target = np.isin(labels, keep)
+    if height is not None and grow_px > OUTLINE_GROW and outlined.any():
+        band = grown_mask(outlined, grow_px) & ~region & even & np.isfinite(height)
+        target = descending_sides(target, height, band, grow_px - OUTLINE_GROW)
+        region = region | band
+        smooth = smooth | band
     # Edge pixels beside the grown region belong to it unless they are above it.
     near = np.where(target, d, np.inf).astype(np.float32)
     nearest = cv2.erode(near, np.ones((5, 5), np.uint8))
     edge = region & ~smooth & (d > 0) & np.isfinite(nearest)
     return target | (edge & (d >= nearest - EDGE_STEP))
+
+
+def descending_sides(target: np.ndarray, height: np.ndarray, band: np.ndarray,
+                     steps: int) -> np.ndarray:
+    """``target`` grown ring by ring (at most ``steps``) into the ``band`` pixels whose world
+    ``height`` is at least ``SIDE_DROP`` below the lowest target pixel beside them: a convex
+    object's side seen beyond its outline falls away, while a neighbour's flat top or a
+    neighbour touching it does not keep falling."""
+    kernel = np.ones((3, 3), np.uint8)
+    grown = target.copy()
+    h = np.where(np.isfinite(height), height, np.inf).astype(np.float32)
+    for _ in range(steps):
+        lowest = cv2.erode(np.where(grown, h, np.inf).astype(np.float32), kernel)
+        ring = band & ~grown & np.isfinite(lowest) & (h <= lowest - SIDE_DROP)
+        if not ring.any():
+            break
+        grown |= ring
+    return grown
 
 
 def sense_cloud(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray, workspace: Workspace,
@@ -173,7 +212,8 @@ def sense_cloud(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray, workspace: W
     p, cols, rows = p[inside], cols[inside], rows[inside]
     region = outline_mask(target_outline, d.shape)
     if seeds is not None and len(seeds):
-        target_image = grown_target(d, target_outline, seeds)
+        target_image = grown_target(d, target_outline, seeds, world_image(d, K, X_WC)[2],
+                                    side_grow_px(K, d, seeds))
     else:
         target_image = region.copy()
         if target_depth is not None:

@@ -321,12 +321,12 @@ def _low_pad_overlap(scene, checked) -> float:
 
 
 def test_a_raised_grasp_whose_low_side_pad_barely_overlaps_is_refused(tea_box_over_sponge):
-    """Raised 39 mm over the sponge, the best grasp's pads overlap the tea box 21 mm at its
+    """Raised 39 mm over the sponge, the best grasp's pads overlapped the tea box 21 mm at its
     highest point but 4 mm on its low side: measured at the highest point between the jaws
-    (``side_band=0``) it was planned, and in the round it slid out during LIFT. Each pad's
-    own side is checked now: without slides along the box (``slides=0``) that grasp is
-    refused and the plan takes one whose pads both overlap the box by ``min_overlap``; with
-    them the best grasp is planned 10-20 mm along the box, where both pads overlap it so."""
+    it was planned, and in the round it slid out during LIFT. Each pad's own side is checked
+    now, and the box's low flank beyond its mapped outline is the box's
+    (``tests/test_target_sides.py``): that grasp is refused, with or without slides along
+    the box, and the grasp planned has both pads overlapping the box by ``min_overlap``."""
     from planning.grasp_planner import plan_pick
     from planning.sensed_scene import SensedSceneConfig
 
@@ -339,24 +339,12 @@ def test_a_raised_grasp_whose_low_side_pad_barely_overlaps_is_refused(tea_box_ov
         return SensedPlanningScene(scene.diagram, scene.plant, scene.scene_graph, q0,
                                    scene.cloud, config=SensedSceneConfig(**config))
 
-    unslid = scene_with(slides=0)
-    refused, why = unslid.grasp_check(best)
-    assert refused is None and "palm" in why, why  # slid towards the box's centre
-    refused, why = scene_with(slides=0, toward_centre=False).grasp_check(best)
-    assert refused is None and "raised, a pad would" in why, why
-    raised, why = scene_with(slides=0, side_band=0.0).grasp_check(best)
-    assert raised is not None, why
-    assert np.asarray(raised.X_WG)[2, 3] - np.asarray(best.X_WG)[2, 3] > 0.03
-    assert _low_pad_overlap(scene, raised) < scene.config.min_overlap
-    result = plan_pick(unslid, det.candidates, q0)
-    assert result.success and result.chosen > 0, result.reason
-    assert _low_pad_overlap(scene, result.plan.candidate) >= scene.config.min_overlap - 1e-3
-    slid, why = scene.grasp_check(best)
-    assert slid is not None, why
-    along = np.linalg.norm((np.asarray(slid.X_WG) - np.asarray(best.X_WG))[:2, 3])
-    assert 0.005 < along < 0.035 and _low_pad_overlap(scene, slid) >= scene.config.min_overlap
+    for config in ({}, {"slides": 0}, {"toward_centre": False}, {"side_band": 0.0}):
+        refused, why = scene_with(**config).grasp_check(best)
+        assert refused is None and why, (config, why)
     result = plan_pick(scene, det.candidates, q0)
-    assert result.success and result.chosen == 0, result.reason
+    assert result.success, result.reason
+    assert _low_pad_overlap(scene, result.plan.candidate) >= scene.config.min_overlap - 1e-3
 
 
 def test_the_tea_box_over_the_sponge_is_picked_at_the_first_grasp():
