@@ -16,8 +16,13 @@ import pytest
 from pydrake.math import RigidTransform
 
 from perception.grasp import GraspCandidate
-from perception.scene_cloud import (OUTLINE_GROW, grown_target, sense_cloud, side_grow_px,
-                                    world_image)
+from perception.scene_cloud import (
+    OUTLINE_GROW,
+    grown_target,
+    sense_cloud,
+    side_grow_px,
+    world_image,
+)
 from planning.run_pick import station_workspace
 from planning.sensed_scene import SensedPlanningScene
 from station.sim.catalog import get_object
