@@ -10,7 +10,12 @@ No label image, no simulator pose: only the image, the camera model and the dete
 With the matched features' pixels (``seeds``) the target is grown over the depth image instead:
 the smooth (discontinuity-free) pixels inside the outline that connect to the seeds, plus the
 edge pixels next to them that are not above them. That follows a tilted or leaning target,
-whose top is not one depth, and still stops at an occluder's edge.
+whose top is not one depth, and still stops at an occluder's edge. The outline is the mapped
+template's, a view from above; a camera off to the side also sees the target's flank beyond
+it (a lying can's side, 20 px at 1280x960). Up to ``SIDE_GROW`` beyond the outline the
+target takes the smooth pixels that keep falling away from it (``descending_sides``), so that
+a jaw beside the target is not refused for landing on its own side; a neighbour's flat top
+or a neighbour rising from the contact stays foreign.
 
 ``SceneCloud.covered`` is the share of the outline's pixels nearer the camera than the
 target's top (the plane through the depth at the seeds, else ``target_depth``) by more than
