@@ -10,6 +10,13 @@ crop as on a single-object image (Cornell style, which is what it was trained on
 rectangles whose centre lies on the blob become top-down 3D candidates like a detection's
 (``perception.grasp3d.image_grasp_to_candidate``). The blob's pixels are the target's
 points for the sensed planning scene (``target_outline`` and ``target_pixels``).
+
+What the gripper cannot open around is not grasped: a blob whose smallest enclosing
+rectangle (world xy) is wider than the stroke on both sides (a box lying flat; also two
+objects touching, which a template usually explains) gets no grasp, and a rectangle is
+dropped when the blob's points within half a pad length of its jaws' line span more than
+the stroke along the closing axis. A blob with no grasp left is passed over for the next
+largest (``diagnostics["too_wide_blobs"]`` and ``["too_wide_grasps"]`` count them).
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import numpy as np
 from perception.detect_any import UNGRASPABLE
 from perception.grasp import GraspDetections
 from perception.grasp3d import image_grasp_to_candidate
+from perception.gripper_model import GripperGeometry, default_gripper
 from perception.scene_cloud import outline_mask, world_image
 
 UNKNOWN = "unknown"  # the detections' target name
@@ -33,6 +41,7 @@ MIN_BLOB_PX = 400
 CROP_FACTOR = 2.0
 MAX_GRASPS = 10
 SEEDS = 300  # blob pixels handed on as the target's seed pixels
+TOO_WIDE = ("too_wide_blobs", "too_wide_grasps")  # diagnostics: what the stroke cannot span
 
 
 @dataclass
@@ -43,6 +52,7 @@ class UnknownObjects:
     net: object  # perception.network.grasp_net.GraspNet
     region: tuple[float, float, float, float]
     table_z: float = 0.0
+    gripper: GripperGeometry = dataclasses.field(default_factory=default_gripper)
 
     def blobs(self, depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
               explained: np.ndarray | None = None) -> list[np.ndarray]:
@@ -72,10 +82,14 @@ class UnknownObjects:
         explained = np.zeros(depth.shape[:2], bool)
         for outline in (diagnostics or {}).get(UNGRASPABLE, []):
             explained |= outline_mask(np.asarray(outline, float), depth.shape)
-        blobs = self.blobs(depth, K, X_WC, explained)
-        if not blobs:
-            return GraspDetections([], reason, dict(diagnostics or {}))
-        return self.detect_blob(color, depth, K, X_WC, blobs[0], reason, diagnostics)
+        base = dict(diagnostics or {})
+        wide = dict.fromkeys(TOO_WIDE, 0)
+        for blob in self.blobs(depth, K, X_WC, explained):
+            found = self.detect_blob(color, depth, K, X_WC, blob, reason, base)
+            wide = {k: n + found.diagnostics.get(k, 0) for k, n in wide.items()}
+            if found.candidates:
+                return dataclasses.replace(found, diagnostics={**found.diagnostics, **wide})
+        return GraspDetections([], reason, {**base, **wide} if any(wide.values()) else base)
 
     def detect_blob(self, color: np.ndarray, depth: np.ndarray, K: np.ndarray,
                     X_WC: np.ndarray, blob: np.ndarray, reason: str | None,
@@ -85,19 +99,28 @@ class UnknownObjects:
         t0 = time.perf_counter()
         base = dict(diagnostics or {})
         depth = np.asarray(depth, dtype=np.float32)
-        candidates = self._grasps(color, depth, K, X_WC, blob)
-        if not candidates:
-            return GraspDetections([], reason, base)
         ys, xs = np.nonzero(blob)
+        blob_W = world_image(depth, K, X_WC)[:, ys, xs].T
+        blob_W = blob_W[np.all(np.isfinite(blob_W), axis=1)]
+        if len(blob_W) >= 3 and min(cv2.minAreaRect(blob_W[:, :2].astype(np.float32))[1]) \
+                > self.gripper.max_opening:
+            return GraspDetections([], reason, {**base, "too_wide_blobs": 1})
+        candidates, dropped = self._grasps(color, depth, K, X_WC, blob, blob_W)
+        if not candidates:
+            return GraspDetections([], reason,
+                                   {**base, "too_wide_grasps": dropped} if dropped else base)
         pick = np.linspace(0, len(xs) - 1, min(SEEDS, len(xs))).astype(int)
         hull = cv2.convexHull(np.column_stack([xs, ys]).astype(np.int32))[:, 0]
         return GraspDetections(candidates, None, {
             **base, "target": UNKNOWN, "fallback": "network", "template_reason": reason,
-            "blob_px": int(len(xs)), "target_outline": hull.astype(float).tolist(),
+            "blob_px": int(len(xs)), "too_wide_grasps": dropped,
+            "target_outline": hull.astype(float).tolist(),
             "target_pixels": np.column_stack([xs[pick], ys[pick]]).astype(float).tolist(),
             "wall_s": base.get("wall_s", 0.0) + time.perf_counter() - t0})
 
-    def _grasps(self, color, depth, K, X_WC, mask) -> list:
+    def _grasps(self, color, depth, K, X_WC, mask, blob_W) -> tuple[list, int]:
+        """(top-down candidates on the blob ``mask`` whose world points are ``blob_W``, how
+        many were dropped as too wide)."""
         ys, xs = np.nonzero(mask)
         h, w = mask.shape
         side = int(CROP_FACTOR * max(np.ptp(xs), np.ptp(ys)) + 32)
@@ -108,7 +131,7 @@ class UnknownObjects:
         grasps = self.net.predict(np.ascontiguousarray(color[y0:y1, x0:x1]),
                                   crop_depth.astype(np.float32))
         near = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
-        out = []
+        out, dropped = [], 0
         for g in grasps:
             g = dataclasses.replace(g, x=g.x + x0, y=g.y + y0)
             u, v = int(round(g.x)), int(round(g.y))
@@ -116,8 +139,20 @@ class UnknownObjects:
                 continue
             cand = image_grasp_to_candidate(g, depth, K, X_WC, source="network",
                                             table_z=self.table_z)
-            if cand is not None:
-                out.append(cand)
+            if cand is None:
+                continue
+            if self._span(cand.X_WG, blob_W) > self.gripper.max_opening:
+                dropped += 1
+                continue
+            out.append(cand)
             if len(out) >= MAX_GRASPS:
                 break
-        return out
+        return out, dropped
+
+    def _span(self, X_WG: np.ndarray, points_W: np.ndarray) -> float:
+        """How far ``points_W`` within half a pad length of the jaws' line of the grasp pose
+        ``X_WG`` reach along its closing axis (grasp frame x; the line runs along z)."""
+        X = np.asarray(X_WG, float)
+        p = (points_W - X[:3, 3]) @ X[:3, :3]
+        band = p[np.abs(p[:, 2]) <= 0.5 * self.gripper.pad_length, 0]
+        return float(np.ptp(band)) if len(band) else 0.0

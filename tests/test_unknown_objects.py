@@ -280,3 +280,38 @@ def test_a_boxed_in_object_is_pushed_out_of_its_row_then_both_are_picked(scenari
     assert first["success"] and len(first["pushes"]) == 1, first
     assert first["pushes"][0].startswith("pushed ")
     assert len(book.attempts) == 2 and all(a["success"] for a in book.attempts)
+
+
+def test_a_blob_wider_than_the_stroke_is_passed_over_for_one_that_fits(tmp_path):
+    """A box lying flat, wider than the WSG's 110 mm stroke in every direction (the YCB
+    cracker box, unrecognised, drew 9 grasps that closed on air or slid in the `test`
+    clear-the-table rounds): none of the network's rectangles on it is kept, and the
+    fallback grasps the next blob, a book, whose width fits."""
+    from test_object_sets import BOOK, write_sdf_object, write_set
+
+    from station.sim.scenario import load_scenario, with_object_set
+    from station.tasks.clear import unknown_grasper
+    from station.testing import capture_frame, place, staged_station
+
+    write_sdf_object(tmp_path / "models", "wide_box", size=(0.21, 0.16, 0.06))
+    scenario = with_object_set(load_scenario(), str(write_set(
+        tmp_path / "set.yaml", ["models/wide_box.sdf", BOOK])))
+    station = staged_station(place("wide_box", (0.62, 0.04)), place("book", (0.45, -0.16)),
+                             scenario=scenario)
+    frame = capture_frame(station)
+    grasper = unknown_grasper(scenario)
+    wide, book = (frame.label == station.object_label(n) for n in ("wide_box", "book"))
+    blobs = grasper.blobs(frame.depth, frame.K, frame.X_WC)
+    assert len(blobs) == 2 and (blobs[0] & wide).sum() > 0.9 * wide.sum()
+    alone = grasper.detect_blob(frame.color, frame.depth, frame.K, frame.X_WC, blobs[0], "x")
+    assert not alone.candidates and alone.diagnostics["too_wide_blobs"] == 1
+    out = grasper.detect(frame.color, frame.depth, frame.K, frame.X_WC, "nothing_detected")
+    assert out.candidates and out.diagnostics["too_wide_blobs"] == 1
+    centres = np.array([np.asarray(c.X_WG)[:2, 3] for c in out.candidates])
+    assert np.all(np.linalg.norm(centres - [0.45, -0.16], axis=1) < 0.08)
+    u, v = np.asarray(out.diagnostics["target_pixels"], int).T
+    assert book[v, u].mean() > 0.9
+    # on the book alone, a rectangle closing along its 150 mm length is dropped
+    for c in out.candidates:
+        closing = np.asarray(c.X_WG)[:2, 0]
+        assert abs(closing[1]) > 0.6, closing  # across the book (its length lies along x)
