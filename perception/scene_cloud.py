@@ -135,12 +135,17 @@ def grown_mask(mask: np.ndarray, grow_px: int) -> np.ndarray:
                       cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
 
 
+def seed_pixels(seeds: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
+    """(N, 2) integer (column, row) of the ``seeds`` that lie inside an image of ``shape``."""
+    if seeds is None:
+        return np.zeros((0, 2), int)
+    s = np.round(np.asarray(seeds, float).reshape(-1, 2)).astype(int)
+    return s[(s[:, 0] >= 0) & (s[:, 0] < shape[1]) & (s[:, 1] >= 0) & (s[:, 1] < shape[0])]
+
+
 def side_grow_px(K: np.ndarray, depth: np.ndarray, seeds: np.ndarray | None) -> int:
     """``SIDE_GROW`` in pixels at the seeds' median depth (at least ``OUTLINE_GROW``)."""
-    s = np.round(np.asarray(seeds, float).reshape(-1, 2)).astype(int) if seeds is not None \
-        else np.zeros((0, 2), int)
-    s = s[(s[:, 0] >= 0) & (s[:, 0] < depth.shape[1]) & (s[:, 1] >= 0)
-          & (s[:, 1] < depth.shape[0])]
+    s = seed_pixels(seeds, depth.shape)
     z = depth[s[:, 1], s[:, 0]] if len(s) else np.zeros(0)
     z = z[np.isfinite(z) & (z > 0)]
     if not len(z):
@@ -167,8 +172,7 @@ def grown_target(depth: np.ndarray, outline: np.ndarray | None, seeds: np.ndarra
     even = (d > 0) & (jump < EDGE_STEP + EDGE_RELATIVE * d)
     smooth = region & even
     _, labels = cv2.connectedComponents(smooth.astype(np.uint8), connectivity=4)
-    s = np.round(np.asarray(seeds, float).reshape(-1, 2)).astype(int)
-    s = s[(s[:, 0] >= 0) & (s[:, 0] < d.shape[1]) & (s[:, 1] >= 0) & (s[:, 1] < d.shape[0])]
+    s = seed_pixels(seeds, d.shape)
     hit = labels[s[:, 1], s[:, 0]]
     ids, counts = np.unique(hit[hit > 0], return_counts=True)
     keep = ids[counts >= max(2, 0.05 * len(s))]
@@ -309,8 +313,7 @@ def _seed_plane(d: np.ndarray, seeds: np.ndarray | None, cols: np.ndarray,
     None with fewer than 3 valid seeds."""
     if seeds is None or not len(seeds):
         return None
-    s = np.round(np.asarray(seeds, float).reshape(-1, 2)).astype(int)
-    s = s[(s[:, 0] >= 0) & (s[:, 0] < d.shape[1]) & (s[:, 1] >= 0) & (s[:, 1] < d.shape[0])]
+    s = seed_pixels(seeds, d.shape)
     z = d[s[:, 1], s[:, 0]] if len(s) else np.zeros(0)
     ok = np.isfinite(z) & (z > 0)
     A, z = np.c_[s[ok], np.ones(ok.sum())].astype(float), z[ok].astype(float)
