@@ -293,14 +293,14 @@ def test_a_blob_wider_than_the_stroke_is_passed_over_for_one_that_fits(tmp_path)
     from station.tasks.clear import unknown_grasper
     from station.testing import capture_frame, place, staged_station
 
-    write_sdf_object(tmp_path / "models", "wide_box", size=(0.21, 0.16, 0.06))
+    write_sdf_object(tmp_path / "models", "flat_tray", size=(0.21, 0.16, 0.06))
     scenario = with_object_set(load_scenario(), str(write_set(
-        tmp_path / "set.yaml", ["models/wide_box.sdf", BOOK])))
-    station = staged_station(place("wide_box", (0.62, 0.04)), place("book", (0.45, -0.16)),
+        tmp_path / "set.yaml", ["models/flat_tray.sdf", BOOK])))
+    station = staged_station(place("flat_tray", (0.62, 0.04)), place("book", (0.45, -0.16)),
                              scenario=scenario)
     frame = capture_frame(station)
     grasper = unknown_grasper(scenario)
-    wide, book = (frame.label == station.object_label(n) for n in ("wide_box", "book"))
+    wide, book = (frame.label == station.object_label(n) for n in ("flat_tray", "book"))
     blobs = grasper.blobs(frame.depth, frame.K, frame.X_WC)
     assert len(blobs) == 2 and (blobs[0] & wide).sum() > 0.9 * wide.sum()
     alone = grasper.detect_blob(frame.color, frame.depth, frame.K, frame.X_WC, blobs[0], "x")
