@@ -55,10 +55,12 @@ class UnknownObjects:
     gripper: GripperGeometry = dataclasses.field(default_factory=default_gripper)
 
     def blobs(self, depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray,
-              explained: np.ndarray | None = None) -> list[np.ndarray]:
+              explained: np.ndarray | None = None,
+              p_W: np.ndarray | None = None) -> list[np.ndarray]:
         """Boolean masks of the unknown objects in view, largest first; pixels of
-        ``explained`` (a boolean image: objects a template recognised) are not unknown."""
-        p_W = world_image(depth, K, X_WC)
+        ``explained`` (a boolean image: objects a template recognised) are not unknown.
+        ``p_W``: the depth image's ``world_image``, when the caller has it."""
+        p_W = world_image(depth, K, X_WC) if p_W is None else p_W
         x0, x1, y0, y1 = self.region
         with np.errstate(invalid="ignore"):
             height = p_W[2] - self.table_z
@@ -84,8 +86,9 @@ class UnknownObjects:
             explained |= outline_mask(np.asarray(outline, float), depth.shape)
         base = dict(diagnostics or {})
         wide = dict.fromkeys(TOO_WIDE, 0)
-        for blob in self.blobs(depth, K, X_WC, explained):
-            found = self.detect_blob(color, depth, K, X_WC, blob, reason, base)
+        p_W = world_image(depth, K, X_WC)
+        for blob in self.blobs(depth, K, X_WC, explained, p_W):
+            found = self.detect_blob(color, depth, K, X_WC, blob, reason, base, p_W)
             wide = {k: n + found.diagnostics.get(k, 0) for k, n in wide.items()}
             if found.candidates:
                 return dataclasses.replace(found, diagnostics={**found.diagnostics, **wide})
@@ -93,14 +96,15 @@ class UnknownObjects:
 
     def detect_blob(self, color: np.ndarray, depth: np.ndarray, K: np.ndarray,
                     X_WC: np.ndarray, blob: np.ndarray, reason: str | None,
-                    diagnostics: dict | None = None) -> GraspDetections:
+                    diagnostics: dict | None = None,
+                    p_W: np.ndarray | None = None) -> GraspDetections:
         """Candidates on the object whose pixels are ``blob``; with none, an empty result
-        that keeps ``reason`` and ``diagnostics``."""
+        that keeps ``reason`` and ``diagnostics`` (``p_W`` as in ``blobs``)."""
         t0 = time.perf_counter()
         base = dict(diagnostics or {})
         depth = np.asarray(depth, dtype=np.float32)
         ys, xs = np.nonzero(blob)
-        blob_W = world_image(depth, K, X_WC)[:, ys, xs].T
+        blob_W = (world_image(depth, K, X_WC) if p_W is None else p_W)[:, ys, xs].T
         blob_W = blob_W[np.all(np.isfinite(blob_W), axis=1)]
         if len(blob_W) >= 3 and min(cv2.minAreaRect(blob_W[:, :2].astype(np.float32))[1]) \
                 > self.gripper.max_opening:
