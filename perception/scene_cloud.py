@@ -216,12 +216,14 @@ def sense_cloud(depth: np.ndarray, K: np.ndarray, X_WC: np.ndarray, workspace: W
     if d.ndim == 3:
         d = d[:, :, 0]
     p, cols, rows = depth_to_points(d, K, X_WC)
+    height = np.full(d.shape, np.nan)  # every pixel's world z, from the points just made
+    height[rows, cols] = p[:, 2]
     lo, hi = np.asarray(workspace.lo), np.asarray(workspace.hi)
     inside = np.all((p >= lo) & (p <= hi), axis=1)
     p, cols, rows = p[inside], cols[inside], rows[inside]
     region = outline_mask(target_outline, d.shape)
     if seeds is not None and len(seeds):
-        target_image = grown_target(d, target_outline, seeds, world_image(d, K, X_WC)[2],
+        target_image = grown_target(d, target_outline, seeds, height,
                                     side_grow_px(K, d, seeds))
     else:
         target_image = region.copy()
