@@ -86,3 +86,32 @@ def flagged_fraction(flags: np.ndarray, pts: np.ndarray, origin: tuple[int, int]
     n = inside.sum(axis=1)
     hit = (flags[iy, ix] & inside).sum(axis=1)
     return np.where(n > 0, hit / np.maximum(n, 1), 0.0), n
+
+
+def chord_lengths(grasps: Sequence[Grasp], mask: np.ndarray, step: float = 1.0,
+                  band: Sequence[float] = (-0.25, 0.0, 0.25)) -> np.ndarray:
+    """Per grasp, the length (px) of the ``mask`` run that its closing line crosses: the line
+    along the closing axis through the centre, and through the points ``band`` x h across it,
+    each followed from where it meets the mask in both directions to the mask's edge; the
+    longest of them (0 where none of those points lies on the mask)."""
+    m = np.asarray(mask) > 0
+    if not len(grasps):
+        return np.zeros(0)
+    h, w = m.shape[:2]
+    reach = math.hypot(h, w)
+    t = np.arange(-reach, reach + step, step)
+    c0 = int(np.argmin(np.abs(t)))
+    c = np.array([g.center for g in grasps], float)
+    u = np.array([g.closing_axis for g in grasps], float)
+    v = np.c_[-u[:, 1], u[:, 0]]
+    off = np.array([[b * g.h for b in band] for g in grasps], float)  # (G, B)
+    base = c[:, None, :] + off[..., None] * v[:, None, :]  # (G, B, 2)
+    pts = base[:, :, None, :] + t[None, None, :, None] * u[:, None, None, :]  # (G, B, S, 2)
+    ix, iy = np.floor(pts[..., 0]).astype(np.int64), np.floor(pts[..., 1]).astype(np.int64)
+    ok = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+    inside = ok & m[np.clip(iy, 0, h - 1), np.clip(ix, 0, w - 1)]
+    right, left = ~inside[..., c0:], ~inside[..., c0::-1]
+    n_right = np.where(right.any(axis=-1), right.argmax(axis=-1), right.shape[-1])
+    n_left = np.where(left.any(axis=-1), left.argmax(axis=-1), left.shape[-1])
+    runs = np.where(inside[..., c0], (n_right + n_left - 1) * step, 0.0)
+    return runs.max(axis=1)

@@ -28,7 +28,7 @@ import numpy as np
 
 from perception.features import SceneFeatures, TemplateFeatures
 from perception.grasp import Grasp
-from perception.grasp_regions import flagged_fraction, region_points
+from perception.grasp_regions import chord_lengths, flagged_fraction, region_points
 from perception.matching import make_matcher
 from perception.matching.base import Matcher, MatchResult
 from perception.matching.geometry import apply_h, local_jacobians, rotation_at
@@ -45,6 +45,8 @@ class SceneGrasp:
     support: float = 1.0  # (1 - blocked fraction of rectangle / finger footprints) ** power
     clear: bool = True  # blocked fraction within the strict bound (else a tight fallback)
     centring: float = 1.0  # 1 - (distance to the object's centre / its radius) ** 2, floored
+    span: float = 1.0  # min(1, w / the object's width along the closing line), in the template
+    straddles: bool = True  # span at least the transfer's ``min_span``: the jaws go beside it
 
 
 def centring(mapped: Sequence[Grasp], M: np.ndarray, template_mask: np.ndarray,
@@ -66,9 +68,21 @@ def centring(mapped: Sequence[Grasp], M: np.ndarray, template_mask: np.ndarray,
     return np.maximum(floor, 1.0 - (d / radius) ** 2)
 
 
+def spans(grasps: Sequence[Grasp], template_mask: np.ndarray) -> np.ndarray:
+    """Per template grasp, ``min(1, w / chord)``: how much of the object's width along its
+    closing line (``chord_lengths`` on the template mask) the rectangle spans; 1 where the
+    line misses the mask. A rectangle narrower than the object puts its jaws on the object's
+    top rather than beside it."""
+    chord = chord_lengths(grasps, template_mask)
+    w = np.array([g.w for g in grasps], float)
+    return np.where(chord > 0, np.minimum(1.0, w / np.maximum(chord, 1e-9)), 1.0)
+
+
 def _ranked(items: list[SceneGrasp]) -> list[SceneGrasp]:
-    """Clear grasps first, each group best score first (template order breaks ties)."""
-    return sorted(items, key=lambda s: (not s.clear, -s.grasp.score, s.template_index))
+    """Grasps that straddle the object first, then clear ones, each group best score first
+    (template order breaks ties)."""
+    return sorted(items, key=lambda s: (not s.straddles, not s.clear, -s.grasp.score,
+                                        s.template_index))
 
 
 def transfer_paper(grasps: Sequence[Grasp], result: MatchResult, template: TemplateFeatures,
@@ -167,7 +181,8 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
                   depth_margin: float = 0.01, max_blocked: float = 0.1,
                   max_blocked_tight: float = 0.35, support_power: float = 4.0,
                   depth_confirms_windows: bool = True,
-                  confirm_radius: int = 12, centre_floor: float | None = 0.25
+                  confirm_radius: int = 12, centre_floor: float | None = 0.25,
+                  span_power: float | None = 1.0, min_span: float = 0.5
                   ) -> list[SceneGrasp]:
     """Map whole rectangles through M, reject occluded or depth-blocked ones, rank the rest.
 
@@ -192,7 +207,10 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
     grasps. Region fractions come from grid samples (``perception.grasp_regions``).
     With a ``template_mask`` the score is also multiplied by ``centring`` (floored at
     ``centre_floor``; None: off), so of two equally good grasps the one nearer the object's
-    centre of mass comes first (an end grasp on a long box slips out as it is lifted).
+    centre of mass comes first (an end grasp on a long box slips out as it is lifted), and
+    by ``spans`` ** ``span_power`` (None: off), so a rectangle that spans the object's whole
+    width comes before one whose jaws would come down on its top; one that spans less than
+    ``min_span`` of it (not a grasp of the object at all) is ranked after all that do.
     """
     if not result.ok or not grasps:
         return []
@@ -233,14 +251,17 @@ def transfer_ours(grasps: Sequence[Grasp], result: MatchResult, scene: SceneFeat
     keep = in_image & (occ <= max_occluded) & (blocked <= max_blocked_tight)
     centred = (np.ones(len(mapped)) if template_mask is None or centre_floor is None
                else centring(mapped, result.M, template_mask, centre_floor))
+    spanned = (np.ones(len(mapped)) if template_mask is None or span_power is None
+               else spans(grasps, template_mask))
     out = []
     for i in np.flatnonzero(keep):
         g, vis = grasps[i], 1.0 - float(occ[i])
         support = (1.0 - float(blocked[i])) ** support_power
-        c = float(centred[i])
-        out.append(SceneGrasp(mapped[i].with_score(g.score * vis * support * c), int(i),
-                              g.score, vis, support, clear=bool(blocked[i] <= max_blocked),
-                              centring=c))
+        c, sp = float(centred[i]), float(spanned[i])
+        factor = vis * support * c * (sp ** span_power if span_power is not None else 1.0)
+        out.append(SceneGrasp(mapped[i].with_score(g.score * factor), int(i), g.score, vis,
+                              support, clear=bool(blocked[i] <= max_blocked), centring=c,
+                              span=sp, straddles=span_power is None or sp >= min_span))
     return _ranked(out)
 
 

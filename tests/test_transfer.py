@@ -117,6 +117,24 @@ def test_ours_keeps_tight_grasps_after_clear_ones():
     assert [s.template_index for s in strict] == [1, 2]
 
 
+def test_ours_ranks_rectangles_that_span_the_object_first():
+    """A 60 px wide object in the template: a rectangle narrower than it would put its jaws on
+    its top, so it ranks by the fraction it spans, and below half of it after all others."""
+    t_pts = np.random.default_rng(0).uniform([0, 0], [320, 240], (50, 2))
+    tf, sf, res = _result(t_pts)
+    mask = np.zeros((240, 320), np.uint8)
+    mask[90:150, 100:220] = 255  # 120 px long, 60 px across the closing axis below
+    grasps = [Grasp(160, 120, 20, 14, math.pi / 2, 0.9),  # jaws on the top: span 1/3
+              Grasp(160, 120, 45, 14, math.pi / 2, 0.6),  # span 0.75
+              Grasp(160, 120, 80, 14, math.pi / 2, 0.5)]  # beside the object: span 1
+    out = transfer_ours(grasps, res, sf, (240, 320), template_mask=mask)
+    assert [s.template_index for s in out] == [2, 1, 0]
+    assert [s.straddles for s in out] == [True, True, False]
+    np.testing.assert_allclose([s.span for s in out], [1.0, 0.75, 1 / 3], atol=0.02)
+    plain = transfer_ours(grasps, res, sf, (240, 320), template_mask=mask, span_power=None)
+    assert [s.template_index for s in plain] == [0, 1, 2]  # off: the network's order
+
+
 def test_grasp_region_fractions_match_the_area():
     g = Grasp(100.0, 80.0, 60.0, 20.0, 0.4)
     flags = np.zeros((200, 200), bool)
