@@ -37,6 +37,7 @@ SLIDE_STEP = 0.01  # m between the alternative poses of ``widest_poses``
 WIDEST_TOL = 0.003  # m: offsets this close to the widest extent count as widest
 LINE_HALF = 0.004  # m: the points within this of a closing line measure its extent
 MIN_POINTS = 5
+PAD_TAPER = 0.01  # m: ``pads_on_target``: the target's extent across the pads varies less
 ROUND_DROP = 0.15  # of the half extent: a top falling away more on both sides is round
 ROUND_OFFSET, ROUND_MIN_DROP = 0.025, 0.004  # m: ``round_across``: where, how much less
 ROUND_MID_TOL = 0.005  # m: a round target's chords have their middles this close to its axis
@@ -73,6 +74,25 @@ def closing_extent(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeom
     row = _extent(_above_tips(np.asarray(X_WG, float), target_W, geometry), 0.0, LINE_HALF,
                   min_points)
     return None if row is None else row[0]
+
+
+def pads_on_target(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeometry,
+                   min_points: int = MIN_POINTS, max_taper: float = PAD_TAPER,
+                   lines: int = 3) -> bool:
+    """Whether the target meets both pads all across their width: on ``lines`` closing lines
+    from one edge of the pads to the other (``LINE_HALF`` inside them) the target's points
+    above the fingertips each number ``min_points`` and their extents differ by at most
+    ``max_taper``. A line without them, or a target much narrower at one edge of the pads
+    than at the other, is a pad hanging past the target's end or a corner between the
+    jaws: they close on air, or turn the target out of the hand."""
+    pts = _above_tips(np.asarray(X_WG, float), target_W, geometry)
+    half = max(0.0, 0.5 * geometry.finger_width - LINE_HALF)
+    rows = [_extent(pts, float(dz), LINE_HALF, min_points)
+            for dz in np.linspace(-half, half, lines)]
+    if any(r is None for r in rows):
+        return False
+    extents = [r[0] for r in rows]
+    return max(extents) - min(extents) <= max_taper
 
 
 def _narrows(pts_G: np.ndarray, middle: tuple[float, float], min_points: int) -> bool:

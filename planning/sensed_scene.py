@@ -45,7 +45,12 @@ from perception.grasp import GraspCandidate
 from perception.gripper_model import GripperGeometry, default_gripper
 from perception.scene_cloud import SceneCloud, voxel_downsample
 from planning.cloud_collision import HeightMap, ShapeSet, body_shapes, world_shapes
-from planning.grasp_centring import chord_shortfall, to_grasp_frame, widest_poses
+from planning.grasp_centring import (
+    chord_shortfall,
+    pads_on_target,
+    to_grasp_frame,
+    widest_poses,
+)
 from planning.jaw_clearance import jaw_obstacles
 from planning.planning_scene import ARM, GRASP_FRAME, GRIPPER, KINDS, PlanningScene
 from planning.refusals import Refusal, Refused
@@ -226,6 +231,12 @@ class SensedPlanningScene(PlanningScene):
         poses = [*widest[:1], (X_WG, float(candidate.width)), *widest[1:1 + cfg.slides]]
         first_why = None
         for k, (X, width) in enumerate(poses):
+            if cfg.pads_on_target and not pads_on_target(X, self.cloud.target_points,
+                                                         self.geometry, cfg.min_points):
+                first_why = first_why or Refused(Refusal.PADS_OFF_TARGET, (
+                    "the target's sensed points do not cross the closing line all across "
+                    "the pads: a pad would close past its corner or end"))
+                continue
             checked, why = self._jaws(candidate, X, width)
             if checked is not None and widest and k == 1:  # the pose as perceived
                 chord = self._chord(checked, widest[0][0])
