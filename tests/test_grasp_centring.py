@@ -12,6 +12,7 @@ from planning.grasp_centring import (
     centre_on_target,
     chord_shortfall,
     closing_extent,
+    pads_on_target,
     round_across,
     rounded_across,
     to_grasp_frame,
@@ -161,3 +162,24 @@ def test_widest_poses_slide_along_a_lying_can_nearest_first():
     assert all(abs(p[0, 3]) < 0.003 and 0.062 < w < 0.07 for p, w in poses)
     can = top_down_frame(np.array([1.0, 0.0]), np.array([0.004, 0.020, 0.095]))
     assert len(widest_poses(can, standing_can(), 0.053, GRIPPER)) == 1
+
+
+def test_the_pads_must_meet_the_target_across_their_width():
+    """Across a 60 x 150 mm box, on a standing can's axis and across a lying can the pads
+    meet the target all across their 25 mm width; 3 mm from the box's end a pad's edge hangs
+    past it, and near a corner of a box turned 45 deg the target is much narrower at one edge
+    of the pads than at the other: both are refused."""
+    across = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.035]))
+    assert pads_on_target(across, box_top(), GRIPPER)
+    assert pads_on_target(top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.095])),
+                          standing_can(), GRIPPER)
+    assert pads_on_target(top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.04])),
+                          lying_can(), GRIPPER)
+    end = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.072, 0.035]))
+    assert closing_extent(end, box_top(), GRIPPER) is not None  # the line itself is on it
+    assert not pads_on_target(end, box_top(), GRIPPER)
+    corner = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.05, 0.035]))
+    turned = _turned(box_top(), np.radians(45))
+    assert closing_extent(corner, turned, GRIPPER) is not None
+    assert not pads_on_target(corner, turned, GRIPPER)
+    assert pads_on_target(across, turned, GRIPPER)  # its middle: as wide across the pads

@@ -19,7 +19,7 @@ from planning.cell_model import bin_box
 from planning.grasp_planner import GraspPlan, plan_grasp
 from planning.ik import solve_pose_ik
 from planning.pick_modes import Mode
-from planning.refusals import Refusal
+from planning.refusals import Refusal, code_of
 from planning.run_pick import station_workspace
 from planning.sensed_scene import SensedPlanningScene
 from station.sim.builder import build_station
@@ -141,7 +141,9 @@ def test_a_can_at_the_edge_of_the_view_is_planned_from_its_own_points():
 def test_a_grasp_beside_a_standing_cans_axis_is_planned_on_the_axis():
     """A tuna can standing alone, a grasp rectangle 20 mm beside its axis (a 75 mm chord of
     its 85 mm): the jaws are moved onto the axis and opened for the diameter; with
-    ``centre=False`` the grasp stays where it was put."""
+    ``centre=False`` it is refused where it was put (the can is 19 mm narrower at the pads'
+    outer edge than at their inner one: ``pads_on_target``), and with that check off too it
+    is planned there."""
     from perception.grasp3d import grasp_point_height
     from station.scenes.geometry import resting
 
@@ -151,8 +153,12 @@ def test_a_grasp_beside_a_standing_cans_axis_is_planned_on_the_axis():
     z = grasp_point_height(2 * can.position[2])
     X = RigidTransform(top_down_rotation(np.array([1.0, 0.0])), [X0, Y0 + 0.02, z])
     chord = GraspCandidate(X.GetAsMatrix4(), 1.0, 0.075, "test")
+    _, as_put, _ = _sensed(scenario, [can], "tuna_can", centre=False)
+    refused, why = as_put.grasp_check(chord)
+    assert refused is None and code_of(why) is Refusal.PADS_OFF_TARGET, why
     for centre in (True, False):
-        _, scene, _ = _sensed(scenario, [can], "tuna_can", centre=centre)
+        _, scene, _ = _sensed(scenario, [can], "tuna_can", centre=centre,
+                              pads_on_target=centre)
         checked, why = scene.grasp_check(chord)
         assert checked is not None, why
         offset = np.asarray(checked.X_WG)[:2, 3] - [X0, Y0]
@@ -168,7 +174,9 @@ def test_a_chord_beside_a_cans_blocked_axis_is_refused():
     slip), a sponge lying beside the can where the jaw moved onto the axis lands on it: the
     perceived jaws are free, but they close on a chord about 9 mm narrower than the
     diameter, and a can squeezed there turns out of the hand as it is lifted, so the grasp
-    is refused; with the tolerance raised it is planned where it was perceived."""
+    is refused (its pads also meet a can 20 mm narrower at their outer edge than at their
+    inner one: ``pads_on_target``); with the tolerance raised and that check off it is
+    planned where it was perceived."""
     from perception.grasp3d import grasp_point_height
     from station.scenes.geometry import resting
 
@@ -183,9 +191,13 @@ def test_a_chord_beside_a_cans_blocked_axis_is_refused():
     checked, why = scene.grasp_check(chord)
     assert checked is None
     assert why.code is Refusal.JAW_ON_NEIGHBOUR  # the widest part's: a push may free it
-    assert why.startswith("a jaw lands on sensed points") and "as perceived, its jaws would " \
-        "close on a chord" in why, why
-    _, scene, _ = _sensed(scenario, [can, beside], "tuna_can", max_chord_shortfall=0.02)
+    assert why.startswith("a jaw lands on sensed points"), why
+    _, scene, _ = _sensed(scenario, [can, beside], "tuna_can", pads_on_target=False)
+    checked, why = scene.grasp_check(chord)
+    assert checked is None and why.code is Refusal.JAW_ON_NEIGHBOUR
+    assert "as perceived, its jaws would close on a chord" in why, why
+    _, scene, _ = _sensed(scenario, [can, beside], "tuna_can", max_chord_shortfall=0.02,
+                          pads_on_target=False)
     checked, why = scene.grasp_check(chord)  # tolerating the chord: planned where perceived
     assert checked is not None, why
     assert np.asarray(checked.X_WG)[1, 3] == pytest.approx(Y0 + 0.024)
@@ -262,9 +274,13 @@ class _RaiseTheBest(LeafSystem):
         output.set_value(det)
 
 
-def test_forced_miss_reperceives_from_a_new_image_with_the_real_detector():
+def test_forced_miss_reperceives_from_a_new_image_with_the_real_detector(monkeypatch):
     """Sensed cycle + the real GraspDetector: the miss sends the arm home and the detector's
-    output is computed again, at a later time, from the camera's new image."""
+    output is computed again, at a later time, from the camera's new image. (The planner
+    would refuse the raised grasp, its pads above the target: that check is off here.)"""
+    import planning.sensed_scene
+
+    monkeypatch.setattr(planning.sensed_scene, "pads_on_target", lambda *a, **k: True)
     from planning.run_pick import add_pick_cycle
     from station.scenes import generate_scene
     from station.tasks.single import add_grasp_source, simulate_until_done
