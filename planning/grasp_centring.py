@@ -77,22 +77,37 @@ def closing_extent(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeom
 
 
 def pads_on_target(X_WG: np.ndarray, target_W: np.ndarray, geometry: GripperGeometry,
-                   min_points: int = MIN_POINTS, max_taper: float = PAD_TAPER,
-                   lines: int = 3) -> bool:
-    """Whether the target meets both pads all across their width: on ``lines`` closing lines
-    from one edge of the pads to the other (``LINE_HALF`` inside them) the target's points
-    above the fingertips each number ``min_points`` and their extents differ by at most
-    ``max_taper``. A line without them, or a target much narrower at one edge of the pads
-    than at the other, is a pad hanging past the target's end or a corner between the
-    jaws: they close on air, or turn the target out of the hand."""
+                   min_points: int = MIN_POINTS, foreign_W: np.ndarray | None = None,
+                   max_taper: float = PAD_TAPER, lines: int = 3) -> bool:
+    """Whether the target lies square between the pads: of ``lines`` closing lines from one
+    edge of the pads to the other (``LINE_HALF`` inside them), the middle one crosses
+    ``min_points`` of the target's points above the fingertips, and the target's extents on
+    those that do differ by at most ``max_taper``. A middle line without them closes on air
+    beside the target; a target much narrower at one edge of the pads than at the other is
+    a corner between the jaws, which turns out of the hand or slips past a pad (a line past
+    the target's end, with the middle one on it, is a pad partly over the end: it holds).
+    A line on which ``foreign_W`` points within the gripper's stroke lie as high as the
+    target's top or higher is hidden (something lies over or against the target there) and
+    says nothing; with the middle one hidden the answer is yes (the jaw checks judge the
+    neighbour)."""
     pts = _above_tips(np.asarray(X_WG, float), target_W, geometry)
-    half = max(0.0, 0.5 * geometry.finger_width - LINE_HALF)
-    rows = [_extent(pts, float(dz), LINE_HALF, min_points)
-            for dz in np.linspace(-half, half, lines)]
-    if any(r is None for r in rows):
+    if not len(pts):
         return False
-    extents = [r[0] for r in rows]
-    return max(extents) - min(extents) <= max_taper
+    half = max(0.0, 0.5 * geometry.finger_width - LINE_HALF)
+    offsets = np.linspace(-half, half, lines)
+    hidden = np.zeros(lines, bool)
+    if foreign_W is not None and len(foreign_W):
+        f = to_grasp_frame(np.asarray(X_WG, float), foreign_W)
+        top = float(pts[:, 1].min())  # the target's highest point (G.y points down)
+        f = f[(np.abs(f[:, 0]) <= 0.5 * geometry.max_opening) & (f[:, 1] <= top + LINE_HALF)]
+        hidden = np.array([int((np.abs(f[:, 2] - dz) <= LINE_HALF).sum()) >= min_points
+                           for dz in offsets])
+    rows = [None if h else _extent(pts, float(dz), LINE_HALF, min_points)
+            for dz, h in zip(offsets, hidden, strict=True)]
+    if rows[lines // 2] is None and not hidden[lines // 2]:
+        return False
+    extents = [r[0] for r in rows if r is not None]
+    return not extents or max(extents) - min(extents) <= max_taper
 
 
 def _narrows(pts_G: np.ndarray, middle: tuple[float, float], min_points: int) -> bool:

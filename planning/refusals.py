@@ -22,7 +22,7 @@ class Refusal(str, Enum):
     BETWEEN_JAWS = "between_jaws"  # something foreign lies between the jaws
     JAW_ON_NEIGHBOUR = "jaw_on_neighbour"  # a jaw lands on sensed points: a push may help
     NO_OPENING = "no_opening"  # no opening fits
-    PADS_OFF_TARGET = "pads_off_target"  # a pad's edge hangs past the target (a corner, air)
+    PADS_OFF_TARGET = "pads_off_target"  # the target is not square between the pads
     OUT_OF_REACH = "out_of_reach"  # no IK for the pregrasp, grasp or lift: leaning may help
     GRIPPER_BLOCKED = "gripper_blocked"  # the gripper is inside something at a stage pose
     PLACE = "place"  # no IK for the place pose

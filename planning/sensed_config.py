@@ -25,7 +25,7 @@ class SensedSceneConfig:
     #   this far from its whole centre away from what lies on it (``SceneCloud.cover_centre``):
     #   held off its centre it pivots in the pads and that slides off (through its centre it
     #   is carried along); 0: towards its visible centre like any other
-    pads_on_target: bool = True  # refuse a pose whose pads hang past the target's edge
+    pads_on_target: bool = True  # refuse a pose the target is not square between the pads at
     max_chord_shortfall: float = 0.006  # m: the fallback's jaws close on at most this less
     raise_margin: float = 0.005  # m above the highest obstacle point under a jaw
     min_points: int = 5  # fewer foreign points than this in a volume are sensor noise

@@ -231,11 +231,12 @@ class SensedPlanningScene(PlanningScene):
         poses = [*widest[:1], (X_WG, float(candidate.width)), *widest[1:1 + cfg.slides]]
         first_why = None
         for k, (X, width) in enumerate(poses):
-            if cfg.pads_on_target and not pads_on_target(X, self.cloud.target_points,
-                                                         self.geometry, cfg.min_points):
+            if cfg.pads_on_target and not pads_on_target(
+                    X, self.cloud.target_points, self.geometry, cfg.min_points,
+                    self.cloud.foreign_points):
                 first_why = first_why or Refused(Refusal.PADS_OFF_TARGET, (
-                    "the target's sensed points do not cross the closing line all across "
-                    "the pads: a pad would close past its corner or end"))
+                    "the target does not lie square between the pads: the jaws would close "
+                    "beside it or on a corner"))
                 continue
             checked, why = self._jaws(candidate, X, width)
             if checked is not None and widest and k == 1:  # the pose as perceived

@@ -165,10 +165,11 @@ def test_widest_poses_slide_along_a_lying_can_nearest_first():
 
 
 def test_the_pads_must_meet_the_target_across_their_width():
-    """Across a 60 x 150 mm box, on a standing can's axis and across a lying can the pads
-    meet the target all across their 25 mm width; 3 mm from the box's end a pad's edge hangs
-    past it, and near a corner of a box turned 45 deg the target is much narrower at one edge
-    of the pads than at the other: both are refused."""
+    """Across a 60 x 150 mm box, on a standing can's axis and across a lying can the target
+    lies square between the pads, and 3 mm from the box's end a pad partly over it still
+    holds; 10 mm beyond the end the jaws close on air, and near a corner of a box turned 45
+    deg the target is much narrower at one edge of the pads than at the other: both are
+    refused, unless something higher hides the corner (the jaw checks judge it then)."""
     across = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.035]))
     assert pads_on_target(across, box_top(), GRIPPER)
     assert pads_on_target(top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.095])),
@@ -176,10 +177,13 @@ def test_the_pads_must_meet_the_target_across_their_width():
     assert pads_on_target(top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.0, 0.04])),
                           lying_can(), GRIPPER)
     end = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.072, 0.035]))
-    assert closing_extent(end, box_top(), GRIPPER) is not None  # the line itself is on it
-    assert not pads_on_target(end, box_top(), GRIPPER)
+    assert pads_on_target(end, box_top(), GRIPPER)  # a pad partly over the end holds
+    beside = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.085, 0.035]))
+    assert not pads_on_target(beside, box_top(), GRIPPER)  # past the end: closes on air
     corner = top_down_frame(np.array([1.0, 0.0]), np.array([0.0, 0.05, 0.035]))
     turned = _turned(box_top(), np.radians(45))
     assert closing_extent(corner, turned, GRIPPER) is not None
     assert not pads_on_target(corner, turned, GRIPPER)
     assert pads_on_target(across, turned, GRIPPER)  # its middle: as wide across the pads
+    cover = box_top(0.04, 0.04, 0.09) + [0.0, 0.05, 0.0]  # lies over the turned box's corner
+    assert pads_on_target(corner, turned, GRIPPER, foreign_W=cover)  # hidden: says nothing
