@@ -403,3 +403,21 @@ def test_a_cracker_box_lying_flat_is_a_template_view_without_grasps(tmp_path):
     assert grasps[""] == 0 and grasps["flip"] == 0, grasps
     assert grasps["side090"] > 0 and grasps["side270"] > 0, grasps
     assert sum("resting pose: no analytic grasp holds it" in n for n in notes) == 1, notes
+
+
+@needs_ycb
+def test_a_lean_scene_never_targets_an_object_without_a_free_end():
+    """The gelatin box's footprint (89 x 73 mm) is near square: no end of it can be covered
+    while the other stays free, so `lean` scenes draw another of the named targets, and
+    `never_drawn` names it for the warning `evaluate` prints."""
+    from station.scenes import get_family
+    from station.scenes.lean import never_drawn
+    from station.sim.scenario import load_scenario, replace_scene, with_object_set
+
+    names = ["004_sugar_box", "005_tomato_soup_can", "009_gelatin_box"]
+    scenario = replace_scene(with_object_set(load_scenario(), "ycb"), targets=names)
+    assert never_drawn(scenario) == ["009_gelatin_box"]
+    assert never_drawn(replace_scene(scenario, targets=names[:2])) == []
+    family = get_family("lean")
+    drawn = {family.compose(scenario, seed, 0, None).target.name for seed in range(24)}
+    assert drawn == set(names[:2]), drawn

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from core.errors import InputError
@@ -205,6 +206,13 @@ def _evaluate(args: argparse.Namespace) -> int:
     scenario = load_scenario(config.scenario)
     for method in config.methods:  # a target without a template: exit 2 before any episode
         check_library(args, scenario, scenario.scene.targets or None, method)
+    if episode_fn == DEFAULT_EPISODE_FN and (scenes or scenario.scene.family) == "lean":
+        from station.scenes.lean import never_drawn
+
+        for name in never_drawn(scenario):
+            print(f"warning: --targets {name}: `lean` scenes never make it the target (no "
+                  "free end to leave uncovered: its resting footprint is near square or "
+                  "round); --scenes pile draws it", file=sys.stderr)
     result = run_batch(config, args.out, progress=not args.no_progress, backend=args.backend,
                        address=args.address, runtime_env=args.runtime_env)
     counts = result.status_counts

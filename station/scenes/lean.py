@@ -35,6 +35,16 @@ END_OVERLAP = 0.01  # m: the least an occluder overlaps the target's end
 FREE_END = 0.4  # this fraction of the target's length at its far end must stay visible
 
 
+def never_drawn(scenario: Scenario) -> list[str]:
+    """The scenario's ``scene.targets`` that a ``lean`` scene never makes its target: an
+    object whose resting footprint is too near square (or an upright can) has no free end to
+    leave uncovered, and ``compose`` draws one of the others in its place."""
+    pool = sorted(scenario.scene.targets)
+    scenario_objects(scenario)  # (loads the set's catalog entries)
+    free = [n for n in pool if has_free_end(get_object(n))]
+    return [n for n in pool if n not in free] if free else []
+
+
 @dataclass
 class LeanComposition:
     target: ObjectInfo
