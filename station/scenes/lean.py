@@ -41,8 +41,13 @@ def never_drawn(scenario: Scenario) -> list[str]:
     leave uncovered, and ``compose`` draws one of the others in its place."""
     pool = sorted(scenario.scene.targets)
     scenario_objects(scenario)  # (loads the set's catalog entries)
-    free = [n for n in pool if has_free_end(get_object(n))]
+    free = _with_free_end(pool)
     return [n for n in pool if n not in free] if free else []
+
+
+def _with_free_end(names: list[str]) -> list[str]:
+    """Those of ``names`` a ``lean`` scene can make its target (``has_free_end``)."""
+    return [n for n in names if has_free_end(get_object(n))]
 
 
 @dataclass
@@ -75,7 +80,7 @@ class Lean:
             get_object(name)
         pool = sorted(cfg.targets) or names
         target_name = target or cfg.target or str(rng.choice(pool))
-        free = [n for n in pool if has_free_end(get_object(n))]
+        free = _with_free_end(pool)
         if not (target or cfg.target) and not has_free_end(get_object(target_name)) and free:
             target_name = str(rng.choice(free))
         if target_name not in names:
